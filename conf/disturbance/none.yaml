@@ -1,0 +1,3 @@
+# No disturbance: d(t) = 0 (physics checks, sanity runs).
+name: none
+kind: none

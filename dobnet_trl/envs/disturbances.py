@@ -1,0 +1,286 @@
+"""Disturbance sources d(t) [N], batched: each environment draws its own realisation per episode.
+
+Every source produces, at reset, a table of d on the integrator's stage-time grid of one whole episode:
+shape [num_envs, 2 * substeps * max_steps + 1, 3] at times t_i = i * h / 2 (h = dt / substeps). The
+environment then reads three rows per RK4 step (start, middle, end), and the trajectory-optimisation oracle
+reads the whole table: both integrate exactly the same d(t).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import torch
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+CSV_COLUMNS = ("time_s", "fx_N", "fy_N", "fz_N")
+SOURCE_KINDS = ("none", "sinusoid", "recorded", "collected")
+
+
+class DisturbanceDataError(ValueError):
+    """A disturbance record is unusable; the message names the file and the row."""
+
+
+@dataclass(frozen=True)
+class EpisodeGrid:
+    """The time grid one episode's disturbance table is sampled on."""
+
+    dt: float
+    substeps: int
+    max_steps: int
+
+    @property
+    def spacing(self) -> float:
+        return self.dt / self.substeps / 2.0
+
+    @property
+    def num_points(self) -> int:
+        return 2 * self.substeps * self.max_steps + 1
+
+    @property
+    def duration(self) -> float:
+        return self.dt * self.max_steps
+
+    def times(self, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        return torch.arange(self.num_points, device=device, dtype=dtype) * self.spacing
+
+
+class Disturbance(ABC):
+    """A batched source of per-episode disturbance realisations."""
+
+    def __init__(self, grid: EpisodeGrid, u_max: torch.Tensor):
+        self.grid = grid
+        self.u_max = u_max
+
+    @abstractmethod
+    def sample(self, num_envs: int, generator: torch.Generator, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+        """Draw num_envs independent episode tables [num_envs, grid.num_points, 3]."""
+
+
+class NoDisturbance(Disturbance):
+    def sample(self, num_envs, generator, device, dtype):
+        return torch.zeros(num_envs, self.grid.num_points, 3, device=device, dtype=dtype)
+
+
+class SinusoidDisturbance(Disturbance):
+    """d_i(t) = sum_k A_ik sin(2 pi t / T_ik + phi_ik), scaled so that max_t |d_i| = kappa_i * u_max_i exactly.
+
+    The peak is taken over the episode window on a fine grid (peak_grid_dt), so every episode truly exceeds
+    the thrusters by a factor kappa ~ U(peak_ratio_range) on every axis.
+    """
+
+    # Chunk the peak search so that memory stays bounded for thousands of environments.
+    _CHUNK = 1024
+
+    def __init__(
+        self,
+        grid: EpisodeGrid,
+        u_max: torch.Tensor,
+        num_components: int = 3,
+        weight_range: Sequence[float] = (0.2, 1.0),
+        period_range: Sequence[float] = (3.0, 10.0),
+        peak_ratio_range: Sequence[float] = (1.3, 1.5),
+        peak_grid_dt: float = 0.005,
+    ):
+        super().__init__(grid, u_max)
+        for name, rng in (("weight_range", weight_range), ("period_range", period_range), ("peak_ratio_range", peak_ratio_range)):
+            if len(rng) != 2 or not (0 < float(rng[0]) <= float(rng[1])):
+                raise ValueError(f"disturbance.{name} must be [low, high] with 0 < low <= high, got {list(rng)}")
+        if int(num_components) < 1:
+            raise ValueError(f"disturbance.num_components must be >= 1, got {num_components}")
+        if not 0 < peak_grid_dt <= grid.spacing:
+            raise ValueError(f"disturbance.peak_grid_dt must be in (0, {grid.spacing}], got {peak_grid_dt}")
+        self.num_components = int(num_components)
+        self.weight_range = tuple(map(float, weight_range))
+        self.period_range = tuple(map(float, period_range))
+        self.peak_ratio_range = tuple(map(float, peak_ratio_range))
+        self.peak_grid_dt = float(peak_grid_dt)
+
+    @staticmethod
+    def _uniform(shape, low, high, generator, device, dtype):
+        return low + (high - low) * torch.rand(shape, generator=generator, device=device, dtype=dtype)
+
+    def draw_parameters(self, num_envs: int, generator: torch.Generator, device, dtype) -> dict[str, torch.Tensor]:
+        """Amplitudes, periods and phases [N, 3, K] with the exact peak normalisation applied."""
+        shape = (num_envs, 3, self.num_components)
+        weights = self._uniform(shape, *self.weight_range, generator, device, dtype)
+        periods = self._uniform(shape, *self.period_range, generator, device, dtype)
+        phases = self._uniform(shape, 0.0, 2 * math.pi, generator, device, dtype)
+        kappa = self._uniform((num_envs, 3), *self.peak_ratio_range, generator, device, dtype)
+        fine_steps = int(round(self.grid.duration / self.peak_grid_dt)) + 1
+        fine_t = torch.arange(fine_steps, device=device, dtype=torch.float64) * self.peak_grid_dt
+        peak = torch.empty(num_envs, 3, device=device, dtype=dtype)
+        for start in range(0, num_envs, self._CHUNK):  # bounded-memory chunks, each fully batched
+            sl = slice(start, start + self._CHUNK)
+            raw = _sum_of_sines(weights[sl].double(), periods[sl].double(), phases[sl].double(), fine_t)
+            peak[sl] = raw.abs().amax(-1).to(dtype)
+        amplitudes = weights * (kappa * self.u_max.to(device, dtype) / peak).unsqueeze(-1)
+        return {"amplitude": amplitudes, "period": periods, "phase": phases, "peak_ratio": kappa}
+
+    def sample(self, num_envs, generator, device, dtype):
+        p = self.draw_parameters(num_envs, generator, device, dtype)
+        t = self.grid.times(device, torch.float64)
+        table = _sum_of_sines(p["amplitude"].double(), p["period"].double(), p["phase"].double(), t)
+        return table.transpose(-1, -2).to(dtype)  # [N, 3, S] -> [N, S, 3]
+
+
+def _sum_of_sines(amplitude: torch.Tensor, period: torch.Tensor, phase: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """sum_k A_k sin(2 pi t / T_k + phi_k) for [N, 3, K] parameters and times [S] -> [N, 3, S]."""
+    out = torch.zeros(*amplitude.shape[:-1], t.numel(), device=amplitude.device, dtype=amplitude.dtype)
+    for k in range(amplitude.shape[-1]):  # K = 3 components, each a batched op over all envs and times
+        omega = (2 * math.pi / period[..., k]).unsqueeze(-1)
+        out += amplitude[..., k].unsqueeze(-1) * torch.sin(omega * t + phase[..., k].unsqueeze(-1))
+    return out
+
+
+def resolve_path(path: str | Path) -> Path:
+    """'builtin:NAME' names a record shipped in dobnet_trl/data; anything else is a filesystem path."""
+    text = str(path)
+    if text.startswith("builtin:"):
+        return DATA_DIR / text[len("builtin:") :]
+    return Path(text).expanduser()
+
+
+@lru_cache(maxsize=16)
+def _read_force_csv_cached(path: str, mtime_ns: int) -> tuple[torch.Tensor, torch.Tensor]:
+    return _parse_force_csv(Path(path))
+
+
+def read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Read and validate a force record: returns (time [T] float64, force [T, 3] float64).
+
+    Errors name the file and the 1-based line of the offending row (the header is line 1).
+    """
+    resolved = resolve_path(path)
+    if not resolved.is_file():
+        raise DisturbanceDataError(f"disturbance record {resolved}: file not found")
+    return _read_force_csv_cached(str(resolved), resolved.stat().st_mtime_ns)
+
+
+def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    with path.open(newline="") as handle:
+        reader = csv.reader(handle)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DisturbanceDataError(f"disturbance record {path}: the file is empty") from None
+        missing = [c for c in CSV_COLUMNS if c not in header]
+        if missing:
+            raise DisturbanceDataError(
+                f"disturbance record {path}: missing column(s) {missing} in header {header}; "
+                f"expected {','.join(CSV_COLUMNS)}"
+            )
+        cols = [header.index(c) for c in CSV_COLUMNS]
+        rows: list[list[float]] = []
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not field.strip() for field in row):
+                continue
+            try:
+                values = [float(row[c]) for c in cols]
+            except (IndexError, ValueError):
+                raise DisturbanceDataError(f"disturbance record {path}, row {line_no}: cannot read {row!r} as numbers") from None
+            if any(math.isnan(v) or math.isinf(v) for v in values):
+                raise DisturbanceDataError(f"disturbance record {path}, row {line_no}: NaN or infinite value in {row!r}")
+            if rows and values[0] <= rows[-1][0]:
+                raise DisturbanceDataError(
+                    f"disturbance record {path}, row {line_no}: time_s {values[0]} is not strictly greater than "
+                    f"the previous {rows[-1][0]} (time must increase monotonically)"
+                )
+            rows.append(values)
+    if len(rows) < 2:
+        raise DisturbanceDataError(f"disturbance record {path}: needs at least two data rows, found {len(rows)}")
+    data = torch.tensor(rows, dtype=torch.float64)
+    return data[:, 0], data[:, 1:]
+
+
+def resample_uniform(time: torch.Tensor, force: torch.Tensor, spacing: float) -> torch.Tensor:
+    """Linear interpolation of a record onto a uniform grid starting at time[0] with the given spacing."""
+    num = int(math.floor((float(time[-1]) - float(time[0])) / spacing + 1e-9)) + 1
+    query = float(time[0]) + torch.arange(num, dtype=torch.float64) * spacing
+    idx = torch.searchsorted(time, query, right=True).clamp(1, time.numel() - 1)
+    t0, t1 = time[idx - 1], time[idx]
+    w = ((query - t0) / (t1 - t0)).clamp(0.0, 1.0).unsqueeze(-1)
+    return force[idx - 1] * (1 - w) + force[idx] * w
+
+
+class RecordedDisturbance(Disturbance):
+    """Replay of a measured force record, each episode from a seeded random offset (multiple of the grid step)."""
+
+    def __init__(self, grid: EpisodeGrid, u_max: torch.Tensor, path: str | Path, scale: float = 1.0, remove_mean: bool = False):
+        super().__init__(grid, u_max)
+        self.path = resolve_path(path)
+        time, force = read_force_csv(self.path)
+        if remove_mean:
+            force = force - force.mean(0)
+        record_duration = float(time[-1] - time[0])
+        if record_duration < grid.duration:
+            raise DisturbanceDataError(
+                f"disturbance record {self.path}: it lasts {record_duration:.3f} s, shorter than one episode "
+                f"({grid.duration:.3f} s = {grid.max_steps} steps of {grid.dt} s)"
+            )
+        self.uniform = resample_uniform(time, force * float(scale), grid.spacing)  # [R, 3] float64
+        self.num_offsets = self.uniform.shape[0] - grid.num_points + 1
+        self._device_cache: dict[tuple, torch.Tensor] = {}
+
+    def _record_on(self, device, dtype) -> torch.Tensor:
+        key = (str(device), dtype)
+        if key not in self._device_cache:
+            self._device_cache[key] = self.uniform.to(device=device, dtype=dtype)
+        return self._device_cache[key]
+
+    def sample(self, num_envs, generator, device, dtype):
+        record = self._record_on(device, dtype)
+        offsets = torch.randint(0, self.num_offsets, (num_envs, 1), generator=generator, device=device)
+        index = offsets + torch.arange(self.grid.num_points, device=device)
+        return record[index]  # [N, S, 3]
+
+
+class SummedDisturbance(Disturbance):
+    """Sum of independent sources (e.g. measured waves + measured turbulence)."""
+
+    def __init__(self, grid: EpisodeGrid, u_max: torch.Tensor, sources: Sequence[Disturbance]):
+        super().__init__(grid, u_max)
+        if not sources:
+            raise ValueError("a collected disturbance needs at least one source")
+        self.sources = list(sources)
+
+    def sample(self, num_envs, generator, device, dtype):
+        table = self.sources[0].sample(num_envs, generator, device, dtype)
+        for source in self.sources[1:]:
+            table = table + source.sample(num_envs, generator, device, dtype)
+        return table
+
+
+def make_disturbance(cfg: Mapping[str, Any], grid: EpisodeGrid, u_max: torch.Tensor) -> Disturbance:
+    """Build the disturbance source named by cfg.kind (the hydra group `disturbance=`)."""
+    kind = cfg.get("kind")
+    if kind == "none":
+        return NoDisturbance(grid, u_max)
+    if kind == "sinusoid":
+        return SinusoidDisturbance(
+            grid,
+            u_max,
+            num_components=cfg.get("num_components", 3),
+            weight_range=cfg.get("weight_range", (0.2, 1.0)),
+            period_range=cfg.get("period_range", (3.0, 10.0)),
+            peak_ratio_range=cfg["peak_ratio_range"],
+            peak_grid_dt=cfg.get("peak_grid_dt", 0.005),
+        )
+    if kind == "recorded":
+        path = cfg.get("path")
+        if path in (None, "", "???"):
+            raise ValueError("disturbance=recorded needs a file: add disturbance.path=FILE.csv (header time_s,fx_N,fy_N,fz_N)")
+        return RecordedDisturbance(grid, u_max, path, cfg.get("scale", 1.0), cfg.get("remove_mean", False))
+    if kind == "collected":
+        sources = [
+            RecordedDisturbance(grid, u_max, s["path"], s.get("scale", 1.0), s.get("remove_mean", False))
+            for s in cfg["sources"]
+        ]
+        return SummedDisturbance(grid, u_max, sources)
+    raise ValueError(f"unknown disturbance.kind {kind!r}; valid kinds: {', '.join(SOURCE_KINDS)}")
