@@ -1,0 +1,72 @@
+"""One entry point that turns any of the ten methods into a TorchRL policy on a composed environment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import TransformedEnv
+from torchrl.modules.utils import get_primers_from_module
+
+from dobnet_trl.config import METHODS
+
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+# Models trained on the simulated scenarios; the measured ("collected") and recorded disturbances are test-only,
+# as in the paper, so they are faced by the models trained on the large sinusoids.
+TRAINING_SCENARIO = {"small": "small", "large": "large"}
+
+
+def method_kind(cfg: DictConfig) -> str:
+    if "method" not in cfg or cfg.method is None:
+        raise ValueError(f"no method selected: add +method=NAME with NAME one of {', '.join(METHODS)}")
+    return str(cfg.method.kind)
+
+
+def default_checkpoint(method: str, scenario: str) -> Path:
+    return PRETRAINED_DIR / f"{method}-{TRAINING_SCENARIO.get(scenario, 'large')}.pt"
+
+
+def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None = None) -> TensorDictModuleBase:
+    """The method of cfg.method as a policy on env (a learned actor loads its weights from `checkpoint`, or the
+    shipped pretrained model). Appends the primers its recurrent/controller state needs to env. The oracle
+    (trajopt) needs the episode realisation and is built by `dobnet_trl.trajopt`, not here."""
+    kind = method_kind(cfg)
+    name = str(cfg.method.name)
+    if kind == "classical":
+        from dobnet_trl.controllers import make_controller
+
+        policy = make_controller(cfg, env)
+    elif kind == "learned":
+        policy = load_learned_actor(cfg, env, checkpoint)
+    elif kind == "oracle":
+        raise ValueError(f"method {name!r} is the trajectory-optimisation oracle: build it with dobnet_trl.trajopt")
+    else:
+        raise ValueError(f"method {name!r} has unknown kind {kind!r} (learned, classical or oracle)")
+    primers = get_primers_from_module(policy)
+    if primers is not None:
+        env.append_transform(primers)
+    return policy
+
+
+def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
+    from dobnet_trl.models import make_actor_critic
+    from dobnet_trl.train import load_checkpoint
+
+    name = str(cfg.method.name)
+    path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no checkpoint for learned method {name!r}: {path} does not exist. Pass checkpoint=PATH (a .pt written "
+            f"by `python -m dobnet_trl.train +method={name}`) or train one."
+        )
+    state: dict[str, Any] = load_checkpoint(path)
+    trained_method = state["cfg"]["method"]
+    if trained_method["name"] != name:
+        raise ValueError(f"checkpoint {path} holds method {trained_method['name']!r}, not {name!r}")
+    actor, _ = make_actor_critic(OmegaConf.create(trained_method), env)
+    actor.load_state_dict(state["actor"])
+    actor.eval()
+    return actor
