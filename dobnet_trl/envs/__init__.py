@@ -10,9 +10,9 @@ from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter
 
 from dobnet_trl.envs.auv import AUVEnv
 from dobnet_trl.envs.disturbances import DisturbanceDataError, make_disturbance
-from dobnet_trl.envs.transforms import PreviousAction
+from dobnet_trl.envs.transforms import LeanTransformedEnv, PreviousAction
 
-__all__ = ["AUVEnv", "PreviousAction", "make_env", "make_env_from_config", "DisturbanceDataError", "make_disturbance"]
+__all__ = ["AUVEnv", "PreviousAction", "LeanTransformedEnv", "make_env", "make_env_from_config", "DisturbanceDataError", "make_disturbance"]
 
 HISTORY_KEYS = ("observation_history", "prev_action_history")
 
@@ -30,11 +30,11 @@ def make_env_from_config(
     transforms = [InitTracker(), PreviousAction(), StepCounter(), RewardSum()]
     if history:
         n = int(cfg.env.history_length)
-        transforms += [
-            CatFrames(N=n, dim=-1, in_keys=["observation"], out_keys=["observation_history"]),
-            CatFrames(N=n, dim=-1, in_keys=["prev_action"], out_keys=["prev_action_history"]),
-        ]
-    return TransformedEnv(base, Compose(*transforms))
+        # One CatFrames over both keys (one buffer per key): the same windows as two transforms, half the overhead.
+        transforms.append(
+            CatFrames(N=n, dim=-1, in_keys=["observation", "prev_action"], out_keys=list(HISTORY_KEYS))
+        )
+    return LeanTransformedEnv(base, Compose(*transforms))
 
 
 def make_env(num_envs: int | None = None, disturbance: str | None = None, seed: int | None = None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import torch
@@ -10,7 +11,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from dobnet_trl.envs.disturbances import Disturbance, EpisodeGrid, make_disturbance
-from dobnet_trl.envs.physics import VehicleParams, integrate_period, quadratic_cost
+from dobnet_trl.envs.physics import Integrator, VehicleParams
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -19,10 +20,19 @@ class AUVEnv(EnvBase):
     """num_envs vehicles holding position under excessive time-varying disturbances.
 
     State x = [q - q_target, qdot] (6). Action: thrust force [N] per axis, clipped by the environment to
-    +-u_max (the applied force is written to "applied_action"). Each step writes the disturbance that acted
-    during the step ("disturbance", N; the Simpson average of d over the control period, the force whose
-    impulse the vehicle felt). Only the trajectory-optimisation oracle may read it, or the full episode table
-    through `episode_realisation()`.
+    +-u_max (the applied force is written to "applied_action"); a NaN or infinite action raises ValueError.
+    Each step writes the disturbance that acted during the step ("disturbance", N; the Simpson average of d over
+    the control period, the force whose impulse the vehicle felt). Only the trajectory-optimisation oracle may
+    read it, or the full episode table through `episode_realisation()`.
+
+    Reward r_t = -(x_t^T Q x_t + u_t^T R u_t), and at the last step (step_count reaches max_steps) also
+    -x_T^T Q x_T of the final state. Episodes truncate at max_steps; with env.terminate_distance set, an env
+    terminates when |q - q_target| exceeds it.
+
+    Partial resets ("_reset" mask) redraw the start state and the disturbance episode of the masked rows only and
+    leave every other row untouched. Partial steps ("_step" mask, `rollout(break_when_all_done=True)`) advance the
+    masked rows only. All randomness comes from `self.rng` (a torch.Generator on the env device), seeded by
+    `set_seed`: the same seed and actions give identical rollouts.
     """
 
     batch_locked = True
@@ -58,23 +68,43 @@ class AUVEnv(EnvBase):
         self.init_velocity_range = float(env_cfg["init_velocity_range"])
         terminate = env_cfg.get("terminate_distance")
         self.terminate_distance = None if terminate is None else float(terminate)
+        if self.terminate_distance is not None and self.terminate_distance <= 0:
+            raise ValueError(f"env.terminate_distance must be null or > 0, got {terminate}")
         self.state_cost = torch.as_tensor(env_cfg["state_cost"], dtype=self.sim_dtype, device=device)
         self.action_cost = torch.as_tensor(env_cfg["action_cost"], dtype=self.sim_dtype, device=device)
         if self.state_cost.shape != (6,) or self.action_cost.shape != (3,):
             raise ValueError("env.state_cost needs 6 numbers (diag Q) and env.action_cost 3 numbers (diag R)")
         self.check_actions = check_actions
         self._make_specs()
-        # Internal state of every vehicle (sim_dtype); the tables hold one whole episode of d per env.
+        # Hot-path constants, built once.
+        self._integrate = Integrator(self.params, self.dt, self.substeps)
+        self._u_max = self.params.u_max
+        self._u_min = -self.params.u_max
+        self._q_col = self.state_cost.unsqueeze(-1)  # [6, 1]: x^T Q x = (x * x) @ Q for diagonal Q
+        self._r_col = self.action_cost.unsqueeze(-1)  # [3, 1]
+        self._stride = 2 * self.substeps
+        self._simpson = self._simpson_weights()
+        self._cast = self.sim_dtype != torch.float32
+        # The disturbance tables are stored time-major, [S, N, 3] (S = grid.num_points): one control period's
+        # samples of all envs are then contiguous when the envs are in step (the usual case), which makes the
+        # per-step lookup several times faster than from [N, S, 3] at thousands of envs. `_cursor` [2*substeps+1, N]
+        # holds each env's flat row indices into the [S * N, 3] view for the current period.
+        env_index = torch.arange(num_envs, device=device)
+        window = torch.arange(self._stride + 1, device=device).unsqueeze(-1)
+        self._first_cursor = window * num_envs + env_index  # [stride+1, N]
+        self._last_cursor = self._first_cursor + (self.grid.num_points - 1 - self._stride) * num_envs
+        self._cursor_step = self._stride * num_envs
+        # Internal state of every vehicle (sim_dtype).
         shape3 = (num_envs, 3)
         self.position = torch.zeros(shape3, dtype=self.sim_dtype, device=device)
         self.velocity = torch.zeros(shape3, dtype=self.sim_dtype, device=device)
         self.init_position = torch.zeros_like(self.position)
         self.init_velocity = torch.zeros_like(self.velocity)
         self.step_count = torch.zeros(num_envs, dtype=torch.long, device=device)
-        self.disturbance_table = torch.zeros(num_envs, self.grid.num_points, 3, dtype=self.sim_dtype, device=device)
-        self._stride = 2 * self.substeps
-        self._window = torch.arange(self._stride + 1, device=device)
-        self._simpson = self._simpson_weights()
+        self._table = torch.zeros(self.grid.num_points, num_envs, 3, dtype=self.sim_dtype, device=device)
+        self._state = torch.zeros(num_envs, 6, dtype=self.sim_dtype, device=device)  # cat(position, velocity)
+        self._state_cost = torch.zeros(num_envs, 1, dtype=self.sim_dtype, device=device)  # x^T Q x of _state
+        self._cursor = self._first_cursor.clone()
         self.rng = torch.Generator(device=device)
         self._set_seed(0 if seed is None else seed)
 
@@ -101,6 +131,34 @@ class AUVEnv(EnvBase):
             w[2 * s : 2 * s + 3] += torch.tensor([1.0, 4.0, 1.0], dtype=self.sim_dtype) / (6.0 * self.substeps)
         return w.to(self.device)
 
+    @property
+    def disturbance_table(self) -> torch.Tensor:
+        """The current episodes' d(t) tables [N, S, 3] at the stage times i * h / 2 (a live view of the internal
+        time-major storage; `episode_realisation()` gives a copy). Assigning a [N, S, 3] tensor replaces them."""
+        return self._table.transpose(0, 1)
+
+    @disturbance_table.setter
+    def disturbance_table(self, value: torch.Tensor) -> None:
+        expected = (self.num_envs, self.grid.num_points, 3)
+        if tuple(value.shape) != expected:
+            raise ValueError(f"disturbance_table must have shape {expected}, got {tuple(value.shape)}")
+        self._table = value.to(device=self.device, dtype=self.sim_dtype).transpose(0, 1).contiguous()
+
+    def _new_td(self, source: dict) -> TensorDictBase:
+        # Every entry is built here with the right batch shape and device: skip TensorDict's per-key validation.
+        return TensorDict._new_unsafe(source, batch_size=self.batch_size, device=self.device)
+
+    def to(self, device) -> "AUVEnv":
+        """Same device: a no-op. The vehicles' state, tables and generator live on the device the env was built
+        on, so moving a built env is refused: build it there (`make_env(device=...)`, `env.device=...`)."""
+        target = torch.device(device)
+        same = target.type == self.device.type and (target.index is None or target.index == (self.device.index or 0))
+        if not same:
+            raise NotImplementedError(
+                f"AUVEnv lives on {self.device}; build a new one on {target} (make_env(device=...) or env.device=...)"
+            )
+        return self
+
     # ----------------------------------------------------------------------------------------------- seeding
     def _set_seed(self, seed: int | None) -> None:
         self.rng.manual_seed(int(seed) if seed is not None else int(torch.empty((), dtype=torch.int64).random_()))
@@ -112,79 +170,135 @@ class AUVEnv(EnvBase):
         self.rng.set_state(state)
 
     # ----------------------------------------------------------------------------------------------- reset
+    def _draw_episodes(self, k: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        dev, dt = self.device, self.sim_dtype
+        pos = (2 * torch.rand(k, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_position_range
+        vel = (2 * torch.rand(k, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_velocity_range
+        table = self.disturbance.sample(k, self.rng, dev, dt)
+        return pos, vel, table
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         reset_mask = None if tensordict is None else tensordict.get("_reset", None)
-        n, dev, dt = self.num_envs, self.device, self.sim_dtype
-        # Draw for every env, keep the rows being reset: no host sync, same draws for a full or a masked reset.
-        pos = (2 * torch.rand(n, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_position_range
-        vel = (2 * torch.rand(n, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_velocity_range
-        table = self.disturbance.sample(n, self.rng, dev, dt)
-        if reset_mask is None:
-            self.position, self.velocity, self.disturbance_table = pos, vel, table
-            self.step_count = torch.zeros_like(self.step_count)
+        n, dev = self.num_envs, self.device
+        rows = None
+        if reset_mask is not None:
+            # Draw only for the rows being reset (the disturbance tables are the costly part). Resets are rare
+            # (once per episode), so the host read of the row count here costs nothing on the step path.
+            rows = reset_mask.reshape(n).nonzero().squeeze(-1)
+            if rows.numel() == n:
+                rows = None
+        if rows is None:
+            pos, vel, table = self._draw_episodes(n)
+            self.position, self.velocity = pos, vel
+            self._table = table.transpose(0, 1).contiguous()
             self.init_position, self.init_velocity = pos.clone(), vel.clone()
-        else:
-            rows = reset_mask.reshape(n)
-            r3 = rows.unsqueeze(-1)
-            self.position = torch.where(r3, pos, self.position)
-            self.velocity = torch.where(r3, vel, self.velocity)
-            self.init_position = torch.where(r3, pos, self.init_position)
-            self.init_velocity = torch.where(r3, vel, self.init_velocity)
-            self.disturbance_table = torch.where(r3.unsqueeze(-1), table, self.disturbance_table)
-            self.step_count = torch.where(rows, 0, self.step_count)
+            self.step_count = torch.zeros_like(self.step_count)
+            self._cursor = self._first_cursor.clone()
+        elif rows.numel() > 0:
+            pos, vel, table = self._draw_episodes(rows.numel())
+            # The small state tensors are replaced out of place; the large table is updated in place (it is only
+            # ever handed out as a view documented as live, or copied by episode_realisation).
+            self.position = self.position.index_copy(0, rows, pos)
+            self.velocity = self.velocity.index_copy(0, rows, vel)
+            self.init_position = self.init_position.index_copy(0, rows, pos)
+            self.init_velocity = self.init_velocity.index_copy(0, rows, vel)
+            self._table.index_copy_(1, rows, table.transpose(0, 1))
+            self.step_count = self.step_count.index_fill(0, rows, 0)
+            self._cursor = self._cursor.index_copy(1, rows, self._first_cursor.index_select(1, rows))
+        self._state = torch.cat([self.position, self.velocity], -1)
+        self._state_cost = (self._state * self._state) @ self._q_col
         false = torch.zeros(n, 1, dtype=torch.bool, device=dev)
-        return TensorDict(
+        return self._new_td(
             {
                 "observation": self._observation(),
-                "disturbance": self.disturbance_table[:, 0].to(torch.float32),
+                "disturbance": self._table[0].to(torch.float32),
                 "applied_action": torch.zeros(n, 3, dtype=torch.float32, device=dev),
                 "done": false,
                 "terminated": false.clone(),
                 "truncated": false.clone(),
-            },
-            batch_size=self.batch_size,
-            device=dev,
+            }
         )
 
     def _observation(self) -> torch.Tensor:
-        return torch.cat([self.position, self.velocity], -1).to(torch.float32)
+        return self._state.to(torch.float32)
 
     # ----------------------------------------------------------------------------------------------- step
+    def _check_action(self, action: torch.Tensor) -> None:
+        if action.shape != (self.num_envs, 3):
+            raise ValueError(f"AUVEnv.step: action must have shape {(self.num_envs, 3)}, got {tuple(action.shape)}")
+        # max |a| is NaN or inf iff some entry is (one reduction and one host read, no overflow for finite a)
+        if not math.isfinite(action.abs().amax()):
+            bad = (~torch.isfinite(action)).any(-1).nonzero().flatten().tolist()
+            raise ValueError(
+                f"AUVEnv.step: the action of env(s) {bad[:10]}{' ...' if len(bad) > 10 else ''} is NaN or infinite: "
+                f"{action[bad[:3]].tolist()}"
+            )
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
-        if self.check_actions and not bool(torch.isfinite(action).all()):
-            bad = (~torch.isfinite(action)).any(-1).nonzero().flatten().tolist()
-            raise ValueError(f"AUVEnv.step: the action of env(s) {bad[:10]} is NaN or infinite: {action[bad[:3]].tolist()}")
-        force = torch.maximum(torch.minimum(action.to(self.sim_dtype), self.params.u_max), -self.params.u_max)
-        state = torch.cat([self.position, self.velocity], -1)
-        # The disturbance samples of this control period: table rows [k*stride, (k+1)*stride] per env.
-        index = (self.step_count * self._stride).unsqueeze(-1) + self._window
-        window = torch.take_along_dim(self.disturbance_table, index.unsqueeze(-1), dim=1)  # [N, stride+1, 3]
-        self.position, self.velocity = integrate_period(
-            self.position, self.velocity, force, window, self.dt, self.substeps, self.params
-        )
-        self.step_count = self.step_count + 1
-        next_state = torch.cat([self.position, self.velocity], -1)
-        truncated = (self.step_count >= self.max_steps).unsqueeze(-1)
-        cost = quadratic_cost(state, force, self.state_cost, self.action_cost)
-        cost = cost + truncated * quadratic_cost(next_state, None, self.state_cost, self.action_cost)
+        if self.check_actions:
+            self._check_action(action)
+        force = torch.clamp(action.to(self.sim_dtype), self._u_min, self._u_max)
+        # This control period's samples, stage-major [2*substeps+1, N, 3]: table rows k*stride .. (k+1)*stride.
+        window = self._table.view(-1, 3).index_select(0, self._cursor.view(-1)).view(self._stride + 1, self.num_envs, 3)
+        position, velocity = self._integrate.stage_major(self.position, self.velocity, force, window)
+        step_count = self.step_count + 1
+        # Past max_steps without a reset the last period's samples are reused (never an out-of-range read).
+        cursor = torch.minimum(self._cursor + self._cursor_step, self._last_cursor)
+        next_state = torch.cat([position, velocity], -1)
+        next_state_cost = (next_state * next_state) @ self._q_col
+        truncated = (step_count >= self.max_steps).unsqueeze(-1)
+        cost = self._state_cost + (force * force) @ self._r_col
+        cost = torch.where(truncated, cost + next_state_cost, cost)  # final-state term at the last step
         if self.terminate_distance is not None:
-            terminated = self.position.norm(dim=-1, keepdim=True) > self.terminate_distance
+            terminated = (position * position).sum(-1, keepdim=True) > self.terminate_distance**2
+            done = truncated | terminated
         else:
             terminated = torch.zeros_like(truncated)
-        return TensorDict(
+            done = truncated.clone()
+        reward = -cost
+        disturbance = (self._simpson @ window.view(self._stride + 1, -1)).view(self.num_envs, 3)  # Simpson average
+        applied = force
+        if self._cast:  # float64 simulation: the outputs stay float32
+            reward, disturbance, applied = reward.float(), disturbance.float(), applied.float()
+        partial = tensordict.get("_step", None)
+        if partial is not None:  # advance only the masked rows; the others keep their state and report no reward
+            hold = ~partial.reshape(self.num_envs, 1)
+            position = torch.where(hold, self.position, position)
+            velocity = torch.where(hold, self.velocity, velocity)
+            next_state = torch.where(hold, self._state, next_state)
+            next_state_cost = torch.where(hold, self._state_cost, next_state_cost)
+            step_count = torch.where(hold.squeeze(-1), self.step_count, step_count)
+            cursor = torch.where(hold.view(1, -1), self._cursor, cursor)
+            reward = torch.where(hold, 0.0, reward)
+            flags = []
+            for key, flag in (("done", done), ("terminated", terminated), ("truncated", truncated)):
+                previous = tensordict.get(key, None)
+                flags.append(torch.where(hold, previous if previous is not None else False, flag))
+            done, terminated, truncated = flags
+        # Plain attributes written straight into __dict__: nn.Module.__setattr__ costs more than the arithmetic here.
+        self.__dict__.update(
+            position=position, velocity=velocity, step_count=step_count, _cursor=cursor,
+            _state=next_state, _state_cost=next_state_cost,
+        )
+        return self._new_td(
             {
-                "observation": next_state.to(torch.float32),
-                "disturbance": (window * self._simpson.unsqueeze(-1)).sum(1).to(torch.float32),
-                "applied_action": force.to(torch.float32),
-                "reward": (-cost).to(torch.float32),
-                "done": truncated | terminated,
+                "observation": next_state.float() if self._cast else next_state,
+                "disturbance": disturbance,
+                "applied_action": applied,
+                "reward": reward,
+                "done": done,
                 "terminated": terminated,
                 "truncated": truncated,
-            },
-            batch_size=self.batch_size,
-            device=self.device,
+            }
         )
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # `_step` returns every reward and done entry with its final shape and dtype: skip EnvBase's generic
+        # completion pass unless type checks were asked for.
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     # ----------------------------------------------------------------------------------------------- oracle
     def episode_realisation(self) -> dict[str, torch.Tensor]:
@@ -192,5 +306,5 @@ class AUVEnv(EnvBase):
         return {
             "init_position": self.init_position.clone(),
             "init_velocity": self.init_velocity.clone(),
-            "disturbance_table": self.disturbance_table.clone(),
+            "disturbance_table": self.disturbance_table.clone(memory_format=torch.contiguous_format),
         }

@@ -69,13 +69,18 @@ class NoDisturbance(Disturbance):
 
 
 class SinusoidDisturbance(Disturbance):
-    """d_i(t) = sum_k A_ik sin(2 pi t / T_ik + phi_ik), scaled so that max_t |d_i| = kappa_i * u_max_i exactly.
+    """d_i(t) = sum_k A_ik sin(2 pi t / T_ik + phi_ik), scaled so that the episode's realised peak is kappa_i u_max_i.
 
-    The peak is taken over the episode window on a fine grid (peak_grid_dt), so every episode truly exceeds
-    the thrusters by a factor kappa ~ U(peak_ratio_range) on every axis.
+    "Realised" means on the episode table: the stage-time samples t_i = i h / 2 that the integrator (and the
+    trajectory-optimisation oracle) actually read, so max_i |table_i| = kappa * u_max holds to rounding and every
+    episode truly exceeds the thrusters by kappa ~ U(peak_ratio_range) on every axis. Between two samples (25 ms
+    apart by default) the continuous sum of sines can rise above the sampled peak by a few 1e-4 relative at most
+    (periods >= 2 s). With `peak_grid_dt` set finer than the table spacing, the continuous peak is also measured on
+    that grid and the amplitude chosen so that BOTH the table peak and the fine-grid peak lie in the range (the
+    fine-grid peak equals kappa unless that would push the table peak under the range's low end).
     """
 
-    # Chunk the peak search so that memory stays bounded for thousands of environments.
+    # Chunk the evaluation so that memory stays bounded for thousands of environments.
     _CHUNK = 1024
 
     def __init__(
@@ -86,7 +91,7 @@ class SinusoidDisturbance(Disturbance):
         weight_range: Sequence[float] = (0.2, 1.0),
         period_range: Sequence[float] = (3.0, 10.0),
         peak_ratio_range: Sequence[float] = (1.3, 1.5),
-        peak_grid_dt: float = 0.005,
+        peak_grid_dt: float | None = None,
     ):
         super().__init__(grid, u_max)
         for name, rng in (("weight_range", weight_range), ("period_range", period_range), ("peak_ratio_range", peak_ratio_range)):
@@ -94,49 +99,83 @@ class SinusoidDisturbance(Disturbance):
                 raise ValueError(f"disturbance.{name} must be [low, high] with 0 < low <= high, got {list(rng)}")
         if int(num_components) < 1:
             raise ValueError(f"disturbance.num_components must be >= 1, got {num_components}")
-        if not 0 < peak_grid_dt <= grid.spacing:
-            raise ValueError(f"disturbance.peak_grid_dt must be in (0, {grid.spacing}], got {peak_grid_dt}")
+        if peak_grid_dt is not None and not 0 < float(peak_grid_dt) <= grid.spacing:
+            raise ValueError(f"disturbance.peak_grid_dt must be null or in (0, {grid.spacing}], got {peak_grid_dt}")
         self.num_components = int(num_components)
         self.weight_range = tuple(map(float, weight_range))
         self.period_range = tuple(map(float, period_range))
         self.peak_ratio_range = tuple(map(float, peak_ratio_range))
-        self.peak_grid_dt = float(peak_grid_dt)
+        self.peak_grid_dt = None if peak_grid_dt is None or float(peak_grid_dt) >= grid.spacing else float(peak_grid_dt)
 
     @staticmethod
     def _uniform(shape, low, high, generator, device, dtype):
         return low + (high - low) * torch.rand(shape, generator=generator, device=device, dtype=dtype)
 
-    def draw_parameters(self, num_envs: int, generator: torch.Generator, device, dtype) -> dict[str, torch.Tensor]:
-        """Amplitudes, periods and phases [N, 3, K] with the exact peak normalisation applied."""
+    def _draw(self, num_envs: int, generator: torch.Generator, device, dtype) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         shape = (num_envs, 3, self.num_components)
         weights = self._uniform(shape, *self.weight_range, generator, device, dtype)
         periods = self._uniform(shape, *self.period_range, generator, device, dtype)
         phases = self._uniform(shape, 0.0, 2 * math.pi, generator, device, dtype)
         kappa = self._uniform((num_envs, 3), *self.peak_ratio_range, generator, device, dtype)
-        fine_steps = int(round(self.grid.duration / self.peak_grid_dt)) + 1
-        fine_t = torch.arange(fine_steps, device=device, dtype=torch.float64) * self.peak_grid_dt
-        peak = torch.empty(num_envs, 3, device=device, dtype=dtype)
+        u_max = self.u_max.to(device, dtype)
+        table = torch.empty(num_envs, self.grid.num_points, 3, device=device, dtype=dtype)
+        realised = torch.empty(num_envs, 3, device=device, dtype=dtype)
+        scale = torch.empty(num_envs, 3, device=device, dtype=dtype)
         for start in range(0, num_envs, self._CHUNK):  # bounded-memory chunks, each fully batched
             sl = slice(start, start + self._CHUNK)
-            raw = _sum_of_sines(weights[sl].double(), periods[sl].double(), phases[sl].double(), fine_t)
-            peak[sl] = raw.abs().amax(-1).to(dtype)
-        amplitudes = weights * (kappa * self.u_max.to(device, dtype) / peak).unsqueeze(-1)
-        return {"amplitude": amplitudes, "period": periods, "phase": phases, "peak_ratio": kappa}
+            raw = _sum_of_sines_uniform(weights[sl], periods[sl], phases[sl], self.grid.spacing, self.grid.num_points)
+            peak = raw.abs().amax(-1)
+            if self.peak_grid_dt is None:
+                scale[sl] = kappa[sl] * u_max / peak
+                realised[sl] = kappa[sl]
+            else:
+                fine_t = torch.arange(
+                    int(round(self.grid.duration / self.peak_grid_dt)) + 1, device=device, dtype=torch.float64
+                ) * self.peak_grid_dt
+                fine = _sum_of_sines(weights[sl].double(), periods[sl].double(), phases[sl].double(), fine_t)
+                fine_peak = torch.maximum(fine.abs().amax(-1).to(dtype), peak)
+                scale[sl] = torch.maximum(kappa[sl] * u_max / fine_peak, self.peak_ratio_range[0] * u_max / peak)
+                realised[sl] = scale[sl] * fine_peak / u_max
+            table[sl] = (raw * scale[sl].unsqueeze(-1)).transpose(-1, -2)
+        params = {"amplitude": weights * scale.unsqueeze(-1), "period": periods, "phase": phases, "peak_ratio": realised}
+        return params, table
+
+    def draw_parameters(self, num_envs: int, generator: torch.Generator, device, dtype) -> dict[str, torch.Tensor]:
+        """Amplitudes, periods and phases [N, 3, K] with the peak normalisation applied, and the realised peak
+        ratio [N, 3] (the same draws as `sample` with the same generator state)."""
+        return self._draw(num_envs, generator, device, dtype)[0]
 
     def sample(self, num_envs, generator, device, dtype):
-        p = self.draw_parameters(num_envs, generator, device, dtype)
-        t = self.grid.times(device, torch.float64)
-        table = _sum_of_sines(p["amplitude"].double(), p["period"].double(), p["phase"].double(), t)
-        return table.transpose(-1, -2).to(dtype)  # [N, 3, S] -> [N, S, 3]
+        return self._draw(num_envs, generator, device, dtype)[1]
 
 
 def _sum_of_sines(amplitude: torch.Tensor, period: torch.Tensor, phase: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """sum_k A_k sin(2 pi t / T_k + phi_k) for [N, 3, K] parameters and times [S] -> [N, 3, S]."""
-    out = torch.zeros(*amplitude.shape[:-1], t.numel(), device=amplitude.device, dtype=amplitude.dtype)
-    for k in range(amplitude.shape[-1]):  # K = 3 components, each a batched op over all envs and times
-        omega = (2 * math.pi / period[..., k]).unsqueeze(-1)
-        out += amplitude[..., k].unsqueeze(-1) * torch.sin(omega * t + phase[..., k].unsqueeze(-1))
-    return out
+    """sum_k A_k sin(2 pi t / T_k + phi_k) for [N, 3, K] parameters and times [S] -> [N, 3, S].
+
+    One [N, 3, K, S] sine evaluation and a batched [1, K] @ [K, S] product: no loop over components or envs.
+    """
+    arg = torch.addcmul(phase.unsqueeze(-1), (2 * math.pi / period).unsqueeze(-1), t.to(phase.dtype))
+    return (amplitude.unsqueeze(-2) @ arg.sin_()).squeeze(-2)
+
+
+def _sum_of_sines_uniform(amplitude: torch.Tensor, period: torch.Tensor, phase: torch.Tensor, spacing: float,
+                          num: int) -> torch.Tensor:
+    """`_sum_of_sines` on the uniform grid t_i = i * spacing, i < num, with ~12x fewer sine evaluations.
+
+    Writing i = a * B + b (B ~ sqrt(num)), sin(w t_i + phi) = sin(w a B dt + phi) cos(w b dt) + cos(w a B dt + phi)
+    sin(w b dt): the sum over components becomes one batched [A, 2K] @ [2K, B] product per (env, axis).
+    """
+    block = math.isqrt(max(num - 1, 0)) + 1
+    blocks = -(-num // block)
+    omega = (2 * math.pi / period).unsqueeze(-1)  # [N, 3, K, 1]
+    a = torch.arange(blocks, device=phase.device, dtype=phase.dtype) * (block * spacing)
+    b = torch.arange(block, device=phase.device, dtype=phase.dtype) * spacing
+    arg_a = torch.addcmul(phase.unsqueeze(-1), omega, a)  # [N, 3, K, A]
+    arg_b = omega * b  # [N, 3, K, B]
+    w = amplitude.unsqueeze(-1)
+    left = torch.cat([w * arg_a.sin(), w * arg_a.cos()], -2)  # [N, 3, 2K, A]
+    right = torch.cat([arg_b.cos(), arg_b.sin()], -2)  # [N, 3, 2K, B]
+    return (left.transpose(-1, -2) @ right).reshape(*amplitude.shape[:-1], blocks * block)[..., :num]
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -148,8 +187,16 @@ def resolve_path(path: str | Path) -> Path:
 
 
 @lru_cache(maxsize=16)
-def _read_force_csv_cached(path: str, mtime_ns: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _read_force_csv_cached(path: str, mtime_ns: int) -> tuple[torch.Tensor, torch.Tensor, int]:
     return _parse_force_csv(Path(path))
+
+
+def _read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor, int]:
+    resolved = resolve_path(path)
+    if not resolved.is_file():
+        raise DisturbanceDataError(f"disturbance record {resolved}: file not found")
+    time, force, last_line = _read_force_csv_cached(str(resolved), resolved.stat().st_mtime_ns)
+    return time.clone(), force.clone(), last_line  # the cache keeps its own copy: callers may modify theirs
 
 
 def read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
@@ -157,13 +204,11 @@ def read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
 
     Errors name the file and the 1-based line of the offending row (the header is line 1).
     """
-    resolved = resolve_path(path)
-    if not resolved.is_file():
-        raise DisturbanceDataError(f"disturbance record {resolved}: file not found")
-    return _read_force_csv_cached(str(resolved), resolved.stat().st_mtime_ns)
+    time, force, _ = _read_force_csv(path)
+    return time, force
 
 
-def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor, int]:
     with path.open(newline="") as handle:
         reader = csv.reader(handle)
         try:
@@ -178,6 +223,7 @@ def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
             )
         cols = [header.index(c) for c in CSV_COLUMNS]
         rows: list[list[float]] = []
+        last_line = 1
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not field.strip() for field in row):
                 continue
@@ -193,10 +239,11 @@ def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
                     f"the previous {rows[-1][0]} (time must increase monotonically)"
                 )
             rows.append(values)
+            last_line = line_no
     if len(rows) < 2:
         raise DisturbanceDataError(f"disturbance record {path}: needs at least two data rows, found {len(rows)}")
     data = torch.tensor(rows, dtype=torch.float64)
-    return data[:, 0], data[:, 1:]
+    return data[:, 0].contiguous(), data[:, 1:].contiguous(), last_line
 
 
 def resample_uniform(time: torch.Tensor, force: torch.Tensor, spacing: float) -> torch.Tensor:
@@ -215,16 +262,18 @@ class RecordedDisturbance(Disturbance):
     def __init__(self, grid: EpisodeGrid, u_max: torch.Tensor, path: str | Path, scale: float = 1.0, remove_mean: bool = False):
         super().__init__(grid, u_max)
         self.path = resolve_path(path)
-        time, force = read_force_csv(self.path)
+        time, force, last_line = _read_force_csv(self.path)
         if remove_mean:
             force = force - force.mean(0)
         record_duration = float(time[-1] - time[0])
-        if record_duration < grid.duration:
+        uniform = resample_uniform(time, force * float(scale), grid.spacing)  # [R, 3] float64
+        if record_duration < grid.duration or uniform.shape[0] < grid.num_points:
             raise DisturbanceDataError(
-                f"disturbance record {self.path}: it lasts {record_duration:.3f} s, shorter than one episode "
+                f"disturbance record {self.path}: it lasts {record_duration:.3f} s (time_s {float(time[0])} to "
+                f"{float(time[-1])} on its last row, row {last_line}), shorter than one episode "
                 f"({grid.duration:.3f} s = {grid.max_steps} steps of {grid.dt} s)"
             )
-        self.uniform = resample_uniform(time, force * float(scale), grid.spacing)  # [R, 3] float64
+        self.uniform = uniform
         self.num_offsets = self.uniform.shape[0] - grid.num_points + 1
         self._device_cache: dict[tuple, torch.Tensor] = {}
 
@@ -270,7 +319,7 @@ def make_disturbance(cfg: Mapping[str, Any], grid: EpisodeGrid, u_max: torch.Ten
             weight_range=cfg.get("weight_range", (0.2, 1.0)),
             period_range=cfg.get("period_range", (3.0, 10.0)),
             peak_ratio_range=cfg["peak_ratio_range"],
-            peak_grid_dt=cfg.get("peak_grid_dt", 0.005),
+            peak_grid_dt=cfg.get("peak_grid_dt", None),
         )
     if kind == "recorded":
         path = cfg.get("path")

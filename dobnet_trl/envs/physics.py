@@ -81,6 +81,34 @@ def acceleration(
     return (force + disturbance - hydro_force(velocity, params)) / params.inertia
 
 
+# The integrator below is the hot path of the environment: at a few hundred vehicles every tensor operation costs
+# about as much as its arithmetic, so it works on the per-unit-mass form
+#     qddot = b - qdot * (Dl/M + Dq/M |qdot|),   b = (u + d - g) / M,
+# which needs three fused operations per RK4 stage instead of nine. It is algebraically the same RK4 as
+# `rk4_reference` (the straightforward form, kept for the tests); both are autograd-friendly (no in-place ops).
+
+
+def _per_unit_mass(params: VehicleParams) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    inv_m = params.inertia.reciprocal()
+    return inv_m, params.linear_drag * inv_m, params.quadratic_drag * inv_m, params.restoring * inv_m
+
+
+def _accel_unit(velocity: torch.Tensor, b: torch.Tensor, dl: torch.Tensor, dq: torch.Tensor) -> torch.Tensor:
+    return torch.addcmul(b, velocity, torch.addcmul(dl, dq, velocity.abs()), value=-1.0)
+
+
+def _rk4_unit(position, velocity, b_start, b_mid, b_end, h: float, dl, dq):
+    k1 = _accel_unit(velocity, b_start, dl, dq)
+    k2 = _accel_unit(torch.add(velocity, k1, alpha=0.5 * h), b_mid, dl, dq)
+    k3 = _accel_unit(torch.add(velocity, k2, alpha=0.5 * h), b_mid, dl, dq)
+    k4 = _accel_unit(torch.add(velocity, k3, alpha=h), b_end, dl, dq)
+    # x += h/6 (v1 + 2 v2 + 2 v3 + v4) with v2 = v + h/2 k1, v3 = v + h/2 k2, v4 = v + h k3
+    k23 = k2 + k3
+    new_position = torch.add(torch.add(position, velocity, alpha=h), k1 + k23, alpha=h * h / 6.0)
+    new_velocity = torch.add(velocity, torch.add(k1 + k4, k23, alpha=2.0), alpha=h / 6.0)
+    return new_position, new_velocity
+
+
 def rk4_step(
     position: torch.Tensor,
     velocity: torch.Tensor,
@@ -92,17 +120,55 @@ def rk4_step(
     params: VehicleParams,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One classical RK4 step of length h with the force held (zero-order hold) and d at the stage times."""
+    inv_m, dl, dq, g = _per_unit_mass(params)
+    base = (force - params.restoring) * inv_m
+    b = [torch.addcmul(base, d, inv_m) for d in (d_start, d_mid, d_end)]
+    return _rk4_unit(position, velocity, b[0], b[1], b[2], h, dl, dq)
+
+
+def rk4_reference(position, velocity, force, d_start, d_mid, d_end, h: float, params: VehicleParams):
+    """Textbook RK4 on (q, qdot) with `acceleration` (slow; the tests check `rk4_step` against it)."""
     k1v = acceleration(velocity, force, d_start, params)
-    k1p = velocity
     v2 = velocity + 0.5 * h * k1v
     k2v = acceleration(v2, force, d_mid, params)
     v3 = velocity + 0.5 * h * k2v
     k3v = acceleration(v3, force, d_mid, params)
     v4 = velocity + h * k3v
     k4v = acceleration(v4, force, d_end, params)
-    new_position = position + (h / 6.0) * (k1p + 2.0 * v2 + 2.0 * v3 + v4)
+    new_position = position + (h / 6.0) * (velocity + 2.0 * v2 + 2.0 * v3 + v4)
     new_velocity = velocity + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     return new_position, new_velocity
+
+
+class Integrator:
+    """`integrate_period` with the per-unit-mass coefficients computed once (the environment's hot path)."""
+
+    def __init__(self, params: VehicleParams, dt: float, substeps: int, skip_zero_restoring: bool = True):
+        if dt <= 0 or int(substeps) < 1:
+            raise ValueError(f"dt must be > 0 and substeps >= 1, got dt={dt}, substeps={substeps}")
+        self.dt, self.substeps, self.h = float(dt), int(substeps), float(dt) / int(substeps)
+        self.inv_m, self.dl, self.dq, g = _per_unit_mass(params)
+        # g = 0 (neutral buoyancy) saves an op per step; the check reads the device once, at construction.
+        self.restoring_unit = None if skip_zero_restoring and not bool((g != 0).any()) else g
+
+    def _base(self, force: torch.Tensor) -> torch.Tensor:
+        return force * self.inv_m if self.restoring_unit is None else torch.addcmul(-self.restoring_unit, force, self.inv_m)
+
+    def __call__(self, position, velocity, force, disturbance_samples):
+        """disturbance_samples [..., 2*substeps+1, 3] (the `integrate_period` layout)."""
+        b = torch.addcmul(self._base(force).unsqueeze(-2), disturbance_samples, self.inv_m)  # every stage in one op
+        for s in range(self.substeps):  # substeps is a small constant (1-2), not a loop over vehicles
+            position, velocity = _rk4_unit(
+                position, velocity, b[..., 2 * s, :], b[..., 2 * s + 1, :], b[..., 2 * s + 2, :], self.h, self.dl, self.dq
+            )
+        return position, velocity
+
+    def stage_major(self, position, velocity, force, samples):
+        """The same step with the samples stage-first, [2*substeps+1, ..., 3] (contiguous slices per stage)."""
+        b = torch.addcmul(self._base(force), samples, self.inv_m)
+        for s in range(self.substeps):
+            position, velocity = _rk4_unit(position, velocity, b[2 * s], b[2 * s + 1], b[2 * s + 2], self.h, self.dl, self.dq)
+        return position, velocity
 
 
 def integrate_period(
@@ -118,19 +184,7 @@ def integrate_period(
 
     disturbance_samples: [..., 2 * substeps + 1, 3], d at t, t + h/2, t + h, ..., t + dt (h = dt / substeps).
     """
-    h = dt / substeps
-    for s in range(substeps):  # substeps is a small constant (1-2), not a loop over vehicles
-        position, velocity = rk4_step(
-            position,
-            velocity,
-            force,
-            disturbance_samples[..., 2 * s, :],
-            disturbance_samples[..., 2 * s + 1, :],
-            disturbance_samples[..., 2 * s + 2, :],
-            h,
-            params,
-        )
-    return position, velocity
+    return Integrator(params, dt, substeps, skip_zero_restoring=False)(position, velocity, force, disturbance_samples)
 
 
 def quadratic_cost(state: torch.Tensor, force: torch.Tensor | None, state_cost: torch.Tensor, action_cost: torch.Tensor) -> torch.Tensor:

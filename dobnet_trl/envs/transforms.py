@@ -1,4 +1,4 @@
-"""TorchRL transforms specific to this project.
+"""TorchRL transforms specific to this project, and the lean TransformedEnv the builder returns.
 
 TorchRL 0.14.1 ships no previous-action transform (`LastAction` landed upstream after the release), so
 `PreviousAction` is written here; everything else (CatFrames, InitTracker, StepCounter, RewardSum) is TorchRL's.
@@ -7,14 +7,16 @@ TorchRL 0.14.1 ships no previous-action transform (`LastAction` landed upstream 
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
+from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 from torchrl.envs.transforms import Transform
 
 
 class PreviousAction(Transform):
     """Writes u_{t-1} as an observation ("prev_action"): the applied (clipped) force of the last step, zero
-    after a reset. The applied force is what a DOB uses and what the vehicle actually felt."""
+    after a reset (only for the rows being reset on a partial reset). The applied force is what a DOB uses and
+    what the vehicle actually felt."""
 
     def __init__(self, action_key: str = "applied_action", out_key: str = "prev_action", size: int = 3):
         super().__init__(in_keys=[action_key], out_keys=[out_key])
@@ -23,16 +25,20 @@ class PreviousAction(Transform):
         self.size = size
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_key, next_tensordict.get(self.action_key).clone())
+        value = next_tensordict.get(self.action_key).clone()
+        if isinstance(next_tensordict, TensorDict):  # the env built this entry: skip re-validating it
+            next_tensordict._set_str(self.out_key, value, validated=True, inplace=False)
+        else:
+            next_tensordict.set(self.out_key, value)
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         reset_mask = tensordict.get("_reset", None) if tensordict is not None else None
         zeros = torch.zeros(*tensordict_reset.batch_size, self.size, device=tensordict_reset.device)
-        if reset_mask is None or tensordict is None or self.out_key not in tensordict.keys():
+        keep = None if tensordict is None or reset_mask is None else tensordict.get(self.out_key, None)
+        if keep is None:
             tensordict_reset.set(self.out_key, zeros)
         else:
-            keep = tensordict.get(self.out_key)
             tensordict_reset.set(self.out_key, torch.where(reset_mask.reshape(*keep.shape[:-1], 1), zeros, keep))
         return tensordict_reset
 
@@ -42,3 +48,82 @@ class PreviousAction(Transform):
             (*batch, self.size), dtype=torch.float32, device=observation_spec.device
         )
         return observation_spec
+
+
+# Transforms whose step only reads the input tensordict and writes the "next" one, with no inverse (action-side)
+# part and no post-step-mdp hook: for chains made only of these, TransformedEnv's defensive work is not needed.
+_LEAN_TYPES = (InitTracker, StepCounter, RewardSum, CatFrames, TensorDictPrimer, PreviousAction)
+
+
+class LeanTransformedEnv(TransformedEnv):
+    """A TransformedEnv that skips TorchRL's generic per-step protections when they cannot matter.
+
+    TorchRL's `TransformedEnv._step` shallow-clones the input and runs every transform's inverse pass (to shield
+    the caller's tensordict from action transforms), re-completes the base env's done entries, and `EnvBase.step`
+    then re-checks the reward shape and completes the done entries again; `step_and_maybe_reset` calls every
+    transform's post-step-mdp hook. When the base env is an `AUVEnv` (complete, correctly shaped outputs) and every
+    transform is one of `_LEAN_TYPES` (exact types: InitTracker, StepCounter, RewardSum, CatFrames without
+    as_inverse, TensorDictPrimer, PreviousAction), none of that changes anything, and this class skips it. Any
+    other chain (e.g. after `append_transform(SomeActionTransform())`), a tensordict carrying "next" or a partial
+    "_step" mask, or `run_type_checks=True`, takes TorchRL's own path unchanged.
+    """
+
+    def _lean(self) -> bool:
+        # Read the two sub-modules straight from nn.Module's registry: `self.transform` / `self.base_env` go through
+        # two __getattr__ fallbacks each, and this runs several times per step.
+        modules = self.__dict__.get("_modules")
+        if modules is None:  # during nn.Module construction
+            return False
+        transform, base = modules.get("_transform"), modules.get("base_env")
+        key = (id(transform), len(transform) if isinstance(transform, Compose) else -1, id(base))
+        cached = self.__dict__.get("_lean_cache")
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        from dobnet_trl.envs.auv import AUVEnv
+
+        chain = list(transform.transforms) if isinstance(transform, Compose) else [transform]
+        lean = isinstance(base, AUVEnv) and transform is not None and all(
+            type(t) in _LEAN_TYPES and not getattr(t, "as_inverse", False) for t in chain
+        )
+        # None of the lean transforms changes the batch size or the device: the base env's hold.
+        self.__dict__["_lean_cache"] = (key, lean, base.batch_size if lean else None, base.device if lean else None)
+        return lean
+
+    @property
+    def batch_size(self) -> torch.Size:
+        if self._lean():
+            return self.__dict__["_lean_cache"][2]
+        return TransformedEnv.batch_size.fget(self)
+
+    @batch_size.setter
+    def batch_size(self, value: torch.Size) -> None:
+        TransformedEnv.batch_size.fset(self, value)
+
+    @property
+    def device(self) -> torch.device:
+        if self._lean():
+            return self.__dict__["_lean_cache"][3]
+        return TransformedEnv.device.fget(self)
+
+    @device.setter
+    def device(self, value) -> None:
+        TransformedEnv.device.fset(self, value)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = tensordict.keys()
+        lean = "next" not in keys and "_step" not in keys and self._lean()
+        self.__dict__["_lean_step"] = lean  # read by the two hooks below, which run within this same step
+        if not lean:
+            return super()._step(tensordict)
+        modules = self._modules
+        return modules["_transform"]._step(tensordict, modules["base_env"]._step(tensordict))
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        if self.run_type_checks or not self.__dict__.get("_lean_step", False):
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
+
+    def _post_step_mdp_hooks(self, tensordict: TensorDictBase, tensordict_: TensorDictBase):
+        if self.__dict__.get("_lean_step", False):
+            return tensordict, tensordict_
+        return super()._post_step_mdp_hooks(tensordict, tensordict_)
