@@ -89,14 +89,15 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     kind = str(cfg.method.kind)
     info: dict[str, Any] = {}
     if kind == "oracle":
-        from dobnet_trl.trajopt import make_oracle_policy
+        from dobnet_trl.trajopt import OpenLoopPolicy, plan
 
         td0 = env.reset()
         realisation = base.episode_realisation()
         start = time.perf_counter()
-        policy, report = make_oracle_policy(cfg, env, realisation)
+        result = plan(realisation, cfg.env, cfg.method, device=base.device)
         info["solve_time_s"] = time.perf_counter() - start
-        info["solver"] = report
+        info["solver"] = result.summary()
+        policy = OpenLoopPolicy(result.controls)
     else:
         from dobnet_trl.policies import make_policy
 
@@ -184,10 +185,15 @@ def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
     out = Path(cfg.out) if cfg.get("out") else None
     if out is not None and out.exists() and not cfg.get("overwrite", False):
         raise FileExistsError(f"{out} exists: choose another out=, or add overwrite=true to replace it")
-    metrics, arrays = evaluate(cfg)
     oracle = cfg.get("oracle")
+    oracle_metrics = None
     if oracle and str(cfg.method.kind) != "oracle":
+        if not Path(oracle).is_file():
+            raise FileNotFoundError(f"oracle={oracle}: no such file (run +method=trajopt with the same "
+                                    "disturbance, episodes and seed first, with out= that path)")
         oracle_metrics = json.loads(Path(oracle).read_text())
+    metrics, arrays = evaluate(cfg)
+    if oracle_metrics is not None:
         add_oracle_ratio(metrics, oracle_metrics)
     if out is not None:
         write_json_atomic(out, metrics, overwrite=bool(cfg.get("overwrite", False)))
