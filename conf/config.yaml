@@ -6,6 +6,7 @@ defaults:
   - collector: single
   - logger: wandb
   - _self_
+  - preset: null      # preset=paper: the paper's exact setting (conf/preset/)
 
 seed: 0
 threads: 1            # torch intra-op threads; 1 is fastest on 2 cores (shared/design/torchrl-notes.md)
@@ -16,15 +17,35 @@ train:
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
   lr: 7.0e-4
-  optimizer: rmsprop            # paper: RMSprop
+  optimizer: rmsprop            # paper: RMSprop (or adam)
   rmsprop_alpha: 0.99
   rmsprop_eps: 1.0e-5
   max_grad_norm: 0.5
+  clip_grad: joint              # joint: one global norm over actor + critic (paper/A2C); separate: per network
+  value_scale: 1.0              # critic output = value_scale x MLP (lets RMSprop's small steps reach the return scale)
+  reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
+  normalize_advantage: false    # standardise advantages per batch (not in the paper)
   entropy_coeff: 0.01
   critic_coeff: 0.5
   loss_critic_type: l2
-  normalize_advantage: false
-  checkpoint_every_frames: 2_000_000
-  resume: null
+  samples_mc_entropy: 1         # TanhNormal has no closed-form entropy: Monte-Carlo samples per step
+  obs_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # fixed input scales: x / obs_scale (m, m/s); forces / u_max
+  checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
+  resume: null                  # a checkpoint .pt or a run folder (its final.pt / latest checkpoint)
+  run_dir: null                 # null: hydra's run folder
+  overwrite: false              # allow writing into a run folder that already holds checkpoints
   progress_bar: true
   log_every_updates: 50
+
+hydra:
+  help:
+    app_name: dobnet_trl.train
+    header: |-
+      == ${hydra.help.app_name} ==
+      A2C training of the learned methods of DOB-Net (Wang et al.) on the batched AUV environment.
+      Usage: python -m dobnet_trl.train +method=NAME [disturbance=small|large|...] [env.num_envs=N]
+             [train.total_frames=F] [train.resume=PATH] [seed=S] [hydra.run.dir=DIR]
+      Methods (+method=): rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt
+      (rise, dobc and trajopt have nothing to train: train runs their evaluation.)
+    footer: |-
+      Sweeps: python -m dobnet_trl.train --config-dir sweeps --config-name NAME -m  (see sweeps/README.md)

@@ -19,6 +19,15 @@ elapsed time: steadier when other jobs share the machine.
 
     python -m dobnet_trl.bench env                          # num_envs 1 16 256 4096, 400 steps, best of 3
     python -m dobnet_trl.bench env --num-envs 256 --steps 1000 --repeats 5 --clock process env.substeps=2
+
+`train`: frames/s of one A2C update (collect + GAE + loss + optimizer step), the project's (train.py's builders and
+  loop body) against `PlainA2C`, the same arithmetic in plain PyTorch (tests/test_bench.py: same returns,
+  advantages, losses, gradients, and the same weights after whole updates), and the ratio.
+`latency`: one control step of a learned controller at batch 1 (default DOB-Net n64): the TorchRL policy, the plain
+  module of dobnet_trl.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
+
+    python -m dobnet_trl.bench train [--quick] [--methods ...] [--num-envs ...] [--device cuda]
+    python -m dobnet_trl.bench latency [--method dobnet_n64] [--no-compile] [--no-aoti]
 """
 
 from __future__ import annotations
@@ -259,8 +268,589 @@ def add_env_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_env)
 
 
+
+# ------------------------------------------------------------------------------------------------ train: yardstick
+#
+# The plain-PyTorch A2C update: PlainAUV + the project's networks evaluated as plain modules (export.PlainActor,
+# PlainCritic: the same nn.Modules, no tensordict) + hand-written sampling / log-probability / entropy of the action
+# distribution (PlainActor: Normal or TanhNormal), GAE with lambda (= 1: Algorithm 1's k-step returns), A2C loss,
+# RMSprop and gradient clipping. tests/test_bench.py checks
+# that on a batch collected by the project's collector it gives the same returns, advantages, losses and
+# gradients as the project's GAE + A2CLoss.
+
+
+class PlainCritic(torch.nn.Module):
+    """The critic's TensorDictSequential as plain PyTorch (the same sub-modules, shared weights)."""
+
+    def __init__(self, critic: Any, value_key: str = "state_value"):
+        super().__init__()
+        from tensordict.nn import TensorDictModule, TensorDictSequential
+
+        modules = list(critic.module) if isinstance(critic, TensorDictSequential) else [critic]
+        self.blocks = torch.nn.ModuleList()
+        self.block_in: list[list[str]] = []
+        self.block_out: list[list[str]] = []
+        for m in modules:
+            if not isinstance(m, TensorDictModule):
+                raise NotImplementedError(f"cannot convert critic block {type(m).__name__}")
+            self.blocks.append(m.module)
+            self.block_in.append([str(k) for k in m.in_keys])
+            self.block_out.append([str(k) for k in m.out_keys])
+        self.in_keys = [str(k) for k in critic.in_keys]
+        self.value_key = value_key
+
+    def forward(self, values: dict[str, torch.Tensor]) -> torch.Tensor:
+        env = dict(values)
+        for block, in_keys, out_keys in zip(self.blocks, self.block_in, self.block_out):
+            out = block(*[env[k] for k in in_keys])
+            if len(out_keys) == 1:
+                env[out_keys[0]] = out
+            else:
+                env.update(zip(out_keys, out))
+        return env[self.value_key]
+
+
+def plain_gae(value, next_value, reward, done, terminated, gamma: float, lmbda: float):
+    """(advantage, value_target) [B, T, 1]: GAE with the done/terminated convention of TorchRL (bootstrap at
+    truncations, zero at terminations, stop at every done); lambda = 1 gives the k-step returns."""
+    delta = reward + gamma * next_value * (~terminated) - value
+    keep = (gamma * lmbda) * (~done).to(value.dtype)
+    advantage = torch.empty_like(delta)
+    running = torch.zeros_like(delta[:, 0])
+    for t in range(delta.shape[1] - 1, -1, -1):
+        running = delta[:, t] + keep[:, t] * running
+        advantage[:, t] = running
+    return advantage, advantage + value
+
+
+class LossConfig:
+    """The loss hyper-parameters the project's make_loss reads from cfg.train."""
+
+    def __init__(self, train_cfg: Any):
+        self.gamma = float(train_cfg.gamma)
+        self.lmbda = float(train_cfg.gae_lambda)
+        self.entropy_coeff = float(train_cfg.entropy_coeff)
+        self.critic_coeff = float(train_cfg.critic_coeff)
+        self.loss_critic_type = str(train_cfg.loss_critic_type)
+        self.samples_mc_entropy = int(train_cfg.get("samples_mc_entropy", 1))
+        self.normalize_advantage = bool(train_cfg.get("normalize_advantage", False))
+        self.reward_scale = float(train_cfg.get("reward_scale", 1.0))
+        # TorchRL's GAE evaluates the next-step values with "is_init" = next is_init OR is_init, so the critic masks
+        # the hidden state h_t it reads at the first step of every episode (status/speed.md); False: unmasked.
+        self.next_is_init_or = True
+
+
+def _distance(target: torch.Tensor, value: torch.Tensor, kind: str) -> torch.Tensor:
+    F = torch.nn.functional
+    if kind == "l2":
+        return F.mse_loss(target, value, reduction="none")
+    if kind == "l1":
+        return F.l1_loss(target, value, reduction="none")
+    if kind == "smooth_l1":
+        return F.smooth_l1_loss(target, value, reduction="none")
+    raise ValueError(f"unknown loss_critic_type {kind!r}")
+
+
+def plain_a2c_loss(actor: Any, critic: PlainCritic, batch: dict, hp: LossConfig, aligned: bool | None = None) -> dict:
+    """The project's update arithmetic on a [B, T] batch (dict of tensors, "next" a dict of the next-step
+    tensors): GAE (no grad) then A2C's objective, entropy bonus and critic loss, each averaged over the batch.
+
+    As TorchRL's GAE does, the next-step values are computed with "is_init" = next is_init OR is_init (the
+    critic then masks the hidden state it reads at the step after an episode start)."""
+    nxt = batch["next"]
+    with torch.no_grad():
+        value = critic({k: batch[k] for k in critic.in_keys})
+        next_in = {k: nxt[k] for k in critic.in_keys if k != "is_init"}
+        if "is_init" in critic.in_keys:
+            next_in["is_init"] = nxt["is_init"] | batch["is_init"] if hp.next_is_init_or else nxt["is_init"]
+        next_value = critic(next_in)
+        reward = nxt["reward"] * hp.reward_scale if hp.reward_scale != 1.0 else nxt["reward"]
+        advantage, target = plain_gae(value, next_value, reward, nxt["done"], nxt["terminated"], hp.gamma, hp.lmbda)
+        if hp.normalize_advantage:
+            advantage = (advantage - advantage.mean()) / advantage.std().clamp_min(1e-8)
+    loc, scale = actor.sequence({k: batch[k] for k in actor.input_keys}, [batch[k] for k in actor.hidden_keys],
+                                batch["is_init"], aligned=aligned)
+    log_prob = actor.log_prob(loc, scale, batch["action"])
+    loss_objective = (-(log_prob.unsqueeze(-1) * advantage)).mean()
+    entropy = actor.entropy(loc, scale, hp.samples_mc_entropy).unsqueeze(-1)  # analytic, or Monte-Carlo (TanhNormal)
+    loss_entropy = (-hp.entropy_coeff * entropy).mean()
+    value_grad = critic({k: batch[k] for k in critic.in_keys})
+    loss_critic = (hp.critic_coeff * _distance(target, value_grad, hp.loss_critic_type)).mean()
+    return {"loss": loss_objective + loss_critic + loss_entropy, "loss_objective": loss_objective,
+            "loss_critic": loss_critic, "loss_entropy": loss_entropy, "entropy": entropy.detach().mean(),
+            "advantage": advantage, "value_target": target, "state_value": value, "next_state_value": next_value}
+
+
+def batch_from_tensordict(td: Any, actor: Any, critic: PlainCritic) -> dict:
+    """The plain loss's batch dict from a collected [B, T] TensorDict (for the equal-maths check)."""
+    keys = set(actor.input_keys) | set(actor.hidden_keys) | set(critic.in_keys) | {"is_init", "action"}
+    batch = {k: td.get(k) for k in keys}
+    nxt = td.get("next")
+    batch["next"] = {k: nxt.get(k) for k in set(critic.in_keys) | {"reward", "done", "terminated", "is_init"}}
+    return batch
+
+
+def _clip(params_actor, params_critic, max_norm: float, mode: str) -> torch.Tensor:
+    if mode == "joint":
+        return torch.nn.utils.clip_grad_norm_(params_actor + params_critic, max_norm)
+    a = torch.nn.utils.clip_grad_norm_(params_actor, max_norm)
+    c = torch.nn.utils.clip_grad_norm_(params_critic, max_norm)
+    return torch.linalg.vector_norm(torch.stack([a, c]))
+
+
+class PlainA2C:
+    """The yardstick training loop: PlainAUV rollouts of `frames_per_env` steps with the plain actor, then the
+    plain loss, RMSprop (or Adam) and gradient clipping, exactly as configured in cfg.train. The networks are built
+    by the project's builders (same shapes, same initial weights for the same seed) and used as plain modules."""
+
+    def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
+        from dobnet_trl import train as T
+        from dobnet_trl.envs import AUVEnv
+        from dobnet_trl.export import PlainActor
+        from dobnet_trl.models import needs_history
+
+        torch.manual_seed(seed)
+        spec_env = T.make_env(cfg, num_envs=num_envs, seed=seed)  # only for the networks' specs
+        actor, critic = T.make_models(cfg, spec_env)
+        self.actor, self.critic = PlainActor(actor), PlainCritic(critic)
+        device = spec_env.device
+        self.actor.to(device)
+        history = int(cfg.env.history_length) if needs_history(cfg.method) else 0
+        self.sim = PlainAUV(AUVEnv(cfg.env, cfg.disturbance, num_envs=num_envs, device=device, seed=seed),
+                            seed=seed, history=history)
+        self.n, self.steps, self.device = num_envs, int(cfg.train.frames_per_env), device
+        self.hp = LossConfig(cfg.train)
+        t = cfg.train
+        self.params_actor = list(actor.parameters())
+        self.params_critic = list(critic.parameters())
+        params = self.params_actor + self.params_critic
+        if t.optimizer == "rmsprop":
+            self.optimizer = torch.optim.RMSprop(params, lr=float(t.lr), alpha=float(t.rmsprop_alpha),
+                                                 eps=float(t.rmsprop_eps))
+        else:
+            self.optimizer = torch.optim.Adam(params, lr=float(t.lr))
+        self.max_norm, self.clip_mode = float(t.max_grad_norm), str(t.clip_grad)
+        self.u_min, self.u_max = self.sim.u_min.float(), self.sim.u_max.float()
+        self.prev_action = torch.zeros(num_envs, 3, device=device)
+        self.is_init = torch.ones(num_envs, 1, dtype=torch.bool, device=device)
+        self.hiddens = [torch.zeros(num_envs, layers, h, device=device) for layers, h in self.actor.hidden_shapes]
+        self.episode_return = torch.zeros(num_envs, 1, device=device)
+        self.last_reward = float("nan")
+        self._modules = (actor, critic)  # keep the TorchRL wrappers (and so the weights) alive
+
+    def _inputs(self) -> dict[str, torch.Tensor]:
+        sim = self.sim
+        values = {"observation": sim.state.float(), "prev_action": self.prev_action}
+        if sim.history:
+            values["observation_history"], values["prev_action_history"] = sim.obs_hist, sim.act_hist
+        return values
+
+    def collect(self) -> dict:
+        actor, sim = self.actor, self.sim
+        keys = list(dict.fromkeys(actor.input_keys + [k for k in self.critic.in_keys if k not in actor.hidden_keys
+                                                      and k != "is_init"]))
+        cols: dict[str, list] = {k: [] for k in keys + actor.hidden_keys + ["is_init", "action"]}
+        ncols: dict[str, list] = {k: [] for k in keys + actor.hidden_keys + ["reward", "done"]}
+        with torch.no_grad():
+            values = self._inputs()
+            for _ in range(self.steps):
+                loc, scale, new_hiddens = actor(values, self.hiddens)  # stored hiddens are zero at episode starts
+                action = actor.sample(loc, scale)  # the policy's action; the env clips it to the thrust limits
+                for k in keys:
+                    cols[k].append(values[k])
+                for k, h in zip(actor.hidden_keys, self.hiddens):
+                    cols[k].append(h)
+                cols["is_init"].append(self.is_init)
+                cols["action"].append(action)
+                state, reward, done = sim.step(action)
+                force = torch.clamp(action, self.u_min, self.u_max)
+                next_values = {"observation": state.float(), "prev_action": force}
+                if sim.history:  # the windows before PlainAUV's reset of the done rows (CatFrames' "next" ones)
+                    next_values["observation_history"] = torch.cat([values["observation_history"][:, 6:],
+                                                                    next_values["observation"]], -1)
+                    next_values["prev_action_history"] = torch.cat([values["prev_action_history"][:, 3:], force], -1)
+                for k in keys:
+                    ncols[k].append(next_values[k])
+                for k, h in zip(actor.hidden_keys, new_hiddens):
+                    ncols[k].append(h)
+                ncols["reward"].append(reward)
+                ncols["done"].append(done)
+                self.episode_return = self.episode_return + reward
+                self.prev_action = torch.where(done, 0.0, force)
+                self.hiddens = [torch.where(done.unsqueeze(-1), 0.0, h) for h in new_hiddens]
+                self.is_init = done
+                if bool(done.any()):  # as the training loop logs the finished episodes' return
+                    self.last_reward = float(self.episode_return[done].mean())
+                    self.episode_return = torch.where(done, 0.0, self.episode_return)
+                values = self._inputs()
+        batch = {k: torch.stack(v, 1) for k, v in cols.items()}
+        nxt = {k: torch.stack(v, 1) for k, v in ncols.items()}
+        nxt["terminated"] = torch.zeros_like(nxt["done"])  # AUVEnv without terminate_distance: truncation only
+        nxt["is_init"] = torch.zeros_like(nxt["done"])
+        batch["next"] = nxt
+        return batch
+
+    def update(self) -> dict:
+        batch = self.collect()
+        out = plain_a2c_loss(self.actor, self.critic, batch, self.hp)
+        loss = out["loss"]
+        if not torch.isfinite(loss):
+            raise RuntimeError("non-finite loss")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        norm = _clip(self.params_actor, self.params_critic, self.max_norm, self.clip_mode)
+        if not torch.isfinite(norm):
+            raise RuntimeError("non-finite gradient norm")
+        self.optimizer.step()
+        return out
+
+
+class ProjectA2C:
+    """The project's own update, built by train.py's builders (make_env, make_models, make_loss, make_optimizer,
+    make_collector) and stepped like train.py's loop body: collect, [envs, time] reshape, zero hidden at episode
+    starts, GAE (no grad), A2CLoss, finiteness checks, backward, clip, step, episode-reward read."""
+
+    def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
+        from dobnet_trl import train as T
+        from dobnet_trl.models import hidden_keys
+
+        self.T = T
+        self.cfg = cfg
+        torch.manual_seed(seed)
+        self.env = T.make_env(cfg, num_envs=num_envs, seed=seed)
+        self.actor, self.critic = T.make_models(cfg, self.env)
+        self.loss_module = T.make_loss(cfg, self.actor, self.critic)
+        self.optimizer = T.make_optimizer(cfg, self.loss_module)
+        self.num_envs = num_envs
+        self.h_keys = hidden_keys(cfg.method)
+        frames = num_envs * int(cfg.train.frames_per_env)
+        self.collector = T.make_collector(cfg, self.env, self.actor, total_frames=frames * 10**9)
+        self.iterator = iter(self.collector)
+        self.reward_scale = float(cfg.train.reward_scale)
+        self.normalize = bool(cfg.train.normalize_advantage)
+        self.last_reward = float("nan")
+
+    def update(self):
+        data = next(self.iterator)
+        data = data.reshape(self.num_envs, -1)
+        self.T.zero_hidden_at_episode_starts(data, self.h_keys)
+        if self.reward_scale != 1.0:
+            data.set(("next", "reward"), data["next", "reward"] * self.reward_scale)
+        with torch.no_grad():
+            self.loss_module.value_estimator(data)
+            if self.normalize:
+                adv = data["advantage"]
+                data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
+        loss_td = self.loss_module(data)
+        loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
+        if not torch.isfinite(loss):
+            raise RuntimeError("non-finite loss")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        norm = self.T.clip_gradients(self.cfg, self.actor, self.critic, self.loss_module)
+        if not torch.isfinite(norm):
+            raise RuntimeError("non-finite gradient norm")
+        self.optimizer.step()
+        done = data["next", "done"].squeeze(-1)
+        if done.any():
+            self.last_reward = data["next", "episode_reward"][done].mean().item()
+        return loss_td
+
+    def close(self):
+        self.collector.shutdown()
+
+
+TRAIN_METHODS = ("dobnet_n64", "ra2c_xu", "a2c")
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def bench_train(make_cfg: Callable[[str, int], Any], methods, num_envs_list, seconds: float = 2.0, warmup: int = 2,
+                repeats: int = 2, min_updates: int = 1, max_updates: int = 50, seed: int = 0, clock: str = "wall",
+                log: Callable[[str], None] = print) -> list[dict]:
+    """Per (method, num_envs): frames/s of ProjectA2C and PlainA2C updates (collect + loss + step).
+
+    Both run `warmup` updates, then `repeats` interleaved rounds of the same number of updates each (chosen from
+    the project's last warm-up update so that its round lasts about seconds / repeats), so both loops are at the
+    same point of their episodes; the best round counts."""
+    rows = []
+    timer = CLOCKS[clock]
+    for method in methods:
+        for n in num_envs_list:
+            cfg = make_cfg(method, n)
+            variants = {"torchrl": ProjectA2C(cfg, n, seed), "plain": PlainA2C(cfg, n, seed)}
+            device = torch.device(cfg.env.device)
+            frames = n * int(cfg.train.frames_per_env)
+            first = None
+            for name, v in variants.items():
+                for _ in range(max(1, warmup)):
+                    start = timer()
+                    v.update()
+                    _sync(device)
+                    if name == "torchrl":
+                        first = timer() - start  # the last warm-up update sets the round length
+            per_round = int(min(max_updates, max(min_updates, round(seconds / max(repeats, 1) / max(first, 1e-6)))))
+            best = {name: float("inf") for name in variants}
+            for _ in range(repeats):
+                for name, v in variants.items():
+                    start = timer()
+                    for _ in range(per_round):
+                        v.update()
+                    _sync(device)
+                    best[name] = min(best[name], (timer() - start) / per_round)
+            variants["torchrl"].close()
+            row = {"method": method, "num_envs": n, "updates_per_round": per_round,
+                   "torchrl_frames_per_s": frames / best["torchrl"], "plain_frames_per_s": frames / best["plain"],
+                   "torchrl_over_plain": best["plain"] / best["torchrl"]}
+            rows.append(row)
+            k = lambda v: f"{v / 1e3:,.1f} k"  # noqa: E731
+            log(f"| {method} | {n} | {k(row['torchrl_frames_per_s'])} | {k(row['plain_frames_per_s'])} "
+                f"| {row['torchrl_over_plain']:.2f}x | {per_round} x {repeats} |")
+    return rows
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dobnet_trl.config import compose
+
+    torch.set_num_threads(args.threads)
+    if args.quick:
+        args.seconds, args.repeats, args.warmup = min(args.seconds, 0.6), 1, 1
+
+    def make_cfg(method: str, n: int):
+        return compose([f"+method={method}", f"env.num_envs={n}", f"env.device={args.device}",
+                        f"disturbance={args.disturbance}", "logger=none", "train.progress_bar=false",
+                        f"threads={args.threads}"] + list(args.overrides))
+
+    print(f"# training frames/s (collect {compose([]).train.frames_per_env} steps + GAE + A2C loss + optimizer step), "
+          f"disturbance={args.disturbance}, device={args.device}, threads={args.threads}, ~{args.seconds:g} s per "
+          f"variant and cell, best of {args.repeats} rounds, {args.clock} clock; torch {torch.__version__}")
+    print("# TorchRL: train.py's builders (make_env/make_models/make_loss/make_optimizer/make_collector) and loop "
+          "body; plain: PlainAUV + the same networks as plain modules + hand-written GAE/A2C (bench.PlainA2C)")
+    print("| method | num_envs | TorchRL | plain | TorchRL/plain | updates x rounds |\n|---|---|---|---|---|---|")
+    rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
+                       repeats=args.repeats, seed=args.seed, clock=args.clock)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"args": vars(args) | {"func": None}, "rows": rows}, handle, indent=2)
+    return 0
+
+
+def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("train", help="training frames/s: the project's update vs a plain-PyTorch loop",
+                              description=_TRAIN_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--methods", nargs="+", default=list(TRAIN_METHODS))
+    p.add_argument("--num-envs", type=int, nargs="+", default=[16, 256, 1024])
+    p.add_argument("--seconds", type=float, default=2.0, help="timed seconds per variant and cell (about)")
+    p.add_argument("--repeats", type=int, default=2, help="interleaved rounds; the best counts")
+    p.add_argument("--warmup", type=int, default=2, help="untimed updates first")
+    p.add_argument("--quick", action="store_true", help="one short round per cell (~0.6 s)")
+    p.add_argument("--disturbance", default="large")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clock", choices=sorted(CLOCKS), default="wall")
+    p.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. train.frames_per_env=20")
+    p.set_defaults(func=_cmd_train)
+
+
+_TRAIN_DOC = """`train`: frames/s of one A2C update (collect frames_per_env steps of num_envs vehicles + GAE + loss +
+optimizer step) of (a) the project's loop (train.py's builders and loop body: Collector, GAE, A2CLoss, RMSprop,
+clip) and (b) bench.PlainA2C, the same arithmetic in plain PyTorch (PlainAUV, the same networks as plain modules,
+hand-written action sampling, log-probability and entropy, GAE, A2C loss; tests/test_bench.py checks it gives the same
+returns, advantages, losses and gradients as (a) on the same batch). TorchRL/plain = (a)/(b) frames/s.
+
+    python -m dobnet_trl.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell
+    python -m dobnet_trl.bench train --quick --num-envs 16 256
+    python -m dobnet_trl.bench train --methods dobnet_n64 --num-envs 4096 16384 --device cuda
+"""
+
+
+# ------------------------------------------------------------------------------------------------ latency
+
+
+LATENCY_CLOCKS = {"wall": time.perf_counter_ns, "thread": time.thread_time_ns}
+
+
+def _median_us(fn: Callable[[], Any], calls: int, warmup: int, clock: str = "wall") -> dict:
+    for _ in range(warmup):
+        fn()
+    times = []
+    clock = LATENCY_CLOCKS[clock]
+    for _ in range(calls):
+        start = clock()
+        fn()
+        times.append(clock() - start)
+    times.sort()
+    return {"median_us": times[len(times) // 2] / 1e3, "p10_us": times[len(times) // 10] / 1e3,
+            "p90_us": times[(len(times) * 9) // 10] / 1e3}
+
+
+def latency_variants(cfg: Any, aoti: bool = True, compile_: bool = True, onnx: bool = True,
+                     log: Callable[[str], None] = print) -> dict[str, Callable[[], Any]]:
+    """name -> one control step at batch 1 (observation, previous action and hidden states in; action and next
+    hidden states out; deterministic action), each variant feeding its own outputs back as the next state."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from dobnet_trl import train as T
+    from dobnet_trl.export import controller_from_actor, export_onnx, export_program, onnx_session
+
+    torch.manual_seed(0)
+    env = T.make_env(cfg, num_envs=1)
+    actor, _ = T.make_models(cfg, env)
+    actor.eval()
+    step = controller_from_actor(actor, env)
+    gen = torch.Generator().manual_seed(0)
+    inputs = [torch.randn(1, step.input_size(k), generator=gen) for k in step.input_names]
+    hiddens = [torch.zeros(1, h) for _, h in step.actor.hidden_shapes]
+    variants: dict[str, Callable[[], Any]] = {}
+
+    # (1) the TorchRL policy on a tensordict (built once, inputs set each call), hidden states read from "next"
+    td = TensorDict({k: v.clone() for k, v in zip(step.input_names, inputs)}, batch_size=[1])
+    td.set("is_init", torch.zeros(1, 1, dtype=torch.bool))
+    for k, (layers, h) in zip(step.hidden_names, step.actor.hidden_shapes):
+        td.set(k, torch.zeros(1, layers, h))
+    state = {"h": [h.unsqueeze(-2) for h in hiddens]}
+
+    def torchrl_call():
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            for k, v in zip(step.input_names, inputs):
+                td.set(k, v)
+            for k, h in zip(step.hidden_names, state["h"]):
+                td.set(k, h)
+            out = actor(td)
+            state["h"] = [out.get(("next", k)) for k in step.hidden_names]
+            return out.get("action")
+
+    variants["TorchRL policy (eager, tensordict)"] = torchrl_call
+
+    def feedback(fn):
+        box = {"h": list(hiddens)}
+
+        def call():
+            out = fn(*inputs, *box["h"])
+            box["h"] = list(out[1:])
+            return out[0]
+
+        return call
+
+    def no_grad(fn):
+        def call(*args):
+            with torch.inference_mode():
+                return fn(*args)
+
+        return call
+
+    variants["plain module (eager)"] = feedback(no_grad(step))
+    program = export_program(step, batch=1, dynamic_batch=False)
+    variants["torch.export program (.module())"] = feedback(no_grad(program.module()))
+    if compile_:
+        start = time.perf_counter()
+        compiled = torch.compile(step, fullgraph=True, dynamic=False)
+        with torch.inference_mode():
+            compiled(*inputs, *hiddens)
+        log(f"# torch.compile (inductor): {time.perf_counter() - start:.1f} s to compile")
+        variants["torch.compile (inductor)"] = feedback(no_grad(compiled))
+    if aoti:
+        import tempfile
+
+        try:
+            from torch._inductor import aoti_compile_and_package, aoti_load_package
+
+            start = time.perf_counter()
+            path = aoti_compile_and_package(program, package_path=tempfile.mkdtemp() + "/controller_aoti.pt2")
+            runner = aoti_load_package(path)
+            log(f"# AOTInductor: {time.perf_counter() - start:.1f} s to compile and load")
+            variants["AOTInductor (exported, compiled .pt2)"] = feedback(no_grad(runner))
+        except Exception as err:  # a missing C++ toolchain, an unsupported op
+            log(f"# AOTInductor unavailable: {type(err).__name__}: {str(err).splitlines()[0][:120]}")
+    if onnx:
+        try:
+            import tempfile
+
+            import onnxruntime  # noqa: F401
+
+            path = export_onnx(step, tempfile.mkdtemp() + "/controller.onnx", dynamic_batch=False)
+            session = onnx_session(path)
+            names = step.input_names + step.hidden_names
+            np_inputs = {n: t.numpy() for n, t in zip(step.input_names, inputs)}
+            box = {"h": [h.numpy() for h in hiddens]}
+
+            def onnx_call():
+                feeds = dict(np_inputs)
+                feeds.update(zip(names[len(step.input_names):], box["h"]))
+                out = session.run(None, feeds)
+                box["h"] = out[1:]
+                return out[0]
+
+            variants["ONNX (onnxruntime, 1 thread)"] = onnx_call
+        except ImportError:
+            log("# onnxruntime not installed: ONNX skipped (pip install -e .[export])")
+    return variants
+
+
+def bench_latency(cfg: Any, calls: int = 2000, warmup: int = 200, log: Callable[[str], None] = print,
+                  clock: str = "wall", **kw) -> list[dict]:
+    variants = latency_variants(cfg, log=log, **kw)
+    rows = []
+    for name, fn in variants.items():
+        row = {"variant": name, **_median_us(fn, calls, warmup, clock)}
+        rows.append(row)
+        log(f"| {name} | {row['median_us']:,.1f} | {row['p10_us']:,.1f} | {row['p90_us']:,.1f} |")
+    return rows
+
+
+def _cmd_latency(args: argparse.Namespace) -> int:
+    from dobnet_trl.config import compose
+
+    torch.set_num_threads(args.threads)
+    cfg = compose([f"+method={args.method}", "env.num_envs=1", "logger=none"] + list(args.overrides))
+    print(f"# {args.method} control-step latency at batch 1 (observer + controller, deterministic action, "
+          f"recurrent state in/out), median of {args.calls} calls after {args.warmup}, threads={args.threads}, "
+          f"{args.clock} clock; "
+          f"torch {torch.__version__}")
+    print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
+    rows = bench_latency(cfg, calls=args.calls, warmup=args.warmup, aoti=not args.no_aoti,
+                         compile_=not args.no_compile, onnx=not args.no_onnx, clock=args.clock)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"args": vars(args) | {"func": None}, "rows": rows}, handle, indent=2)
+    return 0
+
+
+def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "latency", help="one DOB-Net control step at batch 1: TorchRL policy, plain, compiled, exported, ONNX",
+        description="Median latency (microseconds) of one control step at batch 1, recurrent state as explicit "
+                    "inputs/outputs: the TorchRL policy on a tensordict; the plain module dobnet_trl.export "
+                    "builds; torch.compile of it; the torch.export program; AOTInductor (the exported program "
+                    "compiled to a .pt2 package); ONNX with onnxruntime.\n\n"
+                    "    python -m dobnet_trl.bench latency\n"
+                    "    python -m dobnet_trl.bench latency --method ra2c_xu --no-aoti --calls 5000",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--method", default="dobnet_n64")
+    p.add_argument("--calls", type=int, default=2000)
+    p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-compile", action="store_true", help="skip torch.compile (tens of seconds to compile)")
+    p.add_argument("--no-aoti", action="store_true", help="skip AOTInductor (tens of seconds to compile)")
+    p.add_argument("--no-onnx", action="store_true")
+    p.add_argument("--clock", choices=sorted(LATENCY_CLOCKS), default="wall",
+                   help="wall: elapsed per call; thread: this thread's CPU time per call (steadier when shared)")
+    p.add_argument("--json", default=None)
+    p.add_argument("overrides", nargs="*")
+    p.set_defaults(func=_cmd_latency)
+
 # name -> function(subparsers) adding the sub-parser; later subcommands (train, latency) register here.
-SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {"env": add_env_parser}
+SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
+    "env": add_env_parser,
+    "train": add_train_parser,
+    "latency": add_latency_parser,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

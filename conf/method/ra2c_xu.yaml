@@ -1,0 +1,10 @@
+# Recurrent A2C: a GRU on [x_t, u_{t-1}] (paper (g)); critic V(x_t, u_{t-1}, h_{t-1}).
+name: ra2c_xu
+kind: learned
+arch: recurrent
+inputs: [observation, prev_action]
+hidden_size: 64
+mlp_depth: 2
+distribution: normal      # normal (tanh-bounded mean, env clips) | tanh_normal (dobnet_trl/models.py)
+loc_bound: null           # tanh_normal only: bound of the pre-tanh mean (null: unbounded)
+init_log_std: 0.0         # initial log std, in thrust-limit units (1.0 = u_max)

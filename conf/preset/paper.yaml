@@ -1,0 +1,13 @@
+# @package _global_
+# The paper's exact training setting (section V.A): 16 parallel agents, 20-step updates, RMSprop 7e-4,
+# max grad norm 0.5, gamma 0.99, 16 x 43.4 h of 0.05 s steps ~= 50 M frames.
+env:
+  num_envs: 16
+train:
+  frames_per_env: 20
+  total_frames: 50_000_000
+  lr: 7.0e-4
+  optimizer: rmsprop
+  max_grad_norm: 0.5
+  gamma: 0.99
+  gae_lambda: 1.0

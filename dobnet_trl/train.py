@@ -1,0 +1,537 @@
+"""A2C training of the learned methods (paper Algorithm 1) with TorchRL: `python -m dobnet_trl.train +method=NAME`.
+
+Pieces, in the order the loop uses them: make_env (batched AUV env + primers of the recurrent policy),
+make_models (dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
+make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
+make_logger (wandb offline / csv / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written
+atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt file or a run folder).
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.envs import Transform, TransformedEnv
+from torchrl.modules.utils import get_primers_from_module
+from torchrl.objectives import A2CLoss, ValueEstimators
+
+from dobnet_trl.config import CONF_DIR, METHODS, group_choices
+from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
+
+CHECKPOINT_GLOB = "checkpoint_*.pt"
+FINAL_NAME = "final.pt"
+
+
+class TrainingError(RuntimeError):
+    """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
+
+
+# ---------------------------------------------------------------------------------------------------- env
+class ResetRNGRecorder(Transform):
+    """Remembers the base env's RNG state just before each reset.
+
+    A checkpoint taken at an episode boundary stores this state, so a resumed run's first (full) reset draws
+    exactly the episodes that the uninterrupted run drew there (the collector has already reset by then)."""
+
+    def __init__(self, base_env):
+        super().__init__()
+        self._base = [base_env]  # a list: keep the env out of the transform's module tree
+        self.state_before_reset: torch.Tensor | None = None
+
+    def _reset_env_preprocess(self, tensordict):
+        self.state_before_reset = self._base[0].get_rng_state().clone()
+        return tensordict
+
+
+def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
+    """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
+    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method))
+    if actor is None:
+        actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
+    primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
+    if primers is not None:
+        env.append_transform(primers)
+    env.append_transform(ResetRNGRecorder(env.base_env))
+    return env
+
+
+def _has_recurrent(module) -> bool:
+    from torchrl.modules import GRUModule, LSTMModule
+
+    return any(isinstance(m, (GRUModule, LSTMModule)) for m in module.modules())
+
+
+def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
+    # Module-level (picklable) factory for MultiSyncCollector workers.
+    torch.set_num_threads(int(cfg_dict.get("threads", 1)))
+    return make_env(OmegaConf.create(cfg_dict), num_envs=num_envs, seed=seed)
+
+
+# ---------------------------------------------------------------------------------------------------- models
+def make_models(cfg: DictConfig, env) -> tuple:
+    actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
+                                      value_scale=float(cfg.train.value_scale))
+    device = env.device
+    return actor.to(device), critic.to(device)
+
+
+def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss:
+    t = cfg.train
+    loss = A2CLoss(
+        actor_network=actor,
+        critic_network=critic,
+        entropy_coeff=float(t.entropy_coeff),
+        critic_coeff=float(t.critic_coeff),
+        loss_critic_type=str(t.loss_critic_type),
+        # TanhNormal has no closed-form entropy: A2CLoss uses a Monte-Carlo estimate.
+        samples_mc_entropy=int(t.get("samples_mc_entropy", 1)),
+    )
+    # GAE with lambda = 1 is exactly Algorithm 1's k-step returns (bootstrapped at the rollout end and at
+    # truncations, zero at terminations). deactivate_vmap: the vmap path breaks on recurrent critics.
+    loss.make_value_estimator(
+        ValueEstimators.GAE, gamma=float(t.gamma), lmbda=float(t.gae_lambda), deactivate_vmap=True
+    )
+    return loss
+
+
+def clip_gradients(cfg: DictConfig, actor, critic, loss_module) -> torch.Tensor:
+    """Clip to train.max_grad_norm, jointly (the paper / A2C's global norm) or per network ("separate": the
+    critic's large value-error gradients then do not shrink the policy gradient). Returns the total norm."""
+    max_norm = float(cfg.train.max_grad_norm)
+    if cfg.train.clip_grad == "joint":
+        return torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_norm)
+    if cfg.train.clip_grad == "separate":
+        a = torch.nn.utils.clip_grad_norm_(actor.parameters(), max_norm)
+        c = torch.nn.utils.clip_grad_norm_(critic.parameters(), max_norm)
+        return torch.linalg.vector_norm(torch.stack([a, c]))
+    raise ValueError(f"train.clip_grad must be joint or separate, got {cfg.train.clip_grad!r}")
+
+
+def make_optimizer(cfg: DictConfig, loss: A2CLoss) -> torch.optim.Optimizer:
+    t = cfg.train
+    params = list(loss.parameters())
+    if t.optimizer == "rmsprop":
+        return torch.optim.RMSprop(params, lr=float(t.lr), alpha=float(t.rmsprop_alpha), eps=float(t.rmsprop_eps))
+    if t.optimizer == "adam":
+        return torch.optim.Adam(params, lr=float(t.lr))
+    raise ValueError(f"train.optimizer must be rmsprop or adam, got {t.optimizer!r}")
+
+
+# ---------------------------------------------------------------------------------------------------- collector
+def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: int, seed_offset: int = 0):
+    """Single process over the batched env (collector=single) or worker processes (collector=multi)."""
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    num_envs = env.batch_size[0]
+    frames_per_batch = num_envs * int(cfg.train.frames_per_env)
+    if cfg.collector.name == "single":
+        return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
+                         device=env.device)
+    if cfg.collector.name == "multi":
+        workers = int(cfg.collector.num_workers)
+        if num_envs % workers:
+            raise ValueError(f"env.num_envs ({num_envs}) must be a multiple of collector.num_workers ({workers})")
+        cfg_dict = OmegaConf.to_container(cfg, resolve=True)
+        # Each worker: its own batched env with its own seed, so every vehicle sees its own disturbances.
+        fns = [functools.partial(_worker_env, cfg_dict, num_envs // workers,
+                                 int(cfg.seed) + 7919 * (i + 1) + 104729 * seed_offset)
+               for i in range(workers)]
+        return MultiSyncCollector(fns, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
+                                  device=env.device, cat_results=0)
+    raise ValueError(f"collector.name must be one of {group_choices('collector')}, got {cfg.collector.name!r}")
+
+
+def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> TensorDictBase:
+    """TorchRL's recurrent mode starts every trajectory window from the stored hidden input; make sure it is
+    zero at episode starts (the primers already reset it; this keeps a stale state out of the loss pass)."""
+    if keys:
+        is_init = data["is_init"]
+        for key in keys:
+            h = data[key]
+            data.set(key, torch.where(is_init.reshape(*is_init.shape[:-1], 1, 1), 0.0, h))
+    return data
+
+
+# ---------------------------------------------------------------------------------------------------- logger
+def make_logger(cfg: DictConfig, run_dir: Path):
+    from torchrl.record.loggers import get_logger
+
+    backend = cfg.logger.backend
+    name = f"{cfg.method.name}-{cfg.disturbance.name}-s{cfg.seed}"
+    if backend == "none":
+        return None
+    if backend == "wandb":
+        os.environ.setdefault("WANDB_SILENT", "true")
+        logger = get_logger(
+            "wandb", logger_name=str(run_dir), experiment_name=name,
+            wandb_kwargs={"offline": cfg.logger.mode == "offline", "project": cfg.logger.project,
+                          "config": OmegaConf.to_container(cfg, resolve=True), "group": cfg.method.name},
+        )
+        return logger
+    if backend == "csv":
+        logger = get_logger("csv", logger_name=str(run_dir), experiment_name=name)
+        logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
+        return logger
+    raise ValueError(f"logger.backend must be one of wandb, csv, none; got {backend!r}")
+
+
+# ---------------------------------------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write then rename: a reader (or a SIGKILL) never sees a half-written file."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A training checkpoint (weights_only=True: tensors and plain containers only). PATH may be a run folder:
+    its final.pt, else its latest checkpoint_*.pt."""
+    path = Path(path)
+    if path.is_dir():
+        path = latest_checkpoint(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
+    """The trained actor of a checkpoint (and the env it expects, with the primers of its recurrent states):
+    `actor, env = actor_from_checkpoint("run/final.pt")`; pass `env` (built by `make_env` from the same
+    config) to reuse one."""
+    state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
+    cfg = OmegaConf.create(state["cfg"])
+    if env is None:
+        env = make_env(cfg)
+    actor, _ = make_models(cfg, env)
+    actor.load_state_dict(state["actor"])
+    return actor, env
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    run_dir = Path(run_dir)
+    if (run_dir / FINAL_NAME).is_file():
+        return run_dir / FINAL_NAME
+    found = sorted(run_dir.glob(CHECKPOINT_GLOB))
+    if not found:
+        raise FileNotFoundError(f"no checkpoint (final.pt or {CHECKPOINT_GLOB}) in {run_dir}")
+    return found[-1]
+
+
+def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:
+    """train.checkpoint_every_frames rounded up to whole rounds of episodes (all envs truncate together every
+    max_steps steps), so that periodic checkpoints fall on episode boundaries and resume exactly."""
+    steps = math.lcm(int(cfg.env.max_steps), int(cfg.train.frames_per_env))
+    unit = steps * num_envs
+    return max(1, math.ceil(int(cfg.train.checkpoint_every_frames) / unit)) * unit
+
+
+# ---------------------------------------------------------------------------------------------------- training
+def train(cfg: DictConfig) -> float:
+    """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises)."""
+    validate_config(cfg)
+    if cfg.method.kind != "learned":
+        return _run_evaluation_instead(cfg)
+    torch.set_num_threads(int(cfg.threads))
+    run_dir = _run_dir(cfg)
+    t = cfg.train
+
+    resume = _load_resume(cfg)
+    _check_run_dir(run_dir, resuming=resume is not None, overwrite=bool(t.get("overwrite", False)))
+    torch.manual_seed(int(cfg.seed))
+
+    env = make_env(cfg)
+    actor, critic = make_models(cfg, env)
+    loss_module = make_loss(cfg, actor, critic)
+    optimizer = make_optimizer(cfg, loss_module)
+    num_envs = env.batch_size[0]
+    total_frames = int(t.total_frames)
+    frames, updates = 0, 0
+    if resume is not None:
+        actor.load_state_dict(resume["actor"])
+        critic.load_state_dict(resume["critic"])
+        optimizer.load_state_dict(resume["optimizer"])
+        frames, updates = int(resume["frames"]), int(resume["updates"])
+        if resume.get("env_rng") is not None:
+            env.base_env.set_rng_state(resume["env_rng"])
+        if not resume.get("at_episode_boundary", False):
+            print(f"[train] note: resuming from a checkpoint taken mid-episode ({frames} frames): "
+                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
+    frames_per_batch = num_envs * int(t.frames_per_env)
+    remaining = max(0, total_frames - frames)
+    remaining = math.ceil(remaining / frames_per_batch) * frames_per_batch
+    # seed_offset: resumed worker processes (collector=multi) must not replay the episodes they began with.
+    collector = make_collector(cfg, env, actor, total_frames=remaining, seed_offset=updates) if remaining else None
+    if resume is not None:
+        torch.set_rng_state(resume["torch_rng"])  # after the collector's construction, as in the original run
+    logger = make_logger(cfg, run_dir)
+    every = checkpoint_interval(cfg, num_envs)
+    recorder = next(tr for tr in env.transform if isinstance(tr, ResetRNGRecorder))
+    h_keys = hidden_keys(cfg.method)
+    reward_scale = float(t.reward_scale)
+    cfg_dict = OmegaConf.to_container(cfg, resolve=True)
+    print(f"[train] {cfg.method.name} on disturbance={cfg.disturbance.name}: {num_envs} envs x {t.frames_per_env} "
+          f"steps per update, {total_frames:,} frames, collector={cfg.collector.name}, run dir {run_dir}")
+
+    def checkpoint(name: str, at_boundary: bool) -> Path:
+        env_rng = None
+        if cfg.collector.name == "single":
+            # The collector resets the envs right after the last step of an episode: the state before that
+            # reset is the one that redraws the same next episodes.
+            env_rng = recorder.state_before_reset if at_boundary else env.base_env.get_rng_state()
+        state = {
+            "cfg": cfg_dict, "method": cfg.method.name, "frames": frames, "updates": updates,
+            "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
+            "env_rng": env_rng, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
+            "reward_mean": last_reward, "recent_rewards": list(rewards),
+        }
+        path = run_dir / name
+        save_checkpoint(path, state)
+        return path
+
+    from tqdm import tqdm
+
+    pbar = tqdm(total=total_frames, initial=frames, unit="frame", unit_scale=True, dynamic_ncols=True,
+                disable=not bool(t.progress_bar), mininterval=1.0, smoothing=0.1)
+    rewards = list(resume.get("recent_rewards", [])) if resume is not None else []
+    last_reward = sum(rewards) / len(rewards) if rewards else float("nan")
+    last_ckpt = None
+    log_every = max(1, int(t.log_every_updates))
+    t_last, frames_last = time.perf_counter(), frames
+    t_start, frames_start = t_last, frames
+    try:
+        for data in collector or ():
+            data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
+            zero_hidden_at_episode_starts(data, h_keys)
+            frames += data.numel()
+            updates += 1
+            if reward_scale != 1.0:  # the critic fits scaled returns; logged episode rewards stay unscaled
+                data.set(("next", "reward"), data["next", "reward"] * reward_scale)
+            with torch.no_grad():
+                loss_module.value_estimator(data)
+                if bool(t.normalize_advantage):
+                    adv = data["advantage"]
+                    data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
+            loss_td = loss_module(data)
+            loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
+            if not torch.isfinite(loss):
+                raise TrainingError(
+                    f"non-finite loss ({loss.item()}) at {frames:,} frames (update {updates}); stopping. "
+                    f"Last good checkpoint: {last_ckpt or 'none written yet'}. Try a lower train.lr.")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = clip_gradients(cfg, actor, critic, loss_module)
+            if not torch.isfinite(grad_norm):  # stop before the step: the weights (and checkpoints) stay good
+                raise TrainingError(
+                    f"non-finite gradient norm at {frames:,} frames (update {updates}); stopping. "
+                    f"Last good checkpoint: {last_ckpt or 'none written yet'}. Try a lower train.lr.")
+            optimizer.step()
+            if cfg.collector.name != "single":
+                collector.update_policy_weights_()
+
+            done = data["next", "done"].squeeze(-1)
+            if done.any():
+                ep_reward = data["next", "episode_reward"][done].mean().item()
+                distance = data["next", "observation"][..., :3].norm(dim=-1)[done].mean().item()
+                rewards.append(ep_reward)
+                rewards = rewards[-20:]
+                last_reward = sum(rewards) / len(rewards)
+                pbar.set_postfix(reward=f"{ep_reward:.1f}", dist=f"{distance:.3f}", refresh=False)
+                if logger is not None:
+                    logger.log_scalar("train/episode_reward", ep_reward, step=frames)
+                    logger.log_scalar("train/final_distance", distance, step=frames)
+            if logger is not None and updates % log_every == 0:
+                now = time.perf_counter()
+                fps = (frames - frames_last) / max(now - t_last, 1e-9)
+                t_last, frames_last = now, frames
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy"):
+                    logger.log_scalar(f"train/{key}", loss_td[key].item(), step=frames)
+                logger.log_scalar("train/grad_norm", grad_norm.item(), step=frames)
+                logger.log_scalar("train/frames_per_s", fps, step=frames)
+                logger.log_scalar("train/action_scale", data["scale"].mean().item(), step=frames)
+            pbar.update(data.numel())
+            if frames % every == 0 and frames < total_frames:
+                last_ckpt = checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=True)
+        steps_per_episode = int(cfg.env.max_steps)
+        last_ckpt = checkpoint(FINAL_NAME, at_boundary=(frames // num_envs) % steps_per_episode == 0)
+    finally:
+        pbar.close()
+        if collector is not None:
+            collector.shutdown()
+        if logger is not None and cfg.logger.backend == "wandb":
+            logger.experiment.finish()  # a multirun's next job must not log into this run
+    fps = (frames - frames_start) / max(time.perf_counter() - t_start, 1e-9)
+    print(f"[train] done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
+          f"checkpoint {last_ckpt}")
+    return last_reward
+
+
+def _run_dir(cfg: DictConfig) -> Path:
+    if cfg.train.get("run_dir"):
+        path = Path(cfg.train.run_dir)
+    else:
+        try:
+            from hydra.core.hydra_config import HydraConfig
+
+            path = Path(HydraConfig.get().runtime.output_dir)
+        except ValueError:  # not under a hydra app (dobnet_trl.config.compose): a timestamped folder
+            path = Path("runs") / time.strftime("%Y-%m-%d_%H-%M-%S")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _check_run_dir(run_dir: Path, resuming: bool, overwrite: bool) -> None:
+    existing = sorted(run_dir.glob(CHECKPOINT_GLOB)) + sorted(run_dir.glob(FINAL_NAME))
+    if existing and not resuming and not overwrite:
+        raise TrainingError(
+            f"{run_dir} already holds checkpoints ({existing[-1].name}, ...): refusing to overwrite them. "
+            f"Continue that run with train.resume={run_dir}, choose another hydra.run.dir, "
+            "or pass train.overwrite=true.")
+
+
+def _load_resume(cfg: DictConfig) -> dict | None:
+    if not cfg.train.get("resume"):
+        return None
+    state = load_checkpoint(cfg.train.resume)
+    if state.get("method") != cfg.method.name:
+        raise TrainingError(f"train.resume checkpoint is for method {state.get('method')!r}, "
+                            f"not {cfg.method.name!r}")
+    return state
+
+
+def _run_evaluation_instead(cfg: DictConfig) -> float:
+    """rise / dobc / trajopt: nothing to train; evaluate them (so a sweep over all ten methods works). The
+    evaluation keys come from conf/evaluate.yaml; seed S evaluates on evaluate's seed + S (seed 0: the same
+    episodes as `python -m dobnet_trl.evaluate`); metrics go to <run dir>/evaluation.json."""
+    print(f"[train] method {cfg.method.name!r} is {cfg.method.kind} (not learned): there is nothing to train. "
+          "Running its evaluation instead.")
+    try:
+        from dobnet_trl.evaluate import run_evaluation
+    except ImportError as err:
+        print(f"[train] dobnet_trl.evaluate.run_evaluation is not available ({err}); nothing to do.")
+        return float("nan")
+    eval_keys = OmegaConf.load(CONF_DIR / "evaluate.yaml")
+    eval_keys = {k: v for k, v in OmegaConf.to_container(eval_keys).items() if k not in ("defaults", "hydra")}
+    ecfg = OmegaConf.merge(OmegaConf.create(eval_keys), OmegaConf.to_container(cfg, resolve=True))
+    ecfg.seed = int(eval_keys.get("seed", 0)) + int(cfg.seed)
+    if not ecfg.get("out"):
+        ecfg.out = str(_run_dir(cfg) / "evaluation.json")
+    print(f"[train] evaluation: {ecfg.get('episodes')} episodes, seed {ecfg.seed}, metrics -> {ecfg.out}")
+    result = run_evaluation(ecfg)
+    if isinstance(result, dict) and "return_mean" in result:
+        return float(result["return_mean"])
+    return float(result) if isinstance(result, (int, float)) else float("nan")
+
+
+# ---------------------------------------------------------------------------------------------------- config checks
+def validate_config(cfg: DictConfig) -> None:
+    if "method" not in cfg or cfg.method is None:
+        raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
+    name = cfg.method.get("name")
+    if name not in METHODS:
+        raise TrainingError(f"unknown method {name!r}; valid choices: {', '.join(METHODS)}")
+    if cfg.method.get("kind") not in ("learned", "classical", "oracle"):
+        raise TrainingError(f"method {name}: kind must be learned, classical or oracle, got {cfg.method.get('kind')!r}")
+    if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
+        raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
+
+
+def check_overrides(overrides: list[str]) -> None:
+    """Fail early, with the valid choices, on an unknown method or a misspelled key (hydra's own messages for a
+    key say only 'not in struct')."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from dobnet_trl.config import compose
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return  # hydra reports syntax errors itself
+    base = None
+    for ov in parsed:
+        key = ov.key_or_group
+        if key.startswith("hydra") or ov.package:
+            continue
+        if key == "method":
+            values = [str(v) for v in _override_values(ov)]
+            bad = [v for v in values if v not in METHODS]
+            if bad:
+                hint = difflib.get_close_matches(bad[0], METHODS, n=1)
+                raise TrainingError(f"unknown method {bad[0]!r}{f' (did you mean {hint[0]!r}?)' if hint else ''}; "
+                                    f"valid choices: {', '.join(METHODS)}")
+            continue
+        if key in ("env", "disturbance", "collector", "logger", "preset", "sweep"):
+            choices = group_choices(key)
+            bad = [str(v) for v in _override_values(ov) if str(v) not in choices]
+            if bad:
+                raise TrainingError(f"unknown {key} {bad[0]!r}; valid choices: {', '.join(choices)}")
+            continue
+        if ov.is_add() or ov.is_force_add() or ov.is_delete():
+            continue
+        if base is None:  # the tree these keys live in: defaults + the (non-sweep) group choices given
+            groups = ("method", "env", "disturbance", "collector", "logger", "preset")
+            base = compose([o.input_line for o in parsed
+                            if o.key_or_group in groups and not o.is_sweep_override() and o.input_line])
+        parent_key, _, leaf = key.rpartition(".")
+        parent = OmegaConf.select(base, parent_key) if parent_key else base
+        if parent is None or not isinstance(parent, DictConfig):
+            top = [k for k in base.keys()]
+            raise TrainingError(f"unknown config key {key!r}: {parent_key!r} is not a config section; "
+                                f"sections and keys: {', '.join(top)}")
+        if leaf not in parent:
+            valid = [str(k) for k in parent.keys()]
+            hint = difflib.get_close_matches(leaf, valid, n=1)
+            where = f" of {parent_key}" if parent_key else ""
+            did_you_mean = f" (did you mean {'.'.join(filter(None, [parent_key, hint[0]]))!r}?)" if hint else ""
+            raise TrainingError(f"unknown config key {key!r}{did_you_mean}; valid keys{where}: {', '.join(valid)} "
+                                "(prefix with + to add a new key)")
+
+
+def _override_values(ov) -> list:
+    if ov.is_sweep_override():
+        try:
+            return list(ov.sweep_string_iterator())
+        except Exception:
+            return []
+    value = ov.value()
+    return value if isinstance(value, list) else [value]
+
+
+# ---------------------------------------------------------------------------------------------------- CLI
+def _hydra_main():
+    import hydra
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base=None)
+    def main(cfg: DictConfig) -> float:
+        return train(cfg)
+
+    return main
+
+
+def cli(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    overrides = [a for a in argv if not a.startswith("-") and "=" in a]
+    try:
+        check_overrides(overrides)
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    try:
+        _hydra_main()()
+    except TrainingError as err:  # only reached with HYDRA_FULL_ERROR=1; hydra prints it otherwise
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,173 @@
+"""The training benchmark's plain-PyTorch yardstick computes what the project computes (same returns, advantages,
+losses, gradients; the same training run update after update), and the latency variants agree on the action.
+No timings are asserted."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dobnet_trl import train as T
+from dobnet_trl.bench import (
+    LossConfig,
+    PlainA2C,
+    PlainCritic,
+    ProjectA2C,
+    batch_from_tensordict,
+    bench_train,
+    build_parser,
+    plain_a2c_loss,
+)
+from dobnet_trl.export import PlainActor
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def _cfg(make_cfg, method, num_envs=3, max_steps=200, *extra):
+    return make_cfg(f"+method={method}", f"env.num_envs={num_envs}", f"env.max_steps={max_steps}", "logger=none",
+                    *extra)
+
+
+TANH = ("method.distribution=tanh_normal",)
+TANH_BOUNDED = ("method.distribution=tanh_normal", "method.loc_bound=3.0")
+
+
+@pytest.mark.parametrize("method,max_steps,extra", [
+    ("a2c", 200, ()), ("dobnet_n64", 200, ()), ("dobnet_n64", 7, ()), ("ra2c_xu", 7, ()), ("hwa2c_xu", 7, ()),
+    ("a2c", 200, TANH), ("dobnet_n64", 7, TANH), ("dobnet_n64", 7, TANH_BOUNDED)])
+def test_plain_loss_equals_a2closs_on_a_collected_batch(make_cfg, method, max_steps, extra):
+    """max_steps 7: episodes end inside the 20-step batch (the plain GRU pass restarts at every is_init, as
+    TorchRL's recurrent mode does); 200: one episode phase for all envs (one nn.GRU call per GRU). Both action
+    heads: the Gaussian (analytic entropy) and the TanhNormal (Monte-Carlo entropy: same random numbers)."""
+    cfg = _cfg(make_cfg, method, 3, max_steps, *extra)
+    project = ProjectA2C(cfg, 3, seed=0)
+    next(project.iterator)
+    data = next(project.iterator).reshape(3, -1)  # the second batch: starts mid-episode (carried hidden states)
+    project.close()
+    T.zero_hidden_at_episode_starts(data, project.h_keys)
+    if max_steps == 7:
+        assert data["is_init"][:, 1:].any()
+    actor, critic = PlainActor(project.actor), PlainCritic(project.critic)
+    batch = batch_from_tensordict(data.clone(), actor, critic)
+
+    with torch.no_grad():
+        project.loss_module.value_estimator(data)
+    torch.manual_seed(123)  # the Monte-Carlo entropy draws the same numbers in both
+    out = project.loss_module(data)
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    project.optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    grads = [p.grad.clone() for p in project.loss_module.parameters()]
+
+    torch.manual_seed(123)
+    plain = plain_a2c_loss(actor, critic, batch, LossConfig(cfg.train))
+    project.optimizer.zero_grad(set_to_none=True)
+    plain["loss"].backward()
+    plain_grads = [p.grad.clone() for p in project.loss_module.parameters()]
+
+    tol = dict(rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(plain["state_value"], data["state_value"], **tol)
+    torch.testing.assert_close(plain["next_state_value"], data["next", "state_value"], **tol)
+    torch.testing.assert_close(plain["advantage"], data["advantage"], **tol)
+    torch.testing.assert_close(plain["value_target"], data["value_target"], **tol)
+    for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy"):
+        torch.testing.assert_close(plain[key], out[key], **tol)
+    torch.testing.assert_close(plain["loss"], total, **tol)
+    assert len(grads) == len(plain_grads) > 0
+    for g, h in zip(grads, plain_grads):
+        torch.testing.assert_close(h, g, **tol)
+    assert total.abs() > 1e-3 and plain["advantage"].abs().max() > 1e-3  # not trivially equal
+
+
+def test_plain_k_step_returns_by_hand():
+    """lambda = 1: value_target_t = sum_k gamma^k r_{t+k} + gamma^K V(s_T), cut at done, zero after terminations."""
+    from dobnet_trl.bench import plain_gae
+
+    gamma = 0.9
+    r = torch.tensor([[1.0, 2.0, 3.0, 4.0]]).unsqueeze(-1)
+    v = torch.tensor([[0.5, 0.1, 0.2, 0.3]]).unsqueeze(-1)
+    nv = torch.tensor([[0.1, 0.2, 7.0, 5.0]]).unsqueeze(-1)
+    done = torch.tensor([[False, False, True, False]]).unsqueeze(-1)
+    term = torch.zeros_like(done)
+    adv, target = plain_gae(v, nv, r, done, term, gamma, 1.0)
+    expected = [1 + gamma * 2 + gamma**2 * (3 + gamma * 7.0), 2 + gamma * (3 + gamma * 7.0), 3 + gamma * 7.0,
+                4 + gamma * 5.0]
+    torch.testing.assert_close(target[0, :, 0], torch.tensor(expected))
+    torch.testing.assert_close(adv, target - v)
+    _, target_term = plain_gae(v, nv, r, done, done.clone(), gamma, 1.0)  # a termination: no bootstrap there
+    assert torch.isclose(target_term[0, 2, 0], torch.tensor(3.0))
+
+
+@pytest.mark.parametrize("method,extra", [("a2c", ()), ("dobnet_n64", ()), ("dobnet_n64", TANH)])
+def test_plain_loop_reproduces_the_project_training_run(make_cfg, method, extra):
+    """Same seed: PlainAUV consumes the env's random numbers in the same order and the plain sampler the policy's,
+    so three whole updates (episodes of 30 steps: resets inside the batches) give the same weights."""
+    cfg = _cfg(make_cfg, method, 4, 30, *extra)
+    project = ProjectA2C(cfg, 4, seed=0)
+    plain = PlainA2C(cfg, 4, seed=0)
+    before = [p.detach().clone() for p in project.loss_module.parameters()]
+    torch.manual_seed(1)
+    for _ in range(3):
+        project.update()
+    torch.manual_seed(1)
+    for _ in range(3):
+        plain.update()
+    project.close()
+    ours, theirs = list(project.loss_module.parameters()), plain.params_actor + plain.params_critic
+    assert len(ours) == len(theirs)
+    moved = max(float((a.detach() - b).abs().max()) for a, b in zip(ours, before))
+    assert moved > 1e-4  # the updates did change the weights
+    for a, b in zip(ours, theirs):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+    assert project.last_reward == pytest.approx(plain.last_reward, rel=1e-5)
+
+
+def test_bench_train_runs_and_reports_rows(make_cfg):
+    rows = bench_train(lambda method, n: _cfg(make_cfg, method, n, 200), ["a2c"], [2], seconds=0.01, warmup=1,
+                       repeats=1, log=lambda s: None)
+    assert len(rows) == 1
+    row = rows[0]
+    assert row["method"] == "a2c" and row["num_envs"] == 2 and row["updates_per_round"] >= 1
+    assert row["torchrl_frames_per_s"] > 0 and row["plain_frames_per_s"] > 0
+    assert row["torchrl_over_plain"] == pytest.approx(row["torchrl_frames_per_s"] / row["plain_frames_per_s"])
+
+
+def test_cli_has_all_subcommands():
+    parser = build_parser()
+    for argv in (["env", "--num-envs", "4"], ["train", "--quick", "--num-envs", "16"], ["latency", "--no-aoti"]):
+        args = parser.parse_args(argv)
+        assert callable(args.func)
+    assert parser.parse_args(["train"]).num_envs == [16, 256, 1024]
+    assert parser.parse_args(["train"]).methods == ["dobnet_n64", "ra2c_xu", "a2c"]
+
+
+def test_latency_variants_give_the_same_actions(make_cfg):
+    """Every timed variant (TorchRL policy, plain module, exported program, ONNX) computes the same control step;
+    the compiled ones are checked by test_compiled_latency_variants (slow)."""
+    from dobnet_trl.bench import latency_variants
+
+    cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
+    variants = latency_variants(cfg, aoti=False, compile_=False, log=lambda s: None)
+    assert {"TorchRL policy (eager, tensordict)", "plain module (eager)",
+            "torch.export program (.module())"} <= set(variants)
+    actions = {name: [torch.as_tensor(fn()).reshape(-1) for _ in range(3)] for name, fn in variants.items()}
+    ref = actions["TorchRL policy (eager, tensordict)"]
+    assert not torch.allclose(ref[0], ref[2])  # the recurrent state is fed back: the steps differ
+    for name, got in actions.items():
+        for a, b in zip(got, ref):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-3, msg=name)
+
+
+@pytest.mark.slow
+def test_compiled_latency_variants(make_cfg):
+    from dobnet_trl.bench import latency_variants
+
+    cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
+    variants = latency_variants(cfg, onnx=False, log=lambda s: None)
+    ref = variants["TorchRL policy (eager, tensordict)"]()
+    for name in ("torch.compile (inductor)", "AOTInductor (exported, compiled .pt2)"):
+        if name in variants:
+            torch.testing.assert_close(torch.as_tensor(variants[name]()), ref, rtol=1e-4, atol=1e-3)
