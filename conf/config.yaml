@@ -22,7 +22,11 @@ train:
   rmsprop_eps: 1.0e-5
   max_grad_norm: 0.5
   clip_grad: joint              # joint: one global norm over actor + critic (paper/A2C); separate: per network
-  value_scale: 1.0              # critic output = value_scale x MLP (lets RMSprop's small steps reach the return scale)
+  # Critic output = value_scale x MLP: RMSprop moves each weight by ~lr per update, so an unscaled critic lags
+  # the return scale (hundreds) for thousands of updates and the policy gradient is mostly baseline noise.
+  # Measured (dobnet_n64, large, eval return): 256 envs/3 M frames: 1 -> -308, 10 -> -300, 100 -> -470;
+  # 16 envs/0.72 M frames: 1 -> collapse (-8288), 10 -> -923, 100 -> -430 (preset=paper uses 100).
+  value_scale: 10.0
   reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
   normalize_advantage: false    # standardise advantages per batch (not in the paper)
   entropy_coeff: 0.01

@@ -11,3 +11,4 @@ train:
   max_grad_norm: 0.5
   gamma: 0.99
   gae_lambda: 1.0
+  value_scale: 100.0   # not a paper number: the critic output scale that keeps 16-env A2C stable here (config.yaml)
