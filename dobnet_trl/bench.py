@@ -337,7 +337,7 @@ class LossConfig:
         self.reward_scale = float(train_cfg.get("reward_scale", 1.0))
         # TorchRL's GAE evaluates the next-step values with "is_init" = next is_init OR is_init, so the critic masks
         # the hidden state h_t it reads at the first step of every episode (status/speed.md); False: unmasked.
-        self.next_is_init_or = True
+        self.next_is_init_or = False  # train.compute_advantages: V(next) sees the unmasked h_t
 
 
 def _distance(target: torch.Tensor, value: torch.Tensor, kind: str) -> torch.Tensor:
@@ -528,6 +528,7 @@ class ProjectA2C:
         self.iterator = iter(self.collector)
         self.reward_scale = float(cfg.train.reward_scale)
         self.normalize = bool(cfg.train.normalize_advantage)
+        self.gamma, self.lmbda = float(cfg.train.gamma), float(cfg.train.gae_lambda)
         self.last_reward = float("nan")
 
     def update(self):
@@ -537,7 +538,7 @@ class ProjectA2C:
         if self.reward_scale != 1.0:
             data.set(("next", "reward"), data["next", "reward"] * self.reward_scale)
         with torch.no_grad():
-            self.loss_module.value_estimator(data)
+            self.T.compute_advantages(data, self.critic, self.gamma, self.lmbda)
             if self.normalize:
                 adv = data["advantage"]
                 data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))

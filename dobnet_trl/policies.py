@@ -52,8 +52,10 @@ def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | N
 
 
 def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
-    from dobnet_trl.models import make_actor_critic
-    from dobnet_trl.train import load_checkpoint
+    """The trained actor of a checkpoint, built with the training config it stores (input scales, architecture),
+    merged over today's defaults so that a checkpoint from before a new config key still loads."""
+    from dobnet_trl.config import compose
+    from dobnet_trl.train import load_checkpoint, make_models
 
     name = str(cfg.method.name)
     path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
@@ -63,10 +65,11 @@ def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | P
             f"by `python -m dobnet_trl.train +method={name}`) or train one."
         )
     state: dict[str, Any] = load_checkpoint(path)
-    trained_method = state["cfg"]["method"]
-    if trained_method["name"] != name:
-        raise ValueError(f"checkpoint {path} holds method {trained_method['name']!r}, not {name!r}")
-    actor, _ = make_actor_critic(OmegaConf.create(trained_method), env)
+    trained_method = state["cfg"]["method"]["name"]
+    if trained_method != name:
+        raise ValueError(f"checkpoint {path} holds method {trained_method!r}, not {name!r}")
+    trained_cfg = OmegaConf.merge(compose([f"+method={name}"]), OmegaConf.create(state["cfg"]))
+    actor, _ = make_models(trained_cfg, env)
     actor.load_state_dict(state["actor"])
     actor.eval()
     return actor

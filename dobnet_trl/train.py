@@ -135,8 +135,12 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     num_envs = env.batch_size[0]
     frames_per_batch = num_envs * int(cfg.train.frames_per_env)
     if cfg.collector.name == "single":
-        return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
-                         device=env.device)
+        # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
+        # faster collection at 16 envs, 1.24x at 256: status in README); traj ids are never read by A2C.
+        from dobnet_trl.export import FastPolicy
+
+        return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
+                         device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
         workers = int(cfg.collector.num_workers)
         if num_envs % workers:
@@ -149,6 +153,27 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
         return MultiSyncCollector(fns, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
                                   device=env.device, cat_results=0)
     raise ValueError(f"collector.name must be one of {group_choices('collector')}, got {cfg.collector.name!r}")
+
+
+def compute_advantages(data: TensorDictBase, critic, gamma: float, lmbda: float) -> TensorDictBase:
+    """GAE (lambda = 1: Algorithm 1's k-step returns) written to "advantage" and "value_target", which A2CLoss
+    then uses as they are. Why not `loss.value_estimator`: TorchRL's GAE evaluates V(next) with
+    is_init = next is_init OR is_init, which zeroes the h_t our feed-forward critic reads at the first step of
+    every episode (a bias of the step-0 target, measured 2.1 against |V| ~ 5.7). Here V(next) sees the true
+    ("next", ...) inputs; the critic masks h only at real episode starts."""
+    from torchrl.objectives.value.functional import generalized_advantage_estimate
+
+    keys = critic.in_keys
+    value = critic(data.select(*keys, strict=False))["state_value"]
+    nxt = data["next"]
+    next_value = critic(nxt.select(*keys, strict=False))["state_value"]
+    advantage, target = generalized_advantage_estimate(
+        gamma, lmbda, value, next_value, nxt["reward"], nxt["done"], nxt["terminated"], time_dim=data.ndim - 1)
+    data.set("advantage", advantage)
+    data.set("value_target", target)
+    data.set("state_value", value)
+    nxt.set("state_value", next_value)
+    return data
 
 
 def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> TensorDictBase:
@@ -317,12 +342,13 @@ def train(cfg: DictConfig) -> float:
             if reward_scale != 1.0:  # the critic fits scaled returns; logged episode rewards stay unscaled
                 data.set(("next", "reward"), data["next", "reward"] * reward_scale)
             with torch.no_grad():
-                loss_module.value_estimator(data)
+                compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
                 if bool(t.normalize_advantage):
                     adv = data["advantage"]
                     data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
             loss_td = loss_module(data)
-            loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
+            # A2CLoss omits "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
+            loss = sum(loss_td[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in loss_td.keys())
             if not torch.isfinite(loss):
                 raise TrainingError(
                     f"non-finite loss ({loss.item()}) at {frames:,} frames (update {updates}); stopping. "

@@ -54,7 +54,7 @@ def test_plain_loss_equals_a2closs_on_a_collected_batch(make_cfg, method, max_st
     batch = batch_from_tensordict(data.clone(), actor, critic)
 
     with torch.no_grad():
-        project.loss_module.value_estimator(data)
+        T.compute_advantages(data, project.critic, float(cfg.train.gamma), float(cfg.train.gae_lambda))
     torch.manual_seed(123)  # the Monte-Carlo entropy draws the same numbers in both
     out = project.loss_module(data)
     total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
