@@ -242,10 +242,15 @@ def _cmd_env(args: argparse.Namespace) -> int:
     print(_format_header(not args.no_plain_history))
     rows = bench_env(cfg, args.num_envs, args.steps, args.repeats, warmup=args.warmup, seed=args.seed,
                      history=args.history, plain_history=not args.no_plain_history, clock=args.clock)
+    _write_json(args, rows)
+    return 0
+
+
+def _write_json(args: argparse.Namespace, rows: list) -> None:
+    """--json FILE: the measured rows and the arguments that produced them."""
     if args.json:
         with open(args.json, "w") as handle:
             json.dump({"args": vars(args) | {"func": None}, "rows": rows}, handle, indent=2)
-    return 0
 
 
 def add_env_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -633,9 +638,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print("| method | num_envs | TorchRL | plain | TorchRL/plain | updates x rounds |\n|---|---|---|---|---|---|")
     rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
                        repeats=args.repeats, seed=args.seed, clock=args.clock)
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump({"args": vars(args) | {"func": None}, "rows": rows}, handle, indent=2)
+    _write_json(args, rows)
     return 0
 
 
@@ -817,9 +820,7 @@ def _cmd_latency(args: argparse.Namespace) -> int:
     print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
     rows = bench_latency(cfg, calls=args.calls, warmup=args.warmup, aoti=not args.no_aoti,
                          compile_=not args.no_compile, onnx=not args.no_onnx, clock=args.clock)
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump({"args": vars(args) | {"func": None}, "rows": rows}, handle, indent=2)
+    _write_json(args, rows)
     return 0
 
 

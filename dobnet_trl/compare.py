@@ -61,11 +61,14 @@ def run_comparison(cfg: DictConfig) -> dict[str, Any]:
                 skipped[method] = f"no checkpoint {checkpoint}"
                 print(f"compare: skipping {method}: {skipped[method]}")
                 continue
-        if out.exists() and not cfg.overwrite:
+        if out.exists() and out.with_suffix(".npz").exists() and not cfg.overwrite:
             print(f"compare: reusing {out} (overwrite=true to recompute)")
             results[method] = json.loads(out.read_text())
         else:
+            # the JSONs are committed, the trajectory arrays (.npz) are not: recompute both when one is missing
             mcfg = _method_cfg(cfg, method, out, None if method == "trajopt" else oracle_json, checkpoint)
+            if out.exists():
+                mcfg.overwrite = True
             torch.manual_seed(int(cfg.seed))
             results[method] = run_evaluation(mcfg)
         if method == "trajopt":
@@ -96,6 +99,11 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
         figures.append(plotting.example_disturbances(
             {f"{scenario}, episode {k}": any_arr["disturbance"][k] for k in range(min(2, any_arr["disturbance"].shape[0]))},
             float(cfg.env.dt), float(cfg.env.u_max[0]), out_dir / "example_disturbances.png"))
+    curves = load_training_curves(Path(cfg.checkpoint_dir) if cfg.get("checkpoint_dir") else PRETRAINED_DIR,
+                                  TRAINING_SCENARIO.get(scenario, "large"), list(cfg.methods))
+    if curves:
+        figures.append(plotting.training_curves(curves, f"Training reward (trained on {TRAINING_SCENARIO.get(scenario, 'large')})",
+                                                out_dir / "training_reward.png"))
     dob = next((m for m in ("dobnet_n64", "dobnet_n3") if m in arrays and "dhat_embedding" in arrays[m]), None)
     if dob is not None or "dobc" in arrays:
         true_d = (arrays.get(dob) or arrays["dobc"])["disturbance"]
@@ -106,6 +114,19 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
         figures.append(plotting.observer_comparison(true_d, estimate, dhat, float(cfg.env.dt), int(cfg.example_episode),
                                                     r2, out_dir / "observer_estimate.png"))
     return figures
+
+
+def load_training_curves(ckpt_dir: Path, scenario: str, methods: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Episode-reward curves (frames, reward) written beside the checkpoints: curves/{method}-{scenario}.csv, the
+    csv logger's `frames,value` rows (scripts/train_pretrained.sh copies them there)."""
+    curves = {}
+    for m in methods:
+        path = ckpt_dir / "curves" / f"{m}-{scenario}.csv"
+        if path.is_file():
+            data = np.loadtxt(path, delimiter=",", ndmin=2)
+            if data.size:
+                curves[m] = (data[:, 0], data[:, 1])
+    return curves
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="compare", version_base=None)
