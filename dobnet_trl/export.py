@@ -69,6 +69,15 @@ def _tanh_log_abs_det(z: torch.Tensor) -> torch.Tensor:
     return 2.0 * (math.log(2.0) - z - nn.functional.softplus(-2.0 * z))
 
 
+
+def _store(values: dict, keys, out) -> None:
+    """Write a block's output(s) under its out keys (one tensor or a tuple of them)."""
+    if len(keys) == 1:
+        values[keys[0]] = out
+    else:
+        for k, v in zip(keys, out):
+            values[k] = v
+
 class GRUStep(nn.Module):
     """One step of a single-layer nn.GRU written out, holding the GRU's own Parameters (shared, not copied).
     PyTorch's gate order r, z, n: r = s(W_ir x + b_ir + W_hr h + b_hr), z = s(W_iz x + b_iz + W_hz h + b_hz),
@@ -281,12 +290,7 @@ class PlainActor(nn.Module):
                 env[out_keys[0]] = y.squeeze(-2)
                 new_hiddens.append(h_next.transpose(0, 1))
             else:
-                out = block(*[env[k] for k in in_keys])
-                if len(out_keys) == 1:
-                    env[out_keys[0]] = out
-                else:
-                    for k, v in zip(out_keys, out):
-                        env[k] = v
+                _store(env, out_keys, block(*[env[k] for k in in_keys]))
         if record is not None:
             record.update(env)
         loc, scale = self._params(env)
@@ -320,12 +324,7 @@ class PlainActor(nn.Module):
                     y = torch.cat(ys, 1)
                 env[out_keys[0]] = y
             else:
-                out = block(*[env[k] for k in in_keys])
-                if len(out_keys) == 1:
-                    env[out_keys[0]] = out
-                else:
-                    for k, v in zip(out_keys, out):
-                        env[k] = v
+                _store(env, out_keys, block(*[env[k] for k in in_keys]))
         return self._params(env)
 
 
