@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
@@ -54,8 +54,7 @@ def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | N
 def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
     """The trained actor of a checkpoint, built with the training config it stores (input scales, architecture),
     merged over today's defaults so that a checkpoint from before a new config key still loads."""
-    from dobnet_trl.config import compose
-    from dobnet_trl.train import load_checkpoint, make_models
+    from dobnet_trl.train import actor_from_checkpoint, load_checkpoint
 
     name = str(cfg.method.name)
     path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
@@ -68,8 +67,6 @@ def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | P
     trained_method = state["cfg"]["method"]["name"]
     if trained_method != name:
         raise ValueError(f"checkpoint {path} holds method {trained_method!r}, not {name!r}")
-    trained_cfg = OmegaConf.merge(compose([f"+method={name}"]), OmegaConf.create(state["cfg"]))
-    actor, _ = make_models(trained_cfg, env)
-    actor.load_state_dict(state["actor"])
+    actor, _ = actor_from_checkpoint(state, env)
     actor.eval()
     return actor

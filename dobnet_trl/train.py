@@ -24,7 +24,7 @@ from torchrl.envs import Transform, TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
 from torchrl.objectives import A2CLoss, ValueEstimators
 
-from dobnet_trl.config import CONF_DIR, METHODS, group_choices
+from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
 
@@ -234,7 +234,9 @@ def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
     `actor, env = actor_from_checkpoint("run/final.pt")`; pass `env` (built by `make_env` from the same
     config) to reuse one."""
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
-    cfg = OmegaConf.create(state["cfg"])
+    # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
+    stored = OmegaConf.create(state["cfg"])
+    cfg = OmegaConf.merge(compose([f"+method={stored.method.name}"]), stored)
     if env is None:
         env = make_env(cfg)
     actor, _ = make_models(cfg, env)
