@@ -21,8 +21,9 @@ elapsed time: steadier when other jobs share the machine.
     python -m dobnet_trl.bench env --num-envs 256 --steps 1000 --repeats 5 --clock process env.substeps=2
 
 `train`: frames/s of one A2C update (collect + GAE + loss + optimizer step), the project's (train.py's builders and
-  loop body) against `PlainA2C`, the same arithmetic in plain PyTorch (tests/test_bench.py: same returns,
-  advantages, losses, gradients, and the same weights after whole updates), and the ratio.
+  its loop body `train.a2c_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (tests/test_bench.py:
+  same returns, advantages, losses, gradients, and the same weights after whole updates), and the ratio; then the
+  `latency` table for DOB-Net (skip it with --no-latency).
 `latency`: one control step of a learned controller at batch 1 (default DOB-Net n64): the TorchRL policy, the plain
   module of dobnet_trl.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
 
@@ -511,9 +512,9 @@ class PlainA2C:
 
 
 class ProjectA2C:
-    """The project's own update, built by train.py's builders (make_env, make_models, make_loss, make_optimizer,
-    make_collector) and stepped like train.py's loop body: collect, [envs, time] reshape, zero hidden at episode
-    starts, GAE (no grad), A2CLoss, finiteness checks, backward, clip, step, episode-reward read."""
+    """The project's own update: train.py's builders (make_env, make_models, make_loss, make_optimizer,
+    make_collector), then per update one collected batch and train.a2c_update (the training loop's own body) and
+    the episode-reward read the loop does."""
 
     def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
         from dobnet_trl import train as T
@@ -531,34 +532,13 @@ class ProjectA2C:
         frames = num_envs * int(cfg.train.frames_per_env)
         self.collector = T.make_collector(cfg, self.env, self.actor, total_frames=frames * 10**9)
         self.iterator = iter(self.collector)
-        self.reward_scale = float(cfg.train.reward_scale)
-        self.normalize = bool(cfg.train.normalize_advantage)
-        self.gamma, self.lmbda = float(cfg.train.gamma), float(cfg.train.gae_lambda)
         self.last_reward = float("nan")
 
     def update(self):
-        data = next(self.iterator)
-        data = data.reshape(self.num_envs, -1)
-        self.T.zero_hidden_at_episode_starts(data, self.h_keys)
-        if self.reward_scale != 1.0:
-            data.set(("next", "reward"), data["next", "reward"] * self.reward_scale)
-        with torch.no_grad():
-            self.T.compute_advantages(data, self.critic, self.gamma, self.lmbda)
-            if self.normalize:
-                adv = data["advantage"]
-                data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
-        loss_td = self.loss_module(data)
-        loss = loss_td["loss_objective"] + loss_td["loss_critic"] + loss_td["loss_entropy"]
-        if not torch.isfinite(loss):
-            raise RuntimeError("non-finite loss")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        norm = self.T.clip_gradients(self.cfg, self.actor, self.critic, self.loss_module)
-        if not torch.isfinite(norm):
-            raise RuntimeError("non-finite gradient norm")
-        self.optimizer.step()
+        data, loss_td, _ = self.T.a2c_update(self.cfg, next(self.iterator), self.loss_module, self.optimizer,
+                                             self.actor, self.critic, self.h_keys, self.num_envs)
         done = data["next", "done"].squeeze(-1)
-        if done.any():
+        if done.any():  # as the training loop logs the finished episodes' return
             self.last_reward = data["next", "episode_reward"][done].mean().item()
         return loss_td
 
@@ -638,6 +618,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print("| method | num_envs | TorchRL | plain | TorchRL/plain | updates x rounds |\n|---|---|---|---|---|---|")
     rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
                        repeats=args.repeats, seed=args.seed, clock=args.clock)
+    if not args.no_latency:  # the issue's one run: training throughput, then the control-step latency
+        cfg = compose(["+method=dobnet_n64", "env.num_envs=1", "logger=none"])
+        calls = 500 if args.quick else 2000
+        print(f"\n# dobnet_n64 control-step latency at batch 1 (CPU, median of {calls} calls, thread clock; "
+              "`python -m dobnet_trl.bench latency` for the options)")
+        print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
+        latency = bench_latency(cfg, calls=calls, warmup=100, clock="thread")
+        rows = rows + [{"latency": row} for row in latency]
     _write_json(args, rows)
     return 0
 
@@ -657,6 +645,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clock", choices=sorted(CLOCKS), default="wall")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    p.add_argument("--no-latency", action="store_true",
+                   help="skip the DOB-Net control-step latency printed after the training table (~30 s)")
     p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. train.frames_per_env=20")
     p.set_defaults(func=_cmd_train)
 
@@ -667,7 +657,8 @@ clip) and (b) bench.PlainA2C, the same arithmetic in plain PyTorch (PlainAUV, th
 hand-written action sampling, log-probability and entropy, GAE, A2C loss; tests/test_bench.py checks it gives the same
 returns, advantages, losses and gradients as (a) on the same batch). TorchRL/plain = (a)/(b) frames/s.
 
-    python -m dobnet_trl.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell
+    python -m dobnet_trl.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell,
+                                                           # then the DOB-Net control-step latency (--no-latency)
     python -m dobnet_trl.bench train --quick --num-envs 16 256
     python -m dobnet_trl.bench train --methods dobnet_n64 --num-envs 4096 16384 --device cuda
 """

@@ -30,14 +30,42 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 import torch
+from tensordict import TensorDict
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.modules import MLP, GRUModule, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, GRUModule, IndependentNormal, ProbabilisticActor, TanhNormal
 
-__all__ = ["ARCHS", "ScaledConcat", "ForceUnits", "CriticInput", "make_actor_critic", "method_inputs", "hidden_keys",
+__all__ = ["ARCHS", "TDModule", "ScaledConcat", "ForceUnits", "CriticInput", "make_actor_critic", "method_inputs", "hidden_keys",
            "critic_hidden_keys", "needs_history"]
 
 ARCHS = ("mlp", "recurrent", "dobnet")
+
+
+class TDModule(TensorDictModule):
+    """A TensorDictModule that writes tensor outputs as they are.
+
+    Why: tensordict 0.14's `_write_to_tensordict` passes every output through `TensorDict.from_any`, which for a
+    plain tensor ends in `importlib.util.find_spec("pandas")` (a file-system scan of sys.path when pandas is
+    absent): measured 47 us per output, 7 outputs per actor step, paid again in the loss and the advantages
+    (docs/speed-notes.md, P3). Non-tensor outputs still go through from_any."""
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        if out_keys is None:
+            out_keys = self.out_keys_source
+        if tensordict_out is None:
+            if self.inplace is True:
+                tensordict_out = tensordict
+            elif self.inplace == "empty":
+                tensordict_out = tensordict.empty()
+            else:
+                tensordict_out = TensorDict()
+        if len(tensors) != len(out_keys):
+            raise RuntimeError(f"{type(self.module).__name__} returned {len(tensors)} tensors for the out_keys "
+                               f"{out_keys}")
+        for key, value in zip(out_keys, tensors):
+            if key != "_":
+                tensordict_out.set(key, value if isinstance(value, torch.Tensor) else TensorDict.from_any(value))
+        return tensordict_out
 OBS_SIZE = 6
 ACT_SIZE = 3
 
@@ -161,7 +189,7 @@ def make_actor_critic(
     scales = _input_scales(in_keys, obs_scale_t, u_max, history_length)
     in_size = sum(int(s.numel()) for s in scales)
 
-    modules: list[TensorDictModule] = [TensorDictModule(ScaledConcat(scales), in_keys=in_keys, out_keys=["policy_input"])]
+    modules: list[TensorDictModule] = [TDModule(ScaledConcat(scales), in_keys=in_keys, out_keys=["policy_input"])]
     if arch == "mlp":
         head_in_key, head_in_size = "policy_input", in_size
     elif arch == "recurrent":
@@ -172,9 +200,9 @@ def make_actor_critic(
         modules += [
             _gru(in_size, hidden, "policy_input", "observer_hidden", "observer_features"),
             # Two fully connected layers: the embedding of the disturbance estimate d_hat (linear output).
-            TensorDictModule(_mlp(hidden, n, hidden, 1), in_keys=["observer_features"], out_keys=["dhat_embedding"]),
+            TDModule(_mlp(hidden, n, hidden, 1), in_keys=["observer_features"], out_keys=["dhat_embedding"]),
             _gru(n, hidden, "dhat_embedding", "dynamics_hidden", "disturbance_dynamics"),
-            TensorDictModule(
+            TDModule(
                 ScaledConcat([torch.ones(hidden), 1.0 / obs_scale_t]),
                 in_keys=["disturbance_dynamics", "observation"],
                 out_keys=["controller_input"],
@@ -185,9 +213,9 @@ def make_actor_critic(
     head = _mlp(head_in_size, ACT_SIZE, hidden, depth)
     modules += [
         # "loc", "scale": the Gaussian in thrust-limit units ([-1, 1] = +-u_max).
-        TensorDictModule(nn.Sequential(head, nn.Tanh()) if distribution == "normal" else head,
+        TDModule(nn.Sequential(head, nn.Tanh()) if distribution == "normal" else head,
                          in_keys=[head_in_key], out_keys=["loc"]),
-        TensorDictModule(
+        TDModule(
             AddStateIndependentNormalScale(ACT_SIZE, init_value=float(method_cfg.get("init_log_std", 0.0)),
                                            # a floor on the std: without it a TanhNormal's std can collapse
                                            # (measured: entropy -51 and exploding gradients after 13 M frames)
@@ -201,7 +229,7 @@ def make_actor_critic(
         # "applied_action"). Unlike a TanhNormal, whose pre-tanh mean can run away once the actions saturate
         # (d log p / d loc does not vanish while the action no longer changes: measured, |loc| ~ 25 and a stuck
         # policy), a push on the bounded mean fades as it saturates and RMSprop can still pull it back.
-        modules.append(TensorDictModule(ForceUnits(u_max), in_keys=["loc", "scale"],
+        modules.append(TDModule(ForceUnits(u_max), in_keys=["loc", "scale"],
                                         out_keys=["force_loc", "force_scale"]))
         dist_keys = {"loc": "force_loc", "scale": "force_scale"}
         dist_class, dist_kwargs = IndependentNormal, {}
@@ -226,14 +254,15 @@ def make_actor_critic(
     # V(x_t, u_{t-1}, h_{t-1}): the method's inputs plus the last recurrent state the controller read.
     h_keys = critic_hidden_keys(method_cfg)
     critic = TensorDictSequential(
-        TensorDictModule(
+        TDModule(
             CriticInput(scales, len(h_keys)),
             in_keys=in_keys + h_keys + (["is_init"] if h_keys else []),
             out_keys=["critic_input"],
         ),
-        ValueOperator(
+        TDModule(
             nn.Sequential(_mlp(in_size + hidden * len(h_keys), 1, hidden, depth), Scale(value_scale)),
             in_keys=["critic_input"],
+            out_keys=["state_value"],
         ),
     )
     return actor, critic

@@ -36,12 +36,18 @@ class TrainingError(RuntimeError):
     """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
 
 
+class NonFiniteError(TrainingError):
+    """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
+
+
 # ---------------------------------------------------------------------------------------------------- env
 class ResetRNGRecorder(Transform):
     """Remembers the base env's RNG state just before each reset.
 
     A checkpoint taken at an episode boundary stores this state, so a resumed run's first (full) reset draws
     exactly the episodes that the uninterrupted run drew there (the collector has already reset by then)."""
+
+    lean_safe = True  # a reset hook only: LeanTransformedEnv may keep its fast step path (envs/transforms.py)
 
     def __init__(self, base_env):
         super().__init__()
@@ -95,6 +101,10 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss:
         loss_critic_type=str(t.loss_critic_type),
         # TanhNormal has no closed-form entropy: A2CLoss uses a Monte-Carlo estimate.
         samples_mc_entropy=int(t.get("samples_mc_entropy", 1)),
+        # A2C has no target networks: call the actor and critic as they are instead of swapping their
+        # parameters in functionally on every call (same parameters in the same order, bit-identical losses and
+        # gradients; measured 2-3 % of the update at 256 envs).
+        functional=False,
     )
     # GAE with lambda = 1 is exactly Algorithm 1's k-step returns (bootstrapped at the rollout end and at
     # truncations, zero at terminations). deactivate_vmap: the vmap path breaks on recurrent critics.
@@ -185,6 +195,37 @@ def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> Tens
             h = data[key]
             data.set(key, torch.where(is_init.reshape(*is_init.shape[:-1], 1, 1), 0.0, h))
     return data
+
+
+def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, optimizer: torch.optim.Optimizer,
+               actor, critic, h_keys: list[str], num_envs: int) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
+    """One A2C update on a collected batch (the training loop's body; bench.ProjectA2C times this very function):
+    [envs, time] reshape, zeroed hidden inputs at episode starts, reward scaling, advantages (no grad), A2CLoss,
+    backward, gradient clipping, optimizer step. Returns (data, loss_td, grad_norm); raises NonFiniteError,
+    before the optimizer step, on a non-finite loss or gradient norm."""
+    t = cfg.train
+    data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
+    zero_hidden_at_episode_starts(data, h_keys)
+    reward_scale = float(t.reward_scale)
+    if reward_scale != 1.0:  # the critic fits scaled returns; logged episode rewards stay unscaled
+        data.set(("next", "reward"), data["next", "reward"] * reward_scale)
+    with torch.no_grad():
+        compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
+        if bool(t.normalize_advantage):
+            adv = data["advantage"]
+            data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
+    loss_td = loss_module(data)
+    # A2CLoss omits "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
+    loss = sum(loss_td[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in loss_td.keys())
+    if not torch.isfinite(loss):
+        raise NonFiniteError(f"non-finite loss ({loss.item()})")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    grad_norm = clip_gradients(cfg, actor, critic, loss_module)
+    if not torch.isfinite(grad_norm):  # stop before the step: the weights (and checkpoints) stay good
+        raise NonFiniteError("non-finite gradient norm")
+    optimizer.step()
+    return data, loss_td, grad_norm
 
 
 # ---------------------------------------------------------------------------------------------------- logger
@@ -304,7 +345,6 @@ def train(cfg: DictConfig) -> float:
     every = checkpoint_interval(cfg, num_envs)
     recorder = next(tr for tr in env.transform if isinstance(tr, ResetRNGRecorder))
     h_keys = hidden_keys(cfg.method)
-    reward_scale = float(t.reward_scale)
     cfg_dict = OmegaConf.to_container(cfg, resolve=True)
     print(f"[train] {cfg.method.name} on disturbance={cfg.disturbance.name}: {num_envs} envs x {t.frames_per_env} "
           f"steps per update, {total_frames:,} frames, collector={cfg.collector.name}, run dir {run_dir}")
@@ -337,32 +377,14 @@ def train(cfg: DictConfig) -> float:
     t_start, frames_start = t_last, frames
     try:
         for data in collector or ():
-            data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
-            zero_hidden_at_episode_starts(data, h_keys)
             frames += data.numel()
             updates += 1
-            if reward_scale != 1.0:  # the critic fits scaled returns; logged episode rewards stay unscaled
-                data.set(("next", "reward"), data["next", "reward"] * reward_scale)
-            with torch.no_grad():
-                compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
-                if bool(t.normalize_advantage):
-                    adv = data["advantage"]
-                    data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
-            loss_td = loss_module(data)
-            # A2CLoss omits "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
-            loss = sum(loss_td[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in loss_td.keys())
-            if not torch.isfinite(loss):
-                raise TrainingError(
-                    f"non-finite loss ({loss.item()}) at {frames:,} frames (update {updates}); stopping. "
-                    f"Last good checkpoint: {last_ckpt or 'none written yet'}. Try a lower train.lr.")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = clip_gradients(cfg, actor, critic, loss_module)
-            if not torch.isfinite(grad_norm):  # stop before the step: the weights (and checkpoints) stay good
-                raise TrainingError(
-                    f"non-finite gradient norm at {frames:,} frames (update {updates}); stopping. "
-                    f"Last good checkpoint: {last_ckpt or 'none written yet'}. Try a lower train.lr.")
-            optimizer.step()
+            try:
+                data, loss_td, grad_norm = a2c_update(cfg, data, loss_module, optimizer, actor, critic, h_keys,
+                                                         num_envs)
+            except NonFiniteError as err:
+                raise TrainingError(f"{err} at {frames:,} frames (update {updates}); stopping. Last good checkpoint: "
+                                    f"{last_ckpt or 'none written yet'}. Try a lower train.lr.") from None
             if cfg.collector.name != "single":
                 collector.update_policy_weights_()
 

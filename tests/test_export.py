@@ -195,3 +195,43 @@ def test_fast_policy_collects_the_same_batches_as_the_torchrl_actor(make_cfg, me
         for key in keys:
             assert torch.equal(a[key], b[key]), key
     assert batches[0][1]["is_init"][:, 1:].any()  # resets inside the batch were exercised
+
+
+@pytest.mark.parametrize("method", ["dobnet_n64", "hwa2c_xu"])
+def test_training_env_takes_the_lean_path_with_the_same_batches(make_cfg, method):
+    """train.make_env's env (primers + ResetRNGRecorder) steps through LeanTransformedEnv's fast path, also with
+    the recurrent policy's ("next", hidden) preset, and collects exactly what TorchRL's own TransformedEnv path
+    collects from the same seed (resets inside the batch included)."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import TransformedEnv
+
+    from dobnet_trl.export import FastPolicy
+
+    cfg = make_cfg(f"+method={method}", "env.num_envs=3", "env.max_steps=7", "logger=none")
+    batches = []
+    for lean in (True, False):
+        torch.manual_seed(0)
+        env = T.make_env(cfg)
+        assert env._lean()
+        if not lean:  # the same base env and transforms under TorchRL's generic step
+            env = TransformedEnv(env.base_env, env.transform.clone())
+        actor, _ = T.make_models(cfg, env)
+        collector = Collector(env, FastPolicy(actor), frames_per_batch=3 * 20, total_frames=3 * 20 * 2,
+                              track_traj_ids=False)
+        batches.append([b.clone() for b in collector])
+        collector.shutdown()
+    for a, b in zip(*batches):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        for key in a.keys(True, True):
+            assert torch.equal(a[key], b[key]), key
+    b = batches[0][1]
+    assert b["is_init"][:, 1:].any()
+    h_keys = [k for k in b.keys() if str(k).endswith("_hidden")]
+    assert bool(h_keys) == (method == "dobnet_n64")
+    # the hidden state the policy wrote at step t is the one it reads at step t + 1 (the preset survived the
+    # primer), and zero where step t + 1 starts a new episode
+    for key in h_keys:
+        written, read = b["next", key][:, :-1], b[key][:, 1:]
+        starts = b["is_init"][:, 1:].reshape(*read.shape[:2], 1, 1)
+        assert torch.equal(read, torch.where(starts, 0.0, written)), key
+        assert written.abs().sum() > 0

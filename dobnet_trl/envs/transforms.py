@@ -52,7 +52,14 @@ class PreviousAction(Transform):
 
 # Transforms whose step only reads the input tensordict and writes the "next" one, with no inverse (action-side)
 # part and no post-step-mdp hook: for chains made only of these, TransformedEnv's defensive work is not needed.
+# A project transform of the same kind says so with a class attribute `lean_safe = True` (train.ResetRNGRecorder).
 _LEAN_TYPES = (InitTracker, StepCounter, RewardSum, CatFrames, TensorDictPrimer, PreviousAction)
+
+
+def _lean_safe(transform: Transform) -> bool:
+    kind = type(transform)
+    return (kind in _LEAN_TYPES or kind.__dict__.get("lean_safe", False)) and not getattr(transform, "as_inverse",
+                                                                                          False)
 
 
 class LeanTransformedEnv(TransformedEnv):
@@ -64,8 +71,9 @@ class LeanTransformedEnv(TransformedEnv):
     transform's post-step-mdp hook. When the base env is an `AUVEnv` (complete, correctly shaped outputs) and every
     transform is one of `_LEAN_TYPES` (exact types: InitTracker, StepCounter, RewardSum, CatFrames without
     as_inverse, TensorDictPrimer, PreviousAction), none of that changes anything, and this class skips it. Any
-    other chain (e.g. after `append_transform(SomeActionTransform())`), a tensordict carrying "next" or a partial
-    "_step" mask, or `run_type_checks=True`, takes TorchRL's own path unchanged.
+    other chain (e.g. after `append_transform(SomeActionTransform())`), a partial "_step" mask, or
+    `run_type_checks=True`, takes TorchRL's own path unchanged. A "next" preset (a recurrent policy's
+    ("next", hidden) outputs) is merged as TorchRL merges it: before the transforms, the env's entries first.
     """
 
     def _lean(self) -> bool:
@@ -82,9 +90,7 @@ class LeanTransformedEnv(TransformedEnv):
         from dobnet_trl.envs.auv import AUVEnv
 
         chain = list(transform.transforms) if isinstance(transform, Compose) else [transform]
-        lean = isinstance(base, AUVEnv) and transform is not None and all(
-            type(t) in _LEAN_TYPES and not getattr(t, "as_inverse", False) for t in chain
-        )
+        lean = isinstance(base, AUVEnv) and transform is not None and all(_lean_safe(t) for t in chain)
         # None of the lean transforms changes the batch size or the device: the base env's hold.
         self.__dict__["_lean_cache"] = (key, lean, base.batch_size if lean else None, base.device if lean else None)
         return lean
@@ -109,14 +115,33 @@ class LeanTransformedEnv(TransformedEnv):
     def device(self, value) -> None:
         TransformedEnv.device.fset(self, value)
 
+    def step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # EnvBase.step around _step: a batch-size assertion, the "_step" mask, _step_proc_data and a second merge
+        # of the "next" preset. On the lean path _step already merged the preset and the outputs need no
+        # completion, so only the batch-size check is kept (measured ~300 us -> ~100 us per step of wrapper).
+        if "_step" in tensordict.keys() or self.run_type_checks or not self._lean():
+            return super().step(tensordict)
+        if tensordict.batch_size != self.__dict__["_lean_cache"][2]:
+            self._assert_tensordict_shape(tensordict)  # TorchRL's own error message
+        tensordict.set("next", self._step(tensordict))
+        return tensordict
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        keys = tensordict.keys()
-        lean = "next" not in keys and "_step" not in keys and self._lean()
+        lean = "_step" not in tensordict.keys() and self._lean()
         self.__dict__["_lean_step"] = lean  # read by the two hooks below, which run within this same step
         if not lean:
             return super()._step(tensordict)
         modules = self._modules
-        return modules["_transform"]._step(tensordict, modules["base_env"]._step(tensordict))
+        next_tensordict = modules["base_env"]._step(tensordict)
+        preset = tensordict.get("next", None)  # e.g. a recurrent policy's ("next", hidden) outputs
+        if preset is not None:
+            # Merged before the transforms, as TorchRL's own _step does (a TensorDictPrimer would otherwise copy
+            # the old hidden state over the policy's new one); the env's own outputs win.
+            present = next_tensordict.keys(True, True)
+            for key in preset.keys(True, True):
+                if key not in present:
+                    next_tensordict.set(key, preset.get(key))
+        return modules["_transform"]._step(tensordict, next_tensordict)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         if self.run_type_checks or not self.__dict__.get("_lean_step", False):
