@@ -9,7 +9,9 @@ defaults:
   - preset: null      # preset=paper: the paper's exact setting (conf/preset/)
 
 seed: 0
-threads: 1            # torch intra-op threads; 1 is fastest on 2 cores (shared/design/torchrl-notes.md)
+# torch intra-op threads: an integer, or auto = 1 below 256 envs (more only add overhead there), else every core
+# this process may use (measured on 2 cores, dobnet_n64: 2 threads 1.3-1.5x faster at 256 envs, 1.6x at 1024).
+threads: auto
 
 train:
   total_frames: 50_000_000      # paper: 16 agents x 43.4 h of 0.05 s steps ~= 50 M frames

@@ -19,7 +19,7 @@ import torch
 from omegaconf import DictConfig
 
 from dobnet_trl import plotting
-from dobnet_trl.config import CONF_DIR, METHODS, compose
+from dobnet_trl.config import CONF_DIR, METHODS, compose, resolve_threads
 from dobnet_trl.evaluate import run_evaluation
 from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
 
@@ -131,7 +131,7 @@ def load_training_curves(ckpt_dir: Path, scenario: str, methods: list[str]) -> d
 
 @hydra.main(config_path=str(CONF_DIR), config_name="compare", version_base=None)
 def main(cfg: DictConfig) -> None:
-    torch.set_num_threads(int(cfg.threads))
+    torch.set_num_threads(resolve_threads(cfg))
     run_comparison(cfg)
 
 

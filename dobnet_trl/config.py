@@ -64,5 +64,29 @@ def _literal(value: Any) -> str:
     return str(value)
 
 
+# Below this many vehicles per process one torch thread is fastest; from here on the GEMMs are large enough for more.
+AUTO_THREADS_MIN_ENVS = 256
+
+
+def resolve_threads(cfg: DictConfig) -> int:
+    """torch intra-op threads for `threads` in the config: an int >= 1, or "auto": 1 below 256 environments
+    (measured on 2 cores, dobnet_n64 at 16 envs: 2 threads gain nothing), else every core this process may use
+    (measured: 2 threads 1.3-1.5x faster at 256 envs, 1.6x at 1024)."""
+    import os
+
+    value = cfg.get("threads", 1)
+    if value == "auto":
+        num_envs = int(OmegaConf.select(cfg, "env.num_envs", default=1))
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return 1 if num_envs < AUTO_THREADS_MIN_ENVS else max(1, cores)
+    try:
+        threads = int(value)
+    except (TypeError, ValueError):
+        threads = 0
+    if threads < 1 or str(value).strip() != str(threads):
+        raise ValueError(f"threads must be an integer >= 1 or auto, got {value!r}")
+    return threads
+
+
 def to_container(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]

@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from dobnet_trl.config import CONF_DIR, METHODS
+from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
@@ -213,7 +213,7 @@ def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     if "method" not in cfg:
         raise SystemExit(f"evaluate: choose a method with +method=NAME, NAME one of: {', '.join(METHODS)}")
-    torch.set_num_threads(int(cfg.threads))
+    torch.set_num_threads(resolve_threads(cfg))
     run_evaluation(cfg)
 
 

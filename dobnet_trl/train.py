@@ -24,7 +24,7 @@ from torchrl.envs import Transform, TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
 from torchrl.objectives import A2CLoss, ValueEstimators
 
-from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices
+from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
 
@@ -79,7 +79,7 @@ def _has_recurrent(module) -> bool:
 
 def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
     # Module-level (picklable) factory for MultiSyncCollector workers.
-    torch.set_num_threads(int(cfg_dict.get("threads", 1)))
+    torch.set_num_threads(1)  # the workers share the cores: one thread each
     return make_env(OmegaConf.create(cfg_dict), num_envs=num_envs, seed=seed)
 
 
@@ -309,7 +309,7 @@ def train(cfg: DictConfig) -> float:
     validate_config(cfg)
     if cfg.method.kind != "learned":
         return _run_evaluation_instead(cfg)
-    torch.set_num_threads(int(cfg.threads))
+    torch.set_num_threads(resolve_threads(cfg))
     run_dir = _run_dir(cfg)
     t = cfg.train
 
