@@ -493,6 +493,10 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(f"method {name}: kind must be learned, classical or oracle, got {cfg.method.get('kind')!r}")
     if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
         raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
+    try:
+        resolve_threads(cfg)
+    except ValueError as err:
+        raise TrainingError(str(err)) from None
 
 
 def check_overrides(overrides: list[str]) -> None:

@@ -113,6 +113,20 @@ def test_config_errors_list_valid_choices():
         train(compose(["train.run_dir=/nonexistent"]))
 
 
+def test_threads_auto_and_bad_values(monkeypatch, tmp_path):
+    from dobnet_trl.config import resolve_threads
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2}, raising=False)
+    assert resolve_threads(compose(["env.num_envs=16"])) == 1  # auto: small batches stay on one thread
+    assert resolve_threads(compose(["env.num_envs=256"])) == 3  # auto: every core from 256 envs on
+    assert resolve_threads(compose(["threads=2", "env.num_envs=16"])) == 2
+    assert resolve_threads(compose(config_name="evaluate")) == 1  # published metrics: one thread
+    for bad in ("threads=0", "threads=two", "threads=1.5"):
+        with pytest.raises(TrainingError, match="threads must be an integer >= 1 or auto"):
+            train(compose(["+method=a2c", bad, "logger=none", f"train.run_dir={tmp_path}"]))
+    assert not list(tmp_path.iterdir())  # refused before anything was written
+
+
 def test_cli_trains_and_rejects_bad_input(tmp_path):
     """The real command line: one short training run, the same folder again (refused), an unknown method, --help."""
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}
