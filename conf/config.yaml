@@ -9,9 +9,10 @@ defaults:
   - preset: null      # preset=paper: the paper's exact setting (conf/preset/)
 
 seed: 0
-# torch intra-op threads: an integer, or auto = 1 below 256 envs (more only add overhead there), else every core
-# this process may use (measured on 2 cores, dobnet_n64: 2 threads 1.3-1.5x faster at 256 envs, 1.6x at 1024).
-threads: auto
+# torch intra-op threads: an integer, or auto = 1 below 256 envs, else every core this process may use. Measured on
+# 2 cores, dobnet_n64: on an otherwise idle machine 2 threads are 1.3-1.5x faster at 256 envs and 1.6x at 1024 (no
+# gain at 16); with one other busy process they are 4x SLOWER (256 envs: 11.5 k vs 44.4 k frames/s). Hence 1.
+threads: 1
 
 train:
   total_frames: 50_000_000      # paper: 16 agents x 43.4 h of 0.05 s steps ~= 50 M frames

@@ -71,7 +71,8 @@ AUTO_THREADS_MIN_ENVS = 256
 def resolve_threads(cfg: DictConfig) -> int:
     """torch intra-op threads for `threads` in the config: an int >= 1, or "auto": 1 below 256 environments
     (measured on 2 cores, dobnet_n64 at 16 envs: 2 threads gain nothing), else every core this process may use
-    (measured: 2 threads 1.3-1.5x faster at 256 envs, 1.6x at 1024)."""
+    (measured on an idle machine: 2 threads 1.3-1.5x faster at 256 envs, 1.6x at 1024; but 4x slower when another
+    process keeps one core busy, which is why the default is 1)."""
     import os
 
     value = cfg.get("threads", 1)

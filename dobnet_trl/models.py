@@ -35,10 +35,12 @@ from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule, Tens
 from torch import nn
 from torchrl.modules import MLP, GRUModule, IndependentNormal, ProbabilisticActor, TanhNormal
 
-__all__ = ["ARCHS", "TDModule", "ScaledConcat", "ForceUnits", "CriticInput", "make_actor_critic", "method_inputs", "hidden_keys",
-           "critic_hidden_keys", "needs_history"]
+__all__ = ["ARCHS", "TDModule", "ScaledConcat", "ForceUnits", "CriticInput", "make_actor_critic", "method_inputs",
+           "hidden_keys", "critic_hidden_keys", "needs_history"]
 
 ARCHS = ("mlp", "recurrent", "dobnet")
+OBS_SIZE = 6
+ACT_SIZE = 3
 
 
 class TDModule(TensorDictModule):
@@ -66,8 +68,6 @@ class TDModule(TensorDictModule):
             if key != "_":
                 tensordict_out.set(key, value if isinstance(value, torch.Tensor) else TensorDict.from_any(value))
         return tensordict_out
-OBS_SIZE = 6
-ACT_SIZE = 3
 
 
 class ScaledConcat(nn.Module):
@@ -214,7 +214,7 @@ def make_actor_critic(
     modules += [
         # "loc", "scale": the Gaussian in thrust-limit units ([-1, 1] = +-u_max).
         TDModule(nn.Sequential(head, nn.Tanh()) if distribution == "normal" else head,
-                         in_keys=[head_in_key], out_keys=["loc"]),
+                 in_keys=[head_in_key], out_keys=["loc"]),
         TDModule(
             AddStateIndependentNormalScale(ACT_SIZE, init_value=float(method_cfg.get("init_log_std", 0.0)),
                                            # a floor on the std: without it a TanhNormal's std can collapse
@@ -229,8 +229,7 @@ def make_actor_critic(
         # "applied_action"). Unlike a TanhNormal, whose pre-tanh mean can run away once the actions saturate
         # (d log p / d loc does not vanish while the action no longer changes: measured, |loc| ~ 25 and a stuck
         # policy), a push on the bounded mean fades as it saturates and RMSprop can still pull it back.
-        modules.append(TDModule(ForceUnits(u_max), in_keys=["loc", "scale"],
-                                        out_keys=["force_loc", "force_scale"]))
+        modules.append(TDModule(ForceUnits(u_max), in_keys=["loc", "scale"], out_keys=["force_loc", "force_scale"]))
         dist_keys = {"loc": "force_loc", "scale": "force_scale"}
         dist_class, dist_kwargs = IndependentNormal, {}
     elif distribution == "tanh_normal":

@@ -164,3 +164,25 @@ def test_value_scale_multiplies_the_critic_output():
     critic100.load_state_dict(critic1.state_dict())  # same weights: only the fixed output factor differs
     td = env.reset()
     torch.testing.assert_close(critic100(td.clone())["state_value"], 100 * critic1(td.clone())["state_value"])
+
+
+def test_tdmodule_writes_what_tensordictmodule_writes():
+    """models.TDModule only skips TensorDict.from_any for tensor outputs: same entries, same values, same errors."""
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from dobnet_trl.models import TDModule
+
+    class TwoOut(torch.nn.Module):
+        def forward(self, x):
+            return x * 2.0, x.sum(-1, keepdim=True)
+
+    td = TensorDict({"x": torch.randn(5, 3)}, batch_size=[5])
+    for inplace in (True, False, "empty"):
+        ours = TDModule(TwoOut(), in_keys=["x"], out_keys=["y", ("nested", "s")], inplace=inplace)(td.clone())
+        theirs = TensorDictModule(TwoOut(), in_keys=["x"], out_keys=["y", ("nested", "s")], inplace=inplace)(td.clone())
+        assert set(ours.keys(True, True)) == set(theirs.keys(True, True))
+        for key in theirs.keys(True, True):
+            assert torch.equal(ours[key], theirs[key]), key
+    with pytest.raises(RuntimeError, match="returned 2 tensors"):
+        TDModule(TwoOut(), in_keys=["x"], out_keys=["y"])(td.clone())

@@ -117,8 +117,9 @@ def test_threads_auto_and_bad_values(monkeypatch, tmp_path):
     from dobnet_trl.config import resolve_threads
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2}, raising=False)
-    assert resolve_threads(compose(["env.num_envs=16"])) == 1  # auto: small batches stay on one thread
-    assert resolve_threads(compose(["env.num_envs=256"])) == 3  # auto: every core from 256 envs on
+    assert resolve_threads(compose(["env.num_envs=1024"])) == 1  # the default: one thread (safe on a shared machine)
+    assert resolve_threads(compose(["threads=auto", "env.num_envs=16"])) == 1  # small batches stay on one thread
+    assert resolve_threads(compose(["threads=auto", "env.num_envs=256"])) == 3  # every core from 256 envs on
     assert resolve_threads(compose(["threads=2", "env.num_envs=16"])) == 2
     assert resolve_threads(compose(config_name="evaluate")) == 1  # published metrics: one thread
     for bad in ("threads=0", "threads=two", "threads=1.5"):
