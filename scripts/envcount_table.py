@@ -18,6 +18,7 @@ import torch
 RUNS = {  # column -> (results folder, run folder holding the checkpoints)
     "16 envs, default (value_scale 10)": ("n16-8M", "runs/envcount/n16-8M"),
     "16 envs, preset=paper (value_scale 100)": ("n16-paper-50M", "runs/envcount/n16-paper-50M"),
+    "256 envs, default": ("n256-50M", "runs/envcount/n256-50M-default"),
     "1024 envs, default": ("n1024-50M", "runs/budget/n1024-50M-auto"),
     "1024 envs, train.lr=2.1e-3": ("n1024-50M-lr3x", "runs/budget/n1024-50M-lr3x"),
 }

@@ -31,10 +31,10 @@ def test_sigkill_then_resume(tmp_path):
     cmd = [sys.executable, "-m", "dobnet_trl.train", *ARGS, f"hydra.run.dir={run}"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # generous: a loaded machine (CI, other jobs) starts python slowly
         while len(list(run.glob("checkpoint_*.pt"))) < 3:
             assert proc.poll() is None, f"training ended before it could be killed: {proc.stderr.read()[-2000:]}"
-            assert time.monotonic() < deadline, "no checkpoints within 120 s"
+            assert time.monotonic() < deadline, "no checkpoints within 300 s"
             time.sleep(0.02)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
