@@ -619,12 +619,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
                        repeats=args.repeats, seed=args.seed, clock=args.clock)
     if not args.no_latency:  # the issue's one run: training throughput, then the control-step latency
-        cfg = compose(["+method=dobnet_n64", "env.num_envs=1", "logger=none"])
-        calls = 500 if args.quick else 2000
-        print(f"\n# dobnet_n64 control-step latency at batch 1 (CPU, median of {calls} calls, thread clock; "
-              "`python -m dobnet_trl.bench latency` for the options)")
-        print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
-        latency = bench_latency(cfg, calls=calls, warmup=100, clock="thread")
+        print("\n# (`python -m dobnet_trl.bench latency` for the latency's options)")
+        latency = latency_table("dobnet_n64", calls=500 if args.quick else 2000, warmup=100, clock="thread",
+                                threads=args.threads)
         rows = rows + [{"latency": row} for row in latency]
     _write_json(args, rows)
     return 0
@@ -800,19 +797,25 @@ def bench_latency(cfg: Any, calls: int = 2000, warmup: int = 200, log: Callable[
 
 
 def _cmd_latency(args: argparse.Namespace) -> int:
-    from dobnet_trl.config import compose
-
     torch.set_num_threads(args.threads)
-    cfg = compose([f"+method={args.method}", "env.num_envs=1", "logger=none"] + list(args.overrides))
-    print(f"# {args.method} control-step latency at batch 1 (observer + controller, deterministic action, "
-          f"recurrent state in/out), median of {args.calls} calls after {args.warmup}, threads={args.threads}, "
-          f"{args.clock} clock; "
-          f"torch {torch.__version__}")
-    print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
-    rows = bench_latency(cfg, calls=args.calls, warmup=args.warmup, aoti=not args.no_aoti,
-                         compile_=not args.no_compile, onnx=not args.no_onnx, clock=args.clock)
+    rows = latency_table(args.method, calls=args.calls, warmup=args.warmup, clock=args.clock, threads=args.threads,
+                         overrides=args.overrides, aoti=not args.no_aoti, compile_=not args.no_compile,
+                         onnx=not args.no_onnx)
     _write_json(args, rows)
     return 0
+
+
+def latency_table(method: str, calls: int, warmup: int, clock: str, threads: int, overrides=(), **variants) -> list:
+    """Print the markdown latency table of `method`'s control step at batch 1 (header included); returns its rows.
+    Shared by `bench latency` and the end of `bench train`."""
+    from dobnet_trl.config import compose
+
+    cfg = compose([f"+method={method}", "env.num_envs=1", "logger=none"] + list(overrides))
+    print(f"# {method} control-step latency at batch 1 (observer + controller, deterministic action, "
+          f"recurrent state in/out), median of {calls} calls after {warmup}, threads={threads}, {clock} clock; "
+          f"torch {torch.__version__}")
+    print("| variant | median (us) | p10 (us) | p90 (us) |\n|---|---|---|---|")
+    return bench_latency(cfg, calls=calls, warmup=warmup, clock=clock, **variants)
 
 
 def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
