@@ -3,7 +3,6 @@ defaults:
   - config
   - _self_
 
-threads: 1           # one torch thread, as the published metrics were computed (README, Results)
 methods: [rise, dobc, a2c, hwa2c_x, hwa2c_xu, ra2c_x, ra2c_xu, dobnet_n3, dobnet_n64, trajopt]
 episodes: 100
 seed: 1000              # evaluation realisations (same for every method)

@@ -11,7 +11,8 @@ defaults:
 seed: 0
 # torch intra-op threads: an integer, or auto = 1 below 256 envs, else every core this process may use. Measured on
 # 2 cores, dobnet_n64: on an otherwise idle machine 2 threads are 1.3-1.5x faster at 256 envs and 1.6x at 1024 (no
-# gain at 16); with one other busy process they are 4x SLOWER (256 envs: 11.5 k vs 44.4 k frames/s). Hence 1.
+# gain at 16); with one other busy process they are 4x SLOWER (256 envs: 11.5 k vs 44.4 k frames/s). Hence 1, which
+# evaluate, compare and the parallel sweeps also use (the published metrics were computed with it).
 threads: 1
 
 train:

@@ -3,7 +3,6 @@ defaults:
   - config
   - _self_
 
-threads: 1           # one torch thread, as the published metrics were computed (README, Results)
 checkpoint: null     # learned methods: a .pt from train; default pretrained/{method}-{small|large}.pt
 episodes: 100        # one episode per environment, all in one seeded batch: identical across methods
 seed: 1000           # evaluation seed (training uses other seeds): fixes initial states and disturbances

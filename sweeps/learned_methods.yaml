@@ -5,7 +5,6 @@ defaults:
   - override hydra/launcher: joblib
   - _self_
 
-threads: 1    # the launcher runs jobs in parallel, one per core: one torch thread each
 hydra:
   mode: MULTIRUN
   sweeper:

@@ -7,7 +7,6 @@ defaults:
   - override hydra/launcher: joblib
   - _self_
 
-threads: 1    # the launcher runs jobs in parallel, one per core: one torch thread each
 train:
   total_frames: 5_000_000     # a short budget per trial
 
