@@ -38,6 +38,10 @@ train:
   loss_critic_type: l2
   samples_mc_entropy: 1         # TanhNormal has no closed-form entropy: Monte-Carlo samples per step
   obs_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # fixed input scales: x / obs_scale (m, m/s); forces / u_max
+  algorithm: a2c                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
+  ppo_epochs: 4                 # ppo only: passes over each collected batch
+  ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
+  ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   resume: null                  # a checkpoint .pt or a run folder (its final.pt / latest checkpoint)
   run_dir: null                 # null: hydra's run folder

@@ -251,15 +251,24 @@ def make_actor_critic(
     )
 
     # V(x_t, u_{t-1}, h_{t-1}): the method's inputs plus the last recurrent state the controller read.
+    # method.critic_preview_steps (asymmetric actor-critic): the critic also reads the true disturbance now and
+    # k steps ahead ("disturbance_preview", written by the env only in training). The actor stays causal; the
+    # critic only has to explain the return, and most of a return's spread between episodes is the future push.
     h_keys = critic_hidden_keys(method_cfg)
+    preview = list(method_cfg.get("critic_preview_steps") or [])
+    critic_keys, critic_scales, critic_in = list(in_keys), list(scales), in_size
+    if preview:
+        critic_keys.append("disturbance_preview")
+        critic_scales.append(torch.ones(3 * len(preview)))
+        critic_in += 3 * len(preview)
     critic = TensorDictSequential(
         TDModule(
-            CriticInput(scales, len(h_keys)),
-            in_keys=in_keys + h_keys + (["is_init"] if h_keys else []),
+            CriticInput(critic_scales, len(h_keys)),
+            in_keys=critic_keys + h_keys + (["is_init"] if h_keys else []),
             out_keys=["critic_input"],
         ),
         TDModule(
-            nn.Sequential(_mlp(in_size + hidden * len(h_keys), 1, hidden, depth), Scale(value_scale)),
+            nn.Sequential(_mlp(critic_in + hidden * len(h_keys), 1, hidden, depth), Scale(value_scale)),
             in_keys=["critic_input"],
             out_keys=["state_value"],
         ),

@@ -22,7 +22,8 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import Transform, TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
-from torchrl.objectives import A2CLoss, ValueEstimators
+from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
+from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
 
 from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
 from dobnet_trl.envs import make_env_from_config
@@ -61,7 +62,8 @@ class ResetRNGRecorder(Transform):
 
 def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
     """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
-    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method))
+    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
+                               preview_steps=list(cfg.method.get("critic_preview_steps") or []))
     if actor is None:
         actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
     primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
@@ -91,21 +93,30 @@ def make_models(cfg: DictConfig, env) -> tuple:
     return actor.to(device), critic.to(device)
 
 
-def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss:
+def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
+    """A2CLoss (train.algorithm=a2c, the paper's) or ClipPPOLoss (train.algorithm=ppo: several clipped epochs over
+    each batch, the recurrent states as collected). Advantages always come from `compute_advantages`."""
     t = cfg.train
-    loss = A2CLoss(
-        actor_network=actor,
-        critic_network=critic,
+    common = dict(
         entropy_coeff=float(t.entropy_coeff),
         critic_coeff=float(t.critic_coeff),
         loss_critic_type=str(t.loss_critic_type),
-        # TanhNormal has no closed-form entropy: A2CLoss uses a Monte-Carlo estimate.
+        # TanhNormal has no closed-form entropy: the loss uses a Monte-Carlo estimate.
         samples_mc_entropy=int(t.get("samples_mc_entropy", 1)),
-        # A2C has no target networks: call the actor and critic as they are instead of swapping their
-        # parameters in functionally on every call (same parameters in the same order, bit-identical losses and
-        # gradients; measured 2-3 % of the update at 256 envs).
+        # No target networks: call the actor and critic as they are instead of swapping their parameters in
+        # functionally on every call (same parameters in the same order, bit-identical losses and gradients;
+        # measured 2-3 % of the update at 256 envs).
         functional=False,
     )
+    algorithm = str(t.get("algorithm", "a2c"))
+    if algorithm == "a2c":
+        loss = A2CLoss(actor_network=actor, critic_network=critic, **common)
+    elif algorithm == "ppo":
+        loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=float(t.ppo_clip),
+                           normalize_advantage=False, **common)
+        loss.set_keys(sample_log_prob="action_log_prob")
+    else:
+        raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
     # GAE with lambda = 1 is exactly Algorithm 1's k-step returns (bootstrapped at the rollout end and at
     # truncations, zero at terminations). deactivate_vmap: the vmap path breaks on recurrent critics.
     loss.make_value_estimator(
@@ -214,8 +225,15 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
         if bool(t.normalize_advantage):
             adv = data["advantage"]
             data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
+    if isinstance(loss_module, ClipPPOLoss):
+        return _ppo_epochs(cfg, data, loss_module, optimizer, actor, critic, num_envs)
     loss_td = loss_module(data)
-    # A2CLoss omits "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
+    grad_norm = _gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module)
+    return data, loss_td, grad_norm
+
+
+def _gradient_step(cfg: DictConfig, loss_td: TensorDictBase, optimizer, actor, critic, loss_module) -> torch.Tensor:
+    # The losses omit "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
     loss = sum(loss_td[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in loss_td.keys())
     if not torch.isfinite(loss):
         raise NonFiniteError(f"non-finite loss ({loss.item()})")
@@ -225,7 +243,27 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
     if not torch.isfinite(grad_norm):  # stop before the step: the weights (and checkpoints) stay good
         raise NonFiniteError("non-finite gradient norm")
     optimizer.step()
-    return data, loss_td, grad_norm
+    return grad_norm
+
+
+def _ppo_epochs(cfg: DictConfig, data: TensorDictBase, loss_module: ClipPPOLoss, optimizer, actor, critic,
+                num_envs: int) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
+    """train.ppo_epochs passes over the batch in train.ppo_minibatches minibatches of whole environments
+    ([envs/M, time]: each minibatch keeps its 20-step sequences and their stored initial recurrent states, the
+    usual recurrent-PPO choice). The behaviour log-probabilities are computed once, before the first step."""
+    t = cfg.train
+    with torch.no_grad(), set_recurrent_mode(True):
+        dist = actor.get_dist(data.select(*actor.in_keys, strict=False).copy())
+        data.set("action_log_prob", dist.log_prob(data["action"]))
+    minibatches = int(t.ppo_minibatches)
+    if num_envs % minibatches:
+        raise ValueError(f"env.num_envs ({num_envs}) must be a multiple of train.ppo_minibatches ({minibatches})")
+    norms = []
+    for _ in range(int(t.ppo_epochs)):
+        for idx in torch.randperm(num_envs).chunk(minibatches):
+            loss_td = loss_module(data[idx])
+            norms.append(_gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module))
+    return data, loss_td, torch.stack(norms).mean()
 
 
 # ---------------------------------------------------------------------------------------------------- logger
@@ -404,7 +442,8 @@ def train(cfg: DictConfig) -> float:
                 fps = (frames - frames_last) / max(now - t_last, 1e-9)
                 t_last, frames_last = now, frames
                 for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy"):
-                    logger.log_scalar(f"train/{key}", loss_td[key].item(), step=frames)
+                    if key in loss_td.keys():  # no "loss_entropy" without an entropy bonus (entropy_coeff=0)
+                        logger.log_scalar(f"train/{key}", loss_td[key].item(), step=frames)
                 logger.log_scalar("train/grad_norm", grad_norm.item(), step=frames)
                 logger.log_scalar("train/frames_per_s", fps, step=frames)
                 logger.log_scalar("train/action_scale", data["scale"].mean().item(), step=frames)

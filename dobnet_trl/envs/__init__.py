@@ -23,10 +23,13 @@ def make_env_from_config(
     device: torch.device | str | None = None,
     seed: int | None = None,
     history: bool = True,
+    preview_steps: list[int] | tuple[int, ...] = (),
 ) -> TransformedEnv:
     """The composed environment: AUVEnv + InitTracker, previous action, 10-step history, step count, episode
-    reward. `history=False` leaves out the CatFrames windows (methods that do not read them run faster)."""
-    base = AUVEnv(cfg.env, cfg.disturbance, num_envs=num_envs, device=device, seed=cfg.seed if seed is None else seed)
+    reward. `history=False` leaves out the CatFrames windows (methods that do not read them run faster).
+    `preview_steps`: the env also writes "disturbance_preview" (the privileged critic's input, models.py)."""
+    base = AUVEnv(cfg.env, cfg.disturbance, num_envs=num_envs, device=device, seed=cfg.seed if seed is None else seed,
+                  preview_steps=preview_steps)
     transforms = [InitTracker(), PreviousAction(), StepCounter(), RewardSum()]
     if history:
         n = int(cfg.env.history_length)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -45,6 +45,7 @@ class AUVEnv(EnvBase):
         device: torch.device | str | None = None,
         seed: int | None = None,
         check_actions: bool = True,
+        preview_steps: Sequence[int] = (),
     ):
         num_envs = int(env_cfg.get("num_envs", 1) if num_envs is None else num_envs)
         if num_envs < 1:
@@ -75,6 +76,11 @@ class AUVEnv(EnvBase):
         if self.state_cost.shape != (6,) or self.action_cost.shape != (3,):
             raise ValueError("env.state_cost needs 6 numbers (diag Q) and env.action_cost 3 numbers (diag R)")
         self.check_actions = check_actions
+        # Training-time privileged input (asymmetric critic, models.py): d(t + k dt) for k in preview_steps, in
+        # u_max units, written as "disturbance_preview" [N, 3 * len(preview_steps)]. No controller reads it.
+        self.preview_steps = [int(k) for k in preview_steps]
+        if any(k < 0 for k in self.preview_steps):
+            raise ValueError(f"preview_steps must be >= 0, got {self.preview_steps}")
         self._make_specs()
         # Hot-path constants, built once.
         self._integrate = Integrator(self.params, self.dt, self.substeps)
@@ -105,6 +111,11 @@ class AUVEnv(EnvBase):
         self._state = torch.zeros(num_envs, 6, dtype=self.sim_dtype, device=device)  # cat(position, velocity)
         self._state_cost = torch.zeros(num_envs, 1, dtype=self.sim_dtype, device=device)  # x^T Q x of _state
         self._cursor = self._first_cursor.clone()
+        # Preview rows: k control periods ahead of a cursor, held at the episode's last sample past its end.
+        self._preview_offsets = (torch.as_tensor(self.preview_steps, dtype=torch.long, device=device)
+                                 * self._cursor_step).unsqueeze(-1)  # [K, 1]
+        self._last_row = (self.grid.num_points - 1) * num_envs + env_index  # [N]
+        self._preview_inv_u_max = (1.0 / self.params.u_max).to(torch.float32).repeat(len(self.preview_steps))
         self.rng = torch.Generator(device=device)
         self._set_seed(0 if seed is None else seed)
 
@@ -120,6 +131,9 @@ class AUVEnv(EnvBase):
             shape=(n,),
             device=self.device,
         )
+        if self.preview_steps:
+            self.observation_spec["disturbance_preview"] = Unbounded(
+                (n, 3 * len(self.preview_steps)), dtype=torch.float32, device=self.device)
         self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
         flag = lambda: Categorical(2, (n, 1), dtype=torch.bool, device=self.device)  # noqa: E731
         self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=(n,), device=self.device)
@@ -208,16 +222,24 @@ class AUVEnv(EnvBase):
         self._state = torch.cat([self.position, self.velocity], -1)
         self._state_cost = (self._state * self._state) @ self._q_col
         false = torch.zeros(n, 1, dtype=torch.bool, device=dev)
-        return self._new_td(
-            {
-                "observation": self._observation(),
-                "disturbance": self._table[0].to(torch.float32),
-                "applied_action": torch.zeros(n, 3, dtype=torch.float32, device=dev),
-                "done": false,
-                "terminated": false.clone(),
-                "truncated": false.clone(),
-            }
-        )
+        out = {
+            "observation": self._observation(),
+            "disturbance": self._table[0].to(torch.float32),
+            "applied_action": torch.zeros(n, 3, dtype=torch.float32, device=dev),
+            "done": false,
+            "terminated": false.clone(),
+            "truncated": false.clone(),
+        }
+        if self.preview_steps:
+            out["disturbance_preview"] = self._preview(self.step_count)
+        return self._new_td(out)
+
+    def _preview(self, step_count: torch.Tensor) -> torch.Tensor:
+        """d(t + k dt) for k in preview_steps (u_max units), [N, 3K]: the first sample of each period ahead."""
+        now = step_count * self._cursor_step + self._first_cursor[0]  # [N] flat row of d(t)
+        rows = torch.minimum(now.unsqueeze(0) + self._preview_offsets, self._last_row)  # [K, N]
+        d = self._table.view(-1, 3).index_select(0, rows.view(-1)).view(len(self.preview_steps), self.num_envs, 3)
+        return d.transpose(0, 1).reshape(self.num_envs, -1).to(torch.float32) * self._preview_inv_u_max
 
     def _observation(self) -> torch.Tensor:
         return self._state.to(torch.float32)
@@ -281,17 +303,18 @@ class AUVEnv(EnvBase):
             position=position, velocity=velocity, step_count=step_count, _cursor=cursor,
             _state=next_state, _state_cost=next_state_cost,
         )
-        return self._new_td(
-            {
-                "observation": next_state.float() if self._cast else next_state,
-                "disturbance": disturbance,
-                "applied_action": applied,
-                "reward": reward,
-                "done": done,
-                "terminated": terminated,
-                "truncated": truncated,
-            }
-        )
+        out = {
+            "observation": next_state.float() if self._cast else next_state,
+            "disturbance": disturbance,
+            "applied_action": applied,
+            "reward": reward,
+            "done": done,
+            "terminated": terminated,
+            "truncated": truncated,
+        }
+        if self.preview_steps:
+            out["disturbance_preview"] = self._preview(step_count)
+        return self._new_td(out)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         # `_step` returns every reward and done entry with its final shape and dtype: skip EnvBase's generic

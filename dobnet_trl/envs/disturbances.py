@@ -306,8 +306,32 @@ class SummedDisturbance(Disturbance):
         return table
 
 
+class BiasedDisturbance(Disturbance):
+    """A source plus a constant offset per episode and axis, b_i ~ U(-bias, bias) x u_max_i (drawn after the
+    source, so the source's own episodes stay those of the same seed without a bias). A training option: the
+    sinusoids have zero mean, and a policy that never met a steady push keeps a steady offset under one."""
+
+    def __init__(self, grid: EpisodeGrid, u_max: torch.Tensor, source: Disturbance, bias: float):
+        super().__init__(grid, u_max)
+        if not 0.0 < float(bias) <= 1.0:
+            raise ValueError(f"disturbance.bias must be in [0, 1] (a fraction of u_max), got {bias}")
+        self.source, self.bias = source, float(bias)
+
+    def sample(self, num_envs, generator, device, dtype):
+        table = self.source.sample(num_envs, generator, device, dtype)
+        offset = (2 * torch.rand(num_envs, 1, 3, generator=generator, device=device, dtype=dtype) - 1) * self.bias
+        return table + offset * self.u_max.to(device, dtype)
+
+
 def make_disturbance(cfg: Mapping[str, Any], grid: EpisodeGrid, u_max: torch.Tensor) -> Disturbance:
-    """Build the disturbance source named by cfg.kind (the hydra group `disturbance=`)."""
+    """Build the disturbance source named by cfg.kind (the hydra group `disturbance=`), plus the optional
+    constant offset `disturbance.bias` (a fraction of u_max)."""
+    source = _make_source(cfg, grid, u_max)
+    bias = float(cfg.get("bias", 0.0) or 0.0)
+    return BiasedDisturbance(grid, u_max, source, bias) if bias != 0.0 else source
+
+
+def _make_source(cfg: Mapping[str, Any], grid: EpisodeGrid, u_max: torch.Tensor) -> Disturbance:
     kind = cfg.get("kind")
     if kind == "none":
         return NoDisturbance(grid, u_max)

@@ -1,0 +1,242 @@
+"""The training-recipe study (issue: learned controllers that beat the tuned baselines).
+
+Each arm is a set of training overrides on top of `+method=dobnet_n64 disturbance=large`; every arm is trained
+with the same seeds and budget, and every checkpoint is evaluated on the comparison's realisations (100 episodes,
+seed 1000, ratio against results/large/trajopt.json). Resumable: a finished run is skipped, an interrupted one
+resumed, an evaluated checkpoint is not evaluated again.
+
+    python scripts/study.py run --arms base privileged ppo --seeds 0 1 --frames 10000000 --jobs 2
+    python scripts/study.py table            # results/study/table.md from the evaluations found
+
+Runs go to runs/study/<budget>/<arm>/s<seed>/ (not in git); per-checkpoint metrics to
+results/study/evals/<budget>/<arm>-s<seed>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+RUNS = REPO / "runs" / "study"
+RESULTS = REPO / "results" / "study"
+BASE = ["+method=dobnet_n64", "disturbance=large", "logger=csv", "train.progress_bar=false"]
+PREVIEW = "method.critic_preview_steps=[0,5,10,20,40]"
+PPO = ["train.algorithm=ppo", "train.normalize_advantage=true", "train.optimizer=adam", "train.lr=3e-4"]
+
+# Every arm's overrides, visible in one place (what each arm changes against `base`, the current default).
+ARMS: dict[str, list[str]] = {
+    "base": [],
+    "normadv_ent0": ["train.normalize_advantage=true", "train.entropy_coeff=0"],
+    "privileged": [PREVIEW],
+    "privileged_normadv": [PREVIEW, "train.normalize_advantage=true", "train.entropy_coeff=0"],
+    "ppo": PPO,
+    "ppo_privileged": PPO + [PREVIEW],
+    "ppo_privileged_ent0": PPO + [PREVIEW, "train.entropy_coeff=0"],
+}
+
+
+def budget_name(frames: int) -> str:
+    return f"{frames // 1_000_000}M"
+
+
+def run_dir(arm: str, seed: int, frames: int) -> Path:
+    return RUNS / budget_name(frames) / arm / f"s{seed}"
+
+
+def train_command(arm: str, seed: int, frames: int, extra: list[str]) -> list[str]:
+    folder = run_dir(arm, seed, frames)
+    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *ARMS[arm], *extra, f"seed={seed}",
+           f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
+    if any(folder.glob("checkpoint_*.pt")):
+        cmd.append(f"train.resume={folder}")
+    return cmd
+
+
+def evaluate_run(arm: str, seed: int, frames: int) -> dict:
+    """Evaluate every checkpoint of one run not evaluated yet; returns {checkpoint name: metrics}."""
+    import torch
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
+
+    torch.set_num_threads(1)
+    out = RESULTS / "evals" / budget_name(frames) / f"{arm}-s{seed}.json"
+    done = json.loads(out.read_text()) if out.is_file() else {}
+    oracle = json.loads((REPO / "results" / "large" / "trajopt.json").read_text())
+    folder = run_dir(arm, seed, frames)
+    for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
+        if ckpt.name in done:
+            continue
+        cfg = compose(["+method=dobnet_n64", "disturbance=large", "episodes=100", "seed=1000",
+                       f"checkpoint={ckpt}"], config_name="evaluate")
+        metrics, _ = evaluate(cfg)
+        add_oracle_ratio(metrics, oracle)
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        done[ckpt.name] = {
+            "frames": int(state["frames"]),
+            "median_distance_101_200": metrics["distance"]["steps_101_200"]["median"],
+            "converged_radius": metrics["converged_radius"]["median"],
+            "ratio_to_oracle": metrics.get("median_ratio_to_oracle"),
+            "return_mean": metrics["return_mean"],
+            "train_reward": state.get("reward_mean"),
+        }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(done, indent=1))
+    os.replace(tmp, out)
+    return done
+
+
+def constant_push_error(checkpoint: Path | None, method: str = "dobnet_n64", axis: int = 0, fraction: float = 0.5,
+                        episodes: int = 16) -> float:
+    """Steady error under a constant push of `fraction` x u_max on one axis (disturbance=recorded on a constant
+    record): median over episodes of the mean distance over the last 50 of 200 steps, in metres."""
+    import numpy as np
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import evaluate
+
+    record = RUNS / f"constant_push_axis{axis}_{fraction:g}.csv"
+    if not record.is_file():
+        record.parent.mkdir(parents=True, exist_ok=True)
+        force = [0.0, 0.0, 0.0]
+        force[axis] = fraction * 120.0
+        rows = [f"{t:.1f},{force[0]},{force[1]},{force[2]}" for t in np.arange(0.0, 120.0, 0.5)]
+        record.write_text("time_s,fx_N,fy_N,fz_N\n" + "\n".join(rows) + "\n")
+    overrides = [f"+method={method}", "disturbance=recorded", f"disturbance.path={record}", f"episodes={episodes}",
+                 "seed=1000"] + ([f"checkpoint={checkpoint}"] if checkpoint else [])
+    _, arrays = evaluate(compose(overrides, config_name="evaluate"))
+    distance = np.linalg.norm(arrays["position"], axis=-1)  # [episodes, steps]
+    return float(np.median(distance[:, -50:].mean(-1)))
+
+
+def cmd_push(args: argparse.Namespace) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    out = RESULTS / "constant_push.json"
+    found = json.loads(out.read_text()) if out.is_file() else {}
+    for method in ("rise", "dobc"):
+        found.setdefault(method, constant_push_error(None, method))
+    for f in sorted(RUNS.glob("*/*/s*/final.pt")):
+        key = str(f.parent.relative_to(RUNS))
+        if key not in found:
+            found[key] = constant_push_error(f)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(found, indent=1))
+    for key, value in found.items():
+        print(f"{key}: steady error {100 * value:.2f} cm under 60 N (0.5 u_max) on x")
+
+
+def wall_clock(folder: Path) -> float | None:
+    """Seconds from the start of the training command to its end, as `run` recorded them (None if absent)."""
+    stamp = folder / "wall_s.txt"
+    return float(stamp.read_text()) if stamp.is_file() else None
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    jobs = [(arm, seed) for arm in args.arms for seed in args.seeds]
+    for arm in args.arms:
+        if arm not in ARMS:
+            sys.exit(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
+    print(f"[study] {len(jobs)} runs of {args.frames:,} frames, {args.jobs} at a time: "
+          + ", ".join(f"{a}/s{s}" for a, s in jobs), flush=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+    pending, running = list(jobs), []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            arm, seed = pending.pop(0)
+            folder = run_dir(arm, seed, args.frames)
+            if (folder / "final.pt").is_file():
+                evaluate_run(arm, seed, args.frames)
+                continue
+            folder.mkdir(parents=True, exist_ok=True)
+            cmd = train_command(arm, seed, args.frames, args.extra)
+            log = open(folder / "study.log", "a")
+            print(f"[study] start {arm}/s{seed}: {' '.join(cmd[2:])}", flush=True)
+            running.append((arm, seed, subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=log),
+                            time.time(), log))
+        time.sleep(5)
+        for item in list(running):
+            arm, seed, proc, start, log = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            log.close()
+            folder = run_dir(arm, seed, args.frames)
+            if proc.returncode != 0:
+                print(f"[study] {arm}/s{seed} FAILED (rc {proc.returncode}); see {folder / 'study.log'}", flush=True)
+                continue
+            (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
+            results = evaluate_run(arm, seed, args.frames)
+            final = results.get("final.pt", {})
+            print(f"[study] done {arm}/s{seed} in {time.time() - start:.0f} s: final d101-200 "
+                  f"{final.get('median_distance_101_200', float('nan')):.3f} m", flush=True)
+    cmd_table(args)
+
+
+def cmd_table(args: argparse.Namespace) -> None:
+    rows = []
+    for budget_dir in sorted((RESULTS / "evals").glob("*")):
+        by_arm: dict[str, dict[int, dict]] = {}
+        for f in sorted(budget_dir.glob("*.json")):
+            arm, _, seed = f.stem.rpartition("-s")
+            by_arm.setdefault(arm, {})[int(seed)] = json.loads(f.read_text())
+        for arm, seeds in by_arm.items():
+            finals = {s: r["final.pt"] for s, r in seeds.items() if "final.pt" in r}
+            if not finals:
+                continue
+            d = [v["median_distance_101_200"] for v in finals.values()]
+            radius = [v["converged_radius"] for v in finals.values()]
+            best = [min(c["median_distance_101_200"] for c in r.values()) for r in seeds.values()]
+            walls = [wall_clock(run_dir(arm, s, int(budget_dir.name[:-1]) * 1_000_000)) for s in finals]
+            walls = [w for w in walls if w is not None]
+            rows.append((budget_dir.name, arm, sorted(finals), statistics.median(d), min(d), max(d),
+                         statistics.median(radius), statistics.median(best),
+                         statistics.median(walls) if walls else float("nan")))
+    lines = [
+        "# Training-recipe study: DOB-Net n=64 on `large`",
+        "",
+        "Evaluation: 100 episodes, seed 1000 (the comparison's realisations), deterministic policy; distance = median "
+        "over episodes of the per-episode median distance over steps 101-200. `final` is the run's last "
+        "checkpoint; `best ckpt` the best of its periodic checkpoints (selected on the evaluation episodes, so "
+        "optimistic: shown for the learning curve only). For scale: RISE 0.175 m, DOBC 0.199 m, oracle 0.045 m.",
+        "Arms: `scripts/study.py` (`ARMS`). Regenerate: `python scripts/study.py run --arms ARM... --seeds 0 1 "
+        "--frames F` then `python scripts/study.py table`.",
+        "",
+        "| budget | arm | seeds | final distance, median (min-max) | converged radius (median) | best ckpt (median) "
+        "| wall-clock per run |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for budget, arm, seeds, med, lo, hi, radius, best, wall in rows:
+        lines.append(f"| {budget} | {arm} | {','.join(map(str, seeds))} | {med:.3f} m ({lo:.3f}-{hi:.3f}) | "
+                     f"{radius:.3f} m | {best:.3f} m | {wall:.0f} s |")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="train what is missing, evaluate every checkpoint, write the table")
+    run.add_argument("--arms", nargs="+", required=True)
+    run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    run.add_argument("--frames", type=int, default=10_000_000)
+    run.add_argument("--jobs", type=int, default=1, help="training processes at a time (one thread each)")
+    run.add_argument("--extra", nargs="*", default=[], help="more overrides for every run (e.g. env.num_envs=1024)")
+    sub.add_parser("table", help="write results/study/table.md from the evaluations found")
+    sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
+    args = parser.parse_args()
+    {"run": cmd_run, "table": cmd_table, "push": cmd_push}[args.command](args)
+
+
+if __name__ == "__main__":
+    main()
