@@ -38,6 +38,10 @@ train:
   loss_critic_type: l2
   samples_mc_entropy: 1         # TanhNormal has no closed-form entropy: Monte-Carlo samples per step
   obs_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # fixed input scales: x / obs_scale (m, m/s); forces / u_max
+  # Asymmetric critic: V also reads the true disturbance d(t + k dt) for these k (u_max units, written by the env
+  # in training only as "disturbance_preview"). The actor stays causal and is the same network; only the critic,
+  # which exists only in training, knows the future push that explains most of a return's spread.
+  critic_preview_steps: []
   algorithm: a2c                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
   ppo_epochs: 4                 # ppo only: passes over each collected batch
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)

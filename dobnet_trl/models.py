@@ -169,6 +169,7 @@ def make_actor_critic(
     obs_scale: Sequence[float] | None = None,
     history_length: int | None = None,
     value_scale: float = 1.0,
+    critic_preview_steps: Sequence[int] = (),
 ) -> tuple[ProbabilisticActor, TensorDictSequential]:
     """(actor, critic) for a learned method. The actor writes "action" (force, N) and "action_log_prob" is not
     stored (A2C recomputes it); recurrent actors carry their hidden states in the tensordict (add
@@ -251,11 +252,11 @@ def make_actor_critic(
     )
 
     # V(x_t, u_{t-1}, h_{t-1}): the method's inputs plus the last recurrent state the controller read.
-    # method.critic_preview_steps (asymmetric actor-critic): the critic also reads the true disturbance now and
-    # k steps ahead ("disturbance_preview", written by the env only in training). The actor stays causal; the
+    # critic_preview_steps (train.critic_preview_steps; asymmetric actor-critic): the critic also reads the true
+    # disturbance now and k steps ahead ("disturbance_preview", written by the env only in training). The actor stays causal; the
     # critic only has to explain the return, and most of a return's spread between episodes is the future push.
     h_keys = critic_hidden_keys(method_cfg)
-    preview = list(method_cfg.get("critic_preview_steps") or [])
+    preview = list(critic_preview_steps)
     critic_keys, critic_scales, critic_in = list(in_keys), list(scales), in_size
     if preview:
         critic_keys.append("disturbance_preview")

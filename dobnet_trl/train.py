@@ -63,7 +63,7 @@ class ResetRNGRecorder(Transform):
 def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
     """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
     env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
-                               preview_steps=list(cfg.method.get("critic_preview_steps") or []))
+                               preview_steps=critic_preview_steps(cfg))
     if actor is None:
         actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
     primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
@@ -71,6 +71,12 @@ def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = No
         env.append_transform(primers)
     env.append_transform(ResetRNGRecorder(env.base_env))
     return env
+
+
+def critic_preview_steps(cfg: DictConfig) -> list[int]:
+    """train.critic_preview_steps (checkpoints trained before it moved there kept it under method:)."""
+    steps = cfg.train.get("critic_preview_steps") or cfg.method.get("critic_preview_steps") or []
+    return [int(k) for k in steps]
 
 
 def _has_recurrent(module) -> bool:
@@ -88,7 +94,8 @@ def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
 # ---------------------------------------------------------------------------------------------------- models
 def make_models(cfg: DictConfig, env) -> tuple:
     actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
-                                      value_scale=float(cfg.train.value_scale))
+                                      value_scale=float(cfg.train.value_scale),
+                                      critic_preview_steps=critic_preview_steps(cfg))
     device = env.device
     return actor.to(device), critic.to(device)
 
@@ -315,7 +322,9 @@ def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
     # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
     stored = OmegaConf.create(state["cfg"])
-    cfg = OmegaConf.merge(compose([f"+method={stored.method.name}"]), stored)
+    defaults = compose([f"+method={stored.method.name}"])
+    OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
+    cfg = OmegaConf.merge(defaults, stored)
     if env is None:
         env = make_env(cfg)
     actor, _ = make_models(cfg, env)

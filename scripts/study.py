@@ -26,8 +26,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 RUNS = REPO / "runs" / "study"
 RESULTS = REPO / "results" / "study"
-BASE = ["+method=dobnet_n64", "disturbance=large", "logger=csv", "train.progress_bar=false"]
-PREVIEW = "method.critic_preview_steps=[0,5,10,20,40]"
+BASE = ["+method=dobnet_n64", "logger=csv", "train.progress_bar=false"]
+PREVIEW = "train.critic_preview_steps=[0,5,10,20,40]"
 PPO = ["train.algorithm=ppo", "train.normalize_advantage=true", "train.optimizer=adam", "train.lr=3e-4"]
 
 # Every arm's overrides, visible in one place (what each arm changes against `base`, the current default).
@@ -42,8 +42,12 @@ ARMS: dict[str, list[str]] = {
 }
 
 
+NUM_ENVS = 64  # set by --envs: every arm of a stage trains with the same environment count
+SCENARIO = "large"  # set by --scenario: the training and evaluation disturbance
+
+
 def budget_name(frames: int) -> str:
-    return f"{frames // 1_000_000}M"
+    return f"{SCENARIO}-{frames // 1_000_000}M-{NUM_ENVS}envs"
 
 
 def run_dir(arm: str, seed: int, frames: int) -> Path:
@@ -52,7 +56,8 @@ def run_dir(arm: str, seed: int, frames: int) -> Path:
 
 def train_command(arm: str, seed: int, frames: int, extra: list[str]) -> list[str]:
     folder = run_dir(arm, seed, frames)
-    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *ARMS[arm], *extra, f"seed={seed}",
+    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *ARMS[arm], *extra, f"disturbance={SCENARIO}",
+           f"env.num_envs={NUM_ENVS}", f"seed={seed}",
            f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
     if any(folder.glob("checkpoint_*.pt")):
         cmd.append(f"train.resume={folder}")
@@ -69,12 +74,12 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     torch.set_num_threads(1)
     out = RESULTS / "evals" / budget_name(frames) / f"{arm}-s{seed}.json"
     done = json.loads(out.read_text()) if out.is_file() else {}
-    oracle = json.loads((REPO / "results" / "large" / "trajopt.json").read_text())
+    oracle = json.loads((REPO / "results" / SCENARIO / "trajopt.json").read_text())
     folder = run_dir(arm, seed, frames)
     for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
         if ckpt.name in done:
             continue
-        cfg = compose(["+method=dobnet_n64", "disturbance=large", "episodes=100", "seed=1000",
+        cfg = compose(["+method=dobnet_n64", f"disturbance={SCENARIO}", "episodes=100", "seed=1000",
                        f"checkpoint={ckpt}"], config_name="evaluate")
         metrics, _ = evaluate(cfg)
         add_oracle_ratio(metrics, oracle)
@@ -138,10 +143,19 @@ def cmd_push(args: argparse.Namespace) -> None:
 def wall_clock(folder: Path) -> float | None:
     """Seconds from the start of the training command to its end, as `run` recorded them (None if absent)."""
     stamp = folder / "wall_s.txt"
-    return float(stamp.read_text()) if stamp.is_file() else None
+    if stamp.is_file():
+        return float(stamp.read_text())
+    log = folder / "study.log"  # else the training's own closing line: "done: F frames (R frames/s)"
+    for line in log.read_text().splitlines() if log.is_file() else []:
+        if line.startswith("[train] done:"):
+            frames, rate = line.split("done: ")[1].split(" frames (")
+            return float(frames.replace(",", "")) / float(rate.split(" ")[0].replace(",", ""))
+    return None
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    global NUM_ENVS, SCENARIO
+    NUM_ENVS, SCENARIO = args.envs, args.scenario
     jobs = [(arm, seed) for arm in args.arms for seed in args.seeds]
     for arm in args.arms:
         if arm not in ARMS:
@@ -196,18 +210,21 @@ def cmd_table(args: argparse.Namespace) -> None:
             d = [v["median_distance_101_200"] for v in finals.values()]
             radius = [v["converged_radius"] for v in finals.values()]
             best = [min(c["median_distance_101_200"] for c in r.values()) for r in seeds.values()]
-            walls = [wall_clock(run_dir(arm, s, int(budget_dir.name[:-1]) * 1_000_000)) for s in finals]
+            walls = [wall_clock(RUNS / budget_dir.name / arm / f"s{s}")
+                     for s in finals]
             walls = [w for w in walls if w is not None]
             rows.append((budget_dir.name, arm, sorted(finals), statistics.median(d), min(d), max(d),
                          statistics.median(radius), statistics.median(best),
                          statistics.median(walls) if walls else float("nan")))
     lines = [
-        "# Training-recipe study: DOB-Net n=64 on `large`",
+        "# Training-recipe study: DOB-Net n=64",
         "",
         "Evaluation: 100 episodes, seed 1000 (the comparison's realisations), deterministic policy; distance = median "
         "over episodes of the per-episode median distance over steps 101-200. `final` is the run's last "
         "checkpoint; `best ckpt` the best of its periodic checkpoints (selected on the evaluation episodes, so "
-        "optimistic: shown for the learning curve only). For scale: RISE 0.175 m, DOBC 0.199 m, oracle 0.045 m.",
+        "optimistic: shown for the learning curve only). For scale, on `large`: RISE 0.175 m, DOBC 0.199 m, oracle "
+        "0.045 m; on `small`: RISE 0.013 m, DOBC 0.015 m, oracle 0.003 m. Budget `S-FM-Nenvs`: scenario, frames per "
+        "run, environments.",
         "Arms: `scripts/study.py` (`ARMS`). Regenerate: `python scripts/study.py run --arms ARM... --seeds 0 1 "
         "--frames F` then `python scripts/study.py table`.",
         "",
@@ -230,6 +247,8 @@ def main() -> None:
     run.add_argument("--arms", nargs="+", required=True)
     run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     run.add_argument("--frames", type=int, default=10_000_000)
+    run.add_argument("--scenario", default="large", choices=["large", "small"])
+    run.add_argument("--envs", type=int, default=64, help="env.num_envs of every run")
     run.add_argument("--jobs", type=int, default=1, help="training processes at a time (one thread each)")
     run.add_argument("--extra", nargs="*", default=[], help="more overrides for every run (e.g. env.num_envs=1024)")
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")

@@ -52,7 +52,7 @@ def test_preview_rows_follow_partial_resets():
 
 
 def test_privileged_critic_reads_the_preview_and_the_actor_does_not():
-    cfg = compose(["+method=dobnet_n64", *TINY, f"method.critic_preview_steps={PREVIEW}"])
+    cfg = compose(["+method=dobnet_n64", *TINY, f"train.critic_preview_steps={PREVIEW}"])
     env = make_env(cfg)
     actor, critic = make_models(cfg, env)
     assert "disturbance_preview" in critic.in_keys
@@ -99,7 +99,7 @@ def test_ppo_with_one_epoch_one_minibatch_is_the_a2c_update():
 def test_ppo_trains_and_resumes_like_a2c(tmp_path):
     args = ["+method=dobnet_n64", "env.num_envs=4", "env.max_steps=20", "train.total_frames=480",
             "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none", "train.algorithm=ppo",
-            "train.ppo_epochs=2", "train.ppo_minibatches=2", f"method.critic_preview_steps={PREVIEW}"]
+            "train.ppo_epochs=2", "train.ppo_minibatches=2", f"train.critic_preview_steps={PREVIEW}"]
     train(compose(args + [f"train.run_dir={tmp_path / 'a'}"]))
     train(compose(args + [f"train.run_dir={tmp_path / 'b'}",
                           f"train.resume={tmp_path / 'a' / 'checkpoint_000000000160.pt'}"]))

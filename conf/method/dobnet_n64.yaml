@@ -11,4 +11,3 @@ mlp_depth: 2              # hidden layers of the controller head and of the crit
 distribution: normal      # normal (tanh-bounded mean, env clips) | tanh_normal (dobnet_trl/models.py)
 loc_bound: null           # tanh_normal only: bound of the pre-tanh mean (null: unbounded)
 init_log_std: 0.0         # initial log std, in thrust-limit units (1.0 = u_max)
-critic_preview_steps: []     # asymmetric critic: true d(t + k dt) for these k (training only; models.py)
