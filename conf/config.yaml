@@ -21,6 +21,7 @@ train:
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
   lr: 7.0e-4
+  lr_schedule: constant         # constant | linear (to 0 at total_frames, the usual PPO annealing)
   optimizer: rmsprop            # paper: RMSprop (or adam)
   rmsprop_alpha: 0.99
   rmsprop_eps: 1.0e-5

@@ -145,6 +145,17 @@ def clip_gradients(cfg: DictConfig, actor, critic, loss_module) -> torch.Tensor:
     raise ValueError(f"train.clip_grad must be joint or separate, got {cfg.train.clip_grad!r}")
 
 
+def learning_rate(cfg: DictConfig, frames: int) -> float:
+    """train.lr, or with train.lr_schedule=linear, train.lr decayed linearly to 0 at train.total_frames (the usual
+    PPO annealing): a function of the frames seen, so a resumed run continues the same schedule."""
+    lr, schedule = float(cfg.train.lr), str(cfg.train.get("lr_schedule", "constant"))
+    if schedule == "constant":
+        return lr
+    if schedule == "linear":
+        return lr * max(0.0, 1.0 - frames / float(cfg.train.total_frames))
+    raise ValueError(f"train.lr_schedule must be constant or linear, got {schedule!r}")
+
+
 def make_optimizer(cfg: DictConfig, loss: A2CLoss) -> torch.optim.Optimizer:
     t = cfg.train
     params = list(loss.parameters())
@@ -420,10 +431,15 @@ def train(cfg: DictConfig) -> float:
     last_reward = sum(rewards) / len(rewards) if rewards else float("nan")
     last_ckpt = None
     log_every = max(1, int(t.log_every_updates))
+    schedule_lr = str(t.get("lr_schedule", "constant")) != "constant"
+    learning_rate(cfg, 0)  # a bad train.lr_schedule fails here, before any frame
     t_last, frames_last = time.perf_counter(), frames
     t_start, frames_start = t_last, frames
     try:
         for data in collector or ():
+            if schedule_lr:
+                for group in optimizer.param_groups:
+                    group["lr"] = learning_rate(cfg, frames)
             frames += data.numel()
             updates += 1
             try:

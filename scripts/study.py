@@ -27,18 +27,29 @@ REPO = Path(__file__).resolve().parent.parent
 RUNS = REPO / "runs" / "study"
 RESULTS = REPO / "results" / "study"
 BASE = ["+method=dobnet_n64", "logger=csv", "train.progress_bar=false"]
-PREVIEW = "train.critic_preview_steps=[0,5,10,20,40]"
-PPO = ["train.algorithm=ppo", "train.normalize_advantage=true", "train.optimizer=adam", "train.lr=3e-4"]
-
-# Every arm's overrides, visible in one place (what each arm changes against `base`, the current default).
-ARMS: dict[str, list[str]] = {
-    "base": [],
-    "normadv_ent0": ["train.normalize_advantage=true", "train.entropy_coeff=0"],
-    "privileged": [PREVIEW],
-    "privileged_normadv": [PREVIEW, "train.normalize_advantage=true", "train.entropy_coeff=0"],
+# Every arm spells out all the recipe keys (so an arm means the same whatever today's defaults are). `base` is the
+# A2C recipe that was the default before this study (the paper's A2C with value_scale 10).
+A2C = {"train.algorithm": "a2c", "train.optimizer": "rmsprop", "train.lr": "7e-4", "train.normalize_advantage": "false",
+       "train.entropy_coeff": "0.01", "train.critic_preview_steps": "[]", "train.value_scale": "10.0",
+       "train.clip_grad": "joint", "train.lr_schedule": "constant"}
+PPO = {**A2C, "train.algorithm": "ppo", "train.optimizer": "adam", "train.lr": "3e-4",
+       "train.normalize_advantage": "true", "train.ppo_epochs": "4", "train.ppo_minibatches": "4", "train.ppo_clip": "0.2"}
+PREVIEW = {"train.critic_preview_steps": "[0,5,10,20,40]"}
+ARMS: dict[str, dict[str, str]] = {
+    "base": A2C,
+    "normadv_ent0": {**A2C, "train.normalize_advantage": "true", "train.entropy_coeff": "0"},
+    "privileged": {**A2C, **PREVIEW},
+    "privileged_normadv": {**A2C, **PREVIEW, "train.normalize_advantage": "true"},
     "ppo": PPO,
-    "ppo_privileged": PPO + [PREVIEW],
-    "ppo_privileged_ent0": PPO + [PREVIEW, "train.entropy_coeff=0"],
+    "ppo_privileged": {**PPO, **PREVIEW},
+    "ppo_privileged_ent0": {**PPO, **PREVIEW, "train.entropy_coeff": "0"},
+    # stabilisers: per-network gradient clipping (the critic's value-error gradient, norms of 1e3-1e4, no longer
+    # shrinks the policy's share of the joint clip) and the learning rate annealed linearly to 0
+    "ppo_privileged_sep": {**PPO, **PREVIEW, "train.clip_grad": "separate"},
+    "ppo_privileged_stable": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear"},
+    # and a steady push in training (constant offset per episode, U(-0.25, 0.25) x u_max): integral-like action
+    "ppo_privileged_stable_bias": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
+                                   "disturbance.bias": "0.25"},
 }
 
 
@@ -56,12 +67,20 @@ def run_dir(arm: str, seed: int, frames: int) -> Path:
 
 def train_command(arm: str, seed: int, frames: int, extra: list[str]) -> list[str]:
     folder = run_dir(arm, seed, frames)
-    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *ARMS[arm], *extra, f"disturbance={SCENARIO}",
+    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *[f"{k}={v}" for k, v in ARMS[arm].items()], *extra, f"disturbance={SCENARIO}",
            f"env.num_envs={NUM_ENVS}", f"seed={seed}",
            f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
-    if any(folder.glob("checkpoint_*.pt")):
-        cmd.append(f"train.resume={folder}")
+    if any(folder.glob("checkpoint_*.pt")) or (folder / "final.pt").is_file():
+        cmd.append(f"train.resume={folder}")  # an interrupted run, or a finished one extended to a larger budget
     return cmd
+
+
+def finished(folder: Path, frames: int) -> bool:
+    """A run whose final.pt holds at least `frames` frames (a smaller final.pt is extended by resuming)."""
+    import torch
+
+    final = folder / "final.pt"
+    return final.is_file() and int(torch.load(final, map_location="cpu", weights_only=True)["frames"]) >= frames
 
 
 def evaluate_run(arm: str, seed: int, frames: int) -> dict:
@@ -168,7 +187,7 @@ def cmd_run(args: argparse.Namespace) -> None:
         while pending and len(running) < args.jobs:
             arm, seed = pending.pop(0)
             folder = run_dir(arm, seed, args.frames)
-            if (folder / "final.pt").is_file():
+            if finished(folder, args.frames):
                 evaluate_run(arm, seed, args.frames)
                 continue
             folder.mkdir(parents=True, exist_ok=True)

@@ -12,3 +12,10 @@ train:
   gamma: 0.99
   gae_lambda: 1.0
   value_scale: 100.0   # not a paper number: the critic output scale that keeps 16-env A2C stable here (config.yaml)
+  # the paper's algorithm, whatever the default recipe is (docs/training-recipe.md)
+  algorithm: a2c
+  lr_schedule: constant
+  normalize_advantage: false
+  clip_grad: joint
+  critic_preview_steps: []
+  entropy_coeff: 0.01
