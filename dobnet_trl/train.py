@@ -273,12 +273,11 @@ def _ppo_epochs(cfg: DictConfig, data: TensorDictBase, loss_module: ClipPPOLoss,
     with torch.no_grad(), set_recurrent_mode(True):
         dist = actor.get_dist(data.select(*actor.in_keys, strict=False).copy())
         data.set("action_log_prob", dist.log_prob(data["action"]))
-    minibatches = int(t.ppo_minibatches)
-    if num_envs % minibatches:
-        raise ValueError(f"env.num_envs ({num_envs}) must be a multiple of train.ppo_minibatches ({minibatches})")
+    # near-equal minibatches of whole environments (fewer when there are fewer environments than minibatches)
+    minibatches = max(1, min(int(t.ppo_minibatches), num_envs))
     norms = []
     for _ in range(int(t.ppo_epochs)):
-        for idx in torch.randperm(num_envs).chunk(minibatches):
+        for idx in torch.randperm(num_envs).tensor_split(minibatches):
             loss_td = loss_module(data[idx])
             norms.append(_gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module))
     return data, loss_td, torch.stack(norms).mean()

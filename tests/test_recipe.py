@@ -109,11 +109,22 @@ def test_ppo_trains_and_resumes_like_a2c(tmp_path):
         torch.testing.assert_close(a["actor"][k], b["actor"][k], rtol=0, atol=1e-6)
 
 
-def test_ppo_minibatches_must_divide_the_envs(tmp_path):
-    cfg = compose(["+method=a2c", *TINY, "train.algorithm=ppo", "train.ppo_minibatches=3",
-                   f"train.run_dir={tmp_path}"])
-    with pytest.raises(ValueError, match="multiple of train.ppo_minibatches"):
-        train(cfg)
+def test_ppo_minibatches_cover_every_environment_once_per_epoch(monkeypatch):
+    """6 envs in 4 minibatches: near-equal parts (2, 2, 1, 1), each env in exactly one per epoch."""
+    from dobnet_trl import train as train_module
+
+    seen = []
+    cfg = compose(["+method=a2c", *TINY, "env.num_envs=6", "train.algorithm=ppo", "train.ppo_minibatches=4",
+                   "train.ppo_epochs=2"])
+    env = make_env(cfg)
+    actor, critic = make_models(cfg, env)
+    loss = make_loss(cfg, actor, critic)
+    original = type(loss).forward
+    monkeypatch.setattr(type(loss), "forward", lambda self, td: (seen.append(td.batch_size[0]), original(self, td))[1])
+    with torch.no_grad():
+        data = env.rollout(20, actor, break_when_any_done=False)
+    train_module.a2c_update(cfg, data.reshape(-1), loss, make_optimizer(cfg, loss), actor, critic, [], 6)
+    assert seen == [2, 2, 1, 1] * 2
 
 
 def test_entropy_free_run_logs_without_the_entropy_loss(tmp_path):
