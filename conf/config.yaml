@@ -15,25 +15,31 @@ seed: 0
 # evaluate, compare and the parallel sweeps also use (the published metrics were computed with it).
 threads: 1
 
+# The default recipe is the one the training-recipe study measured best (docs/training-recipe.md,
+# results/study/table.md): PPO with an asymmetric critic, advantage normalisation, per-network gradient clipping
+# and a learning rate annealed to 0, 64 environments, 5 M frames. preset=paper: the paper's A2C at 16 agents and
+# 50 M frames; preset=a2c: this project's A2C recipe from before the study.
 train:
-  total_frames: 50_000_000      # paper: 16 agents x 43.4 h of 0.05 s steps ~= 50 M frames
+  total_frames: 5_000_000       # the recipe's budget (preset=paper: 16 agents x 43.4 h of 0.05 s steps ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
-  lr: 7.0e-4
-  lr_schedule: constant         # constant | linear (to 0 at total_frames, the usual PPO annealing)
-  optimizer: rmsprop            # paper: RMSprop (or adam)
+  lr: 3.0e-4                    # paper (A2C, RMSprop): 7e-4
+  lr_schedule: linear           # constant | linear (to 0 at total_frames; without it PPO collapsed after 4.4 M)
+  optimizer: adam               # adam | rmsprop (paper)
   rmsprop_alpha: 0.99
   rmsprop_eps: 1.0e-5
   max_grad_norm: 0.5
-  clip_grad: joint              # joint: one global norm over actor + critic (paper/A2C); separate: per network
+  # joint: one global norm over actor + critic (paper/A2C); separate: per network. Measured: the critic's gradient
+  # norm is 1e3-1e4, so under a joint clip the policy's share shrinks and jumps with it.
+  clip_grad: separate
   # Critic output = value_scale x MLP: RMSprop moves each weight by ~lr per update, so an unscaled critic lags
   # the return scale (hundreds) for thousands of updates and the policy gradient is mostly baseline noise.
   # Measured (dobnet_n64, large, eval return): 256 envs/3 M frames: 1 -> -308, 10 -> -300, 100 -> -470;
   # 16 envs/0.72 M frames: 1 -> collapse (-8288), 10 -> -923, 100 -> -430 (preset=paper uses 100).
   value_scale: 10.0
   reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
-  normalize_advantage: false    # standardise advantages per batch (not in the paper)
+  normalize_advantage: true     # standardise advantages per batch (not in the paper)
   entropy_coeff: 0.01
   critic_coeff: 0.5
   loss_critic_type: l2
@@ -42,8 +48,8 @@ train:
   # Asymmetric critic: V also reads the true disturbance d(t + k dt) for these k (u_max units, written by the env
   # in training only as "disturbance_preview"). The actor stays causal and is the same network; only the critic,
   # which exists only in training, knows the future push that explains most of a return's spread.
-  critic_preview_steps: []
-  algorithm: a2c                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
+  critic_preview_steps: [0, 5, 10, 20, 40]
+  algorithm: ppo                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
   ppo_epochs: 4                 # ppo only: passes over each collected batch
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio

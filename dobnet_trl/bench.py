@@ -606,7 +606,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         args.seconds, args.repeats, args.warmup = min(args.seconds, 0.6), 1, 1
 
     def make_cfg(method: str, n: int):
-        return compose([f"+method={method}", f"env.num_envs={n}", f"env.device={args.device}",
+        # preset=a2c: the plain yardstick re-implements the A2C update (the default recipe is PPO since the study)
+        return compose([f"+method={method}", "preset=a2c", f"env.num_envs={n}", f"env.device={args.device}",
                         f"disturbance={args.disturbance}", "logger=none", "train.progress_bar=false",
                         f"threads={args.threads}"] + list(args.overrides))
 

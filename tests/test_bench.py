@@ -27,7 +27,9 @@ def _one_thread():
 
 
 def _cfg(make_cfg, method, num_envs=3, max_steps=200, *extra):
-    return make_cfg(f"+method={method}", f"env.num_envs={num_envs}", f"env.max_steps={max_steps}", "logger=none",
+    # preset=a2c: the benchmark's plain loop re-implements the A2C recipe (the default is PPO since the study)
+    return make_cfg(f"+method={method}", "preset=a2c", f"env.num_envs={num_envs}", f"env.max_steps={max_steps}",
+                    "logger=none",
                     *extra)
 
 

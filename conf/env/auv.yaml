@@ -1,5 +1,5 @@
 # Simulated AUV (3-DOF translation, orientation held). Numbers: ../shared/design/physics.md; (estimate) = engineering estimate.
-num_envs: 256               # batched vehicles per process; quality against 16 and 1024: README, Environment count
+num_envs: 64                # batched vehicles per process (the default recipe's; preset=a2c: 256; preset=paper: 16)
 device: cpu                 # any torch device; "cuda" runs the env, collector and loss on the GPU
 dt: 0.05                    # control period [s] (paper)
 substeps: 1                 # RK4 sub-steps per control period
