@@ -8,8 +8,8 @@ The oracle runs first so that every other method gets `median_ratio_to_oracle`. 
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +18,10 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dobnet_trl import plotting
+from dobnet_trl import files, plotting
 from dobnet_trl.config import CONF_DIR, METHODS, compose, resolve_threads
-from dobnet_trl.evaluate import run_evaluation
+from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation
 from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
 
 
@@ -38,51 +39,158 @@ def _method_cfg(cfg: DictConfig, method: str, out: Path, oracle: Path | None, ch
     return compose(overrides, config_name="evaluate")
 
 
+def realisation_sha256(cfg: DictConfig) -> str:
+    """The fingerprint every method's evaluation will record for this (disturbance, episodes, seed): one seeded
+    reset of the batch, as evaluate does it (the realisation does not depend on the method)."""
+    env = make_env_from_config(cfg, num_envs=int(cfg.episodes), seed=int(cfg.seed), history=False)
+    env.reset()
+    return realisation_fingerprint(env.base_env.episode_realisation())
+
+
+def stale_reasons(stored: dict[str, Any], expected: dict[str, Any]) -> list[str]:
+    """Why a stored metrics JSON is not the result this comparison would compute (empty: it is)."""
+    reasons = []
+    for key, want in expected.items():
+        if key == "checkpoint_sha256" and key not in stored:
+            continue  # written before checkpoints were fingerprinted (the shipped results): settings decide
+        if stored.get(key) != want:
+            reasons.append(f"{key} {stored.get(key)!r}, not {want!r}")
+    return reasons
+
+
+def arrays_stale_reasons(npz: Path, sha: str, episodes: int) -> list[str]:
+    """Why a stored trajectory .npz does not belong to these realisations (empty: it does)."""
+    try:
+        with np.load(npz) as data:
+            if "realisation_sha256" in data.files:
+                stored = str(data["realisation_sha256"])
+                return [] if stored == sha else [f"realisation_sha256 {stored!r}, not {sha!r}"]
+            n = data["position"].shape[0] if "position" in data.files else None
+    except Exception as err:  # unreadable: certainly not reusable
+        return [f"unreadable ({err})"]
+    return [] if n == episodes else [f"{n} episodes, not {episodes}"]
+
+
+def plan_comparison(cfg: DictConfig, order: list[str], ckpt_dir: Path, out_dir: Path, sha: str) -> dict[str, Any]:
+    """Decide, before anything runs, what each method gets: 'reuse' (JSON and arrays match), 'arrays' (the JSON
+    matches, its arrays are missing: recompute them, keep the JSON), 'run', or 'skip' (no checkpoint). An existing
+    file that does not match is a conflict: refused unless overwrite=true."""
+    scenario, episodes, seed = str(cfg.disturbance.name), int(cfg.episodes), int(cfg.seed)
+    plan: dict[str, Any] = {"actions": {}, "checkpoints": {}, "skipped": {}, "conflicts": []}
+    for method in order:
+        out = out_dir / f"{method}.json"
+        npz = out.with_suffix(".npz")
+        expected: dict[str, Any] = {"method": method, "disturbance": scenario, "episodes": episodes, "seed": seed,
+                                    "realisation_sha256": sha}
+        if compose([f"+method={method}"]).method.kind == "learned":
+            checkpoint = ckpt_dir / f"{method}-{TRAINING_SCENARIO.get(scenario, 'large')}.pt"
+            if not checkpoint.is_file():
+                plan["skipped"][method] = f"no checkpoint {checkpoint}"
+                continue
+            plan["checkpoints"][method] = checkpoint
+            expected["checkpoint_sha256"] = hashlib.sha256(checkpoint.read_bytes()).hexdigest()
+        action = "run"
+        if out.exists():
+            try:
+                reasons = stale_reasons(json.loads(out.read_text()), expected)
+            except (OSError, ValueError) as err:
+                reasons = [f"unreadable ({err})"]
+            if not reasons:
+                action = "arrays"
+                if npz.exists():
+                    reasons = [f"{npz.name}: {r}" for r in arrays_stale_reasons(npz, sha, episodes)]
+                    action = "reuse" if not reasons else "run"
+            if reasons:
+                plan["conflicts"].append(f"{out}: " + "; ".join(reasons))
+        elif npz.exists():
+            plan["conflicts"].append(f"{npz}: arrays without their metrics JSON (their settings are unknown)")
+        plan["actions"][method] = "run" if cfg.overwrite else action
+    summary = out_dir / "summary.json"
+    if summary.exists():
+        try:
+            stored = json.loads(summary.read_text())
+        except (OSError, ValueError) as err:
+            stored = {"unreadable": str(err)}
+        want = {"scenario": scenario, "episodes": episodes, "seed": seed, "methods": [str(m) for m in cfg.methods]}
+        reasons = [f"{k} {stored.get(k)!r}, not {v!r}" for k, v in want.items()
+                   if stored.get(k) != v and not (k == "methods" and k not in stored)]
+        if reasons:
+            plan["conflicts"].append(f"{summary} (and the table and figures beside it): " + "; ".join(reasons))
+    return plan
+
+
 def run_comparison(cfg: DictConfig) -> dict[str, Any]:
     out_dir = Path(cfg.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     methods = [str(m) for m in cfg.methods]
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"unknown method(s) {unknown}; valid: {', '.join(METHODS)}")
     scenario = str(cfg.disturbance.name)
     ckpt_dir = Path(cfg.checkpoint_dir) if cfg.get("checkpoint_dir") else PRETRAINED_DIR
-    results: dict[str, Any] = {}
-    skipped: dict[str, str] = {}
-    oracle_json: Path | None = None
     order = (["trajopt"] if "trajopt" in methods else []) + [m for m in methods if m != "trajopt"]
+    sha = realisation_sha256(cfg)
+    plan = plan_comparison(cfg, order, ckpt_dir, out_dir, sha)
+    if plan["conflicts"] and not cfg.overwrite:
+        raise FileExistsError(
+            f"compare: {out_dir} holds results of other settings than disturbance={scenario} episodes={cfg.episodes} "
+            f"seed={cfg.seed} (realisation {sha[:12]}), nothing was run or written:\n  - "
+            + "\n  - ".join(plan["conflicts"])
+            + "\nChoose another out_dir=, or add overwrite=true to recompute and replace them.")
+    files.check_writable_folder(out_dir, f"out_dir={out_dir}")
+    results: dict[str, Any] = {}
+    skipped: dict[str, str] = plan["skipped"]
+    for method, why in skipped.items():
+        print(f"compare: skipping {method}: {why}")
+    oracle_json: Path | None = None
+    reused: list[str] = []
     for method in order:
+        if method in skipped:
+            continue
         out = out_dir / f"{method}.json"
-        checkpoint = None
-        method_kind = compose([f"+method={method}"]).method.kind
-        if method_kind == "learned":
-            checkpoint = ckpt_dir / f"{method}-{TRAINING_SCENARIO.get(scenario, 'large')}.pt"
-            if not checkpoint.is_file():
-                skipped[method] = f"no checkpoint {checkpoint}"
-                print(f"compare: skipping {method}: {skipped[method]}")
-                continue
-        if out.exists() and out.with_suffix(".npz").exists() and not cfg.overwrite:
-            print(f"compare: reusing {out} (overwrite=true to recompute)")
+        action = plan["actions"][method]
+        if action in ("reuse", "arrays"):
             results[method] = json.loads(out.read_text())
+            reused.append(method)
+            if action == "arrays":
+                # the JSONs are committed, the trajectory arrays (.npz) are not: recompute the arrays only
+                mcfg = _method_cfg(cfg, method, out, None, plan["checkpoints"].get(method))
+                torch.manual_seed(int(cfg.seed))
+                fresh, arrays = evaluate(mcfg)
+                files.write_atomic(out.with_suffix(".npz"), files.npz_writer(
+                    {**arrays, "realisation_sha256": np.array(fresh["realisation_sha256"])}))
+                drift = _metric_drift(results[method], fresh)
+                note = f"; its arrays recomputed -> {out.with_suffix('.npz').name}" + (f" ({drift})" if drift else "")
+            else:
+                note = ""
+            print(f"compare: {method}: reusing {out} (same disturbance, episodes, seed and realisation"
+                  f"{', checkpoint' if 'checkpoint_sha256' in results[method] else ''}){note}")
         else:
-            # the JSONs are committed, the trajectory arrays (.npz) are not: recompute both when one is missing
-            mcfg = _method_cfg(cfg, method, out, None if method == "trajopt" else oracle_json, checkpoint)
-            if out.exists():
-                mcfg.overwrite = True
+            mcfg = _method_cfg(cfg, method, out, None if method == "trajopt" else oracle_json,
+                               plan["checkpoints"].get(method))
             torch.manual_seed(int(cfg.seed))
-            results[method] = run_evaluation(mcfg)
+            results[method] = run_evaluation(mcfg, quiet=True)
+            print(f"compare: {method}: evaluated -> {out}")
         if method == "trajopt":
             oracle_json = out
     figures = make_figures(cfg, results, out_dir)
     table = plotting.results_table({m: results[m] for m in methods if m in results})
-    summary = {"scenario": scenario, "episodes": int(cfg.episodes), "seed": int(cfg.seed), "skipped": skipped,
+    summary = {"scenario": scenario, "episodes": int(cfg.episodes), "seed": int(cfg.seed), "methods": methods,
+               "realisation_sha256": sha, "skipped": skipped, "reused": reused,
                "figures": [str(f) for f in figures], "table_markdown": table}
-    (out_dir / "table.md").write_text(table + "\n" + "".join(f"\n- {m}: {why}" for m, why in skipped.items()) + "\n")
-    tmp = out_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, out_dir / "summary.json")
+    files.write_atomic(out_dir / "table.md", files.text_writer(
+        table + "\n" + "".join(f"\n- {m}: {why}" for m, why in skipped.items()) + "\n"))
+    files.write_atomic(out_dir / "summary.json", files.text_writer(json.dumps(summary, indent=2)))
     print(table)
     return summary
+
+
+def _metric_drift(stored: dict[str, Any], fresh: dict[str, Any]) -> str:
+    """A warning when today's code no longer reproduces the stored JSON (its arrays would then not match it)."""
+    a = stored["distance"]["steps_101_200"]["median"]
+    b = fresh["distance"]["steps_101_200"]["median"]
+    if abs(a - b) <= 1e-6 * max(abs(a), 1e-9):
+        return ""
+    return f"warning: today's median distance 101-200 is {b:.6f} m, the stored JSON says {a:.6f} m"
 
 
 def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> list[Path]:

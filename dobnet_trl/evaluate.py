@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 
@@ -115,8 +115,16 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     episodes, seed = int(cfg.episodes), int(cfg.seed)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    kind, checkpoint = str(cfg.method.kind), cfg.get("checkpoint")
+    if checkpoint and kind != "learned":
+        raise ValueError(f"method {cfg.method.name} is {kind}: it has no trained weights, so checkpoint={checkpoint} "
+                         "would be ignored; remove checkpoint=")
+    if kind == "learned":
+        from dobnet_trl.policies import resolve_checkpoint
+
+        checkpoint = resolve_checkpoint(cfg, checkpoint)
     start = time.perf_counter()
-    rollout, info = rollout_method(cfg, episodes, seed, cfg.get("checkpoint"))
+    rollout, info = rollout_method(cfg, episodes, seed, checkpoint)
     wall = time.perf_counter() - start
     position = rollout["next", "observation"][..., :3]
     distance = position.norm(dim=-1)
@@ -141,6 +149,8 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         ),
         wall_time_s=wall,
     )
+    if kind == "learned":  # which weights: compare reuses a learned method's result only for the same file
+        metrics.update(checkpoint=str(checkpoint), checkpoint_sha256=hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest())
     if "solve_time_s" in info:
         metrics["oracle_solve_time_s"] = info["solve_time_s"]
         metrics["oracle_solver"] = _jsonable(info["solver"])
@@ -175,16 +185,67 @@ def write_json_atomic(path: Path, content: dict[str, Any], overwrite: bool = Fal
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists: choose another out=, or add overwrite=true to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(content, indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    files.write_atomic(path, files.json_writer(content))
 
 
-def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
+def sidecar_path(out: Path) -> Path:
+    """The trajectory arrays written beside the metrics JSON."""
+    return out.with_suffix(".npz")
+
+
+def output_paths(cfg: DictConfig) -> list[Path]:
+    """The files this evaluation will write (JSON first, then its .npz), checked before anything runs: out= must
+    not be the sidecar itself, nothing existing is replaced without overwrite=true, and the folder is writable."""
+    if not cfg.get("out"):
+        return []
+    out = Path(str(cfg.out))
+    if out.suffix == ".npz":
+        raise ValueError(f"out={out}: name the metrics JSON (e.g. {out.with_suffix('.json')}); the trajectory "
+                         "arrays go beside it as .npz")
+    if out.is_dir():
+        raise IsADirectoryError(f"out={out} is a folder: name the metrics JSON file, e.g. {out / 'metrics.json'}")
+    paths = [out] + ([sidecar_path(out)] if cfg.get("save_arrays", True) else [])
+    if not cfg.get("overwrite", False):
+        existing = [str(p) for p in paths if p.exists()]
+        if existing:
+            raise FileExistsError(f"{' and '.join(existing)} exist{'s' if len(existing) == 1 else ''}: choose "
+                                  "another out=, or add overwrite=true to replace "
+                                  f"{'it' if len(existing) == 1 else 'them'}")
+    files.check_writable_folder(out.parent, f"out={out}")
+    return paths
+
+
+def write_results(paths: list[Path], metrics: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    """Stage every file, then rename them into place, the JSON last: a failure (disk full, ...) leaves neither a
+    temporary file nor a JSON without its arrays (which would block the rerun)."""
+    writers = [files.json_writer(metrics)] + ([files.npz_writer({**arrays, "realisation_sha256":
+                                                                np.array(metrics["realisation_sha256"])})]
+                                              if len(paths) > 1 else [])
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for path, write in zip(paths, writers):
+            staged.append((files.stage(path, write), path))
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    files.commit(staged[::-1])
+
+
+def summary_line(metrics: dict[str, Any]) -> str:
+    """One line for the terminal; the whole JSON is in the file."""
+    d1, d2 = metrics["distance"]["steps_1_100"], metrics["distance"]["steps_101_200"]
+    text = (f"{metrics['method']} on {metrics['disturbance']} ({metrics['episodes']} episodes, seed {metrics['seed']}): "
+            f"median distance {d1['median']:.3f} m (steps 1-100), {d2['median']:.3f} m (101-200); converged R "
+            f"{metrics['converged_radius']['median']:.3f} m; return {metrics['return_mean']:.1f}")
+    if "median_ratio_to_oracle" in metrics:
+        text += f"; {100 * metrics['median_ratio_to_oracle']:.1f} % of the oracle"
+    return text
+
+
+def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
     """Evaluate, attach the oracle ratio when an oracle result on the same realisations is given, write out."""
-    out = Path(cfg.out) if cfg.get("out") else None
-    if out is not None and out.exists() and not cfg.get("overwrite", False):
-        raise FileExistsError(f"{out} exists: choose another out=, or add overwrite=true to replace it")
+    paths = output_paths(cfg)  # before the run: a refusal after minutes of rollouts helps nobody
     oracle = cfg.get("oracle")
     oracle_metrics = None
     if oracle and str(cfg.method.kind) != "oracle":
@@ -195,17 +256,10 @@ def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
     metrics, arrays = evaluate(cfg)
     if oracle_metrics is not None:
         add_oracle_ratio(metrics, oracle_metrics)
-    if out is not None:
-        write_json_atomic(out, metrics, overwrite=bool(cfg.get("overwrite", False)))
-        if cfg.get("save_arrays", True):
-            npz = out.with_suffix(".npz")
-            tmp = npz.with_suffix(".tmp.npz")
-            np.savez_compressed(tmp, **arrays)
-            os.replace(tmp, npz)
-    print(json.dumps({k: metrics[k] for k in ("method", "disturbance", "distance", "converged_radius", "return_mean")
-                      if k in metrics}, indent=1))
-    if "median_ratio_to_oracle" in metrics:
-        print(f"median_ratio_to_oracle: {metrics['median_ratio_to_oracle']:.3f}")
+    if paths:
+        write_results(paths, metrics, arrays)
+    if not quiet:
+        print(summary_line(metrics) + (f"\nmetrics -> {paths[0]}" if paths else ""))
     return metrics
 
 

@@ -51,18 +51,33 @@ def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | N
     return policy
 
 
+def resolve_checkpoint(cfg: DictConfig, checkpoint: str | Path | None) -> Path:
+    """The .pt file a learned method loads: checkpoint= as given, a run folder's final.pt (else its latest
+    checkpoint_*.pt, as train.resume= reads it), or the shipped pretrained model."""
+    name = str(cfg.method.name)
+    path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
+    if path.is_dir():
+        from dobnet_trl.train import latest_checkpoint
+
+        try:
+            return latest_checkpoint(path)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(f"checkpoint={path}: {err}") from None
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no checkpoint for learned method {name!r}: {path} does not exist. Pass checkpoint=PATH (a .pt written "
+            f"by `python -m dobnet_trl.train +method={name}`, or its run folder) or train one."
+        )
+    return path
+
+
 def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
     """The trained actor of a checkpoint, built with the training config it stores (input scales, architecture),
     merged over today's defaults so that a checkpoint from before a new config key still loads."""
     from dobnet_trl.train import actor_from_checkpoint, load_checkpoint
 
     name = str(cfg.method.name)
-    path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no checkpoint for learned method {name!r}: {path} does not exist. Pass checkpoint=PATH (a .pt written "
-            f"by `python -m dobnet_trl.train +method={name}`) or train one."
-        )
+    path = resolve_checkpoint(cfg, checkpoint)
     state: dict[str, Any] = load_checkpoint(path)
     trained_method = state["cfg"]["method"]["name"]
     if trained_method != name:
