@@ -15,15 +15,18 @@ from __future__ import annotations
 
 import argparse
 import csv
+import datetime
+import io
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+
+from dobnet_trl import files
 
 GRAVITY = 9.80665  # [m/s^2]
 OUTPUT_COLUMNS = ("time_s", "fx_N", "fy_N", "fz_N")
@@ -33,6 +36,27 @@ WINDOW_STEPS = 200  # one episode: 200 steps of 0.05 s
 
 class ConvertError(ValueError):
     """Unusable input or output; the message names the file (and the row where there is one)."""
+
+
+# Resampling a record longer than this (20 M samples: 11.6 days at 0.05 s, 7 days at 32 Hz, ~0.5 GB of float64
+# per array) is refused: a time column in the wrong unit (ms read as s) would otherwise ask for gigabytes.
+MAX_RESAMPLED_SAMPLES = 20_000_000
+# Time steps longer than this many median sample intervals are gaps in the record; they are bridged by linear
+# interpolation, with a warning.
+GAP_INTERVALS = 10.0
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return files.read_text(path)
+    except ValueError as err:
+        raise ConvertError(f"{what} {path}: {err}") from None
+    except OSError as err:
+        raise ConvertError(f"{what} {path}: cannot read it: {err.strerror or err}") from None
+
+
+def warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -254,8 +278,7 @@ def read_ndbc_spectra(path: str | Path) -> tuple[list[SpectrumHour], int]:
     path = Path(path)
     if not path.is_file():
         raise ConvertError(f"spectrum file {path}: file not found")
-    with path.open() as handle:
-        lines = handle.read().splitlines()
+    lines = _read_text(path, "spectrum file").splitlines()
     header_index = next((i for i, line in enumerate(lines) if line.strip()), None)
     if header_index is None:
         raise ConvertError(f"spectrum file {path}: the file is empty")
@@ -278,6 +301,9 @@ def read_ndbc_spectra(path: str | Path) -> tuple[list[SpectrumHour], int]:
         raise ConvertError(f"spectrum file {path}, row {header_index + 1}: band frequencies are not numbers") from None
     if freqs.size < 2 or np.any(np.diff(freqs) <= 0):
         raise ConvertError(f"spectrum file {path}, row {header_index + 1}: band frequencies must increase")
+    if freqs[0] <= 0:
+        raise ConvertError(f"spectrum file {path}, row {header_index + 1}: band frequency {freqs[0]:g} Hz; every "
+                           "band must be above 0 Hz (a 0 Hz band has no wave: no wavenumber, no period)")
     has_minute = len(date_cols) >= 5
     hours: list[SpectrumHour] = []
     dropped = 0
@@ -304,6 +330,11 @@ def read_ndbc_spectra(path: str | Path) -> tuple[list[SpectrumHour], int]:
             raise ConvertError(f"spectrum file {path}, row {i + 1}: negative spectral density")
         year = date[0] + (1900 if date[0] >= 50 else 2000) if date[0] < 100 else date[0]
         minute = date[4] if has_minute else 0
+        try:
+            datetime.datetime(year, date[1], date[2], date[3], minute)
+        except ValueError as err:
+            raise ConvertError(f"spectrum file {path}, row {i + 1}: date {fields[: len(date_cols)]} is not a valid "
+                               f"UTC time ({err}; month 1-12, hour 0-23, minute 0-59)") from None
         stamp = f"{year:04d}-{date[1]:02d}-{date[2]:02d} {date[3]:02d}:{minute:02d}"
         hours.append(SpectrumHour(path.name, i + 1, stamp, freqs, values))
     return hours, dropped
@@ -527,41 +558,41 @@ def read_columns(path: str | Path, columns: Sequence[str], delimiter: str = ",",
     path = Path(path)
     if not path.is_file():
         raise ConvertError(f"{what} {path}: file not found")
-    with path.open(newline="") as handle:
-        if delimiter in ("whitespace", "ws"):
-            reader: Iterable[list[str]] = (line.split() for line in handle)
-        else:
-            reader = csv.reader(handle, delimiter=delimiter)
-        line_no = 0
-        header: list[str] | None = None
-        for row in reader:
-            line_no += 1
-            if row and any(f.strip() for f in row):
-                header = [h.strip() for h in row]
-                break
-        if header is None:
-            raise ConvertError(f"{what} {path}: the file is empty")
-        missing = [c for c in columns if c not in header]
-        if missing:
-            raise ConvertError(f"{what} {path}: missing column(s) {missing}; the header (line {line_no}) has {header}")
-        idx = [header.index(c) for c in columns]
-        rows: list[list[float]] = []
-        lines: list[int] = []
-        for row in reader:
-            line_no += 1
-            if not row or all(not f.strip() for f in row):
-                continue
-            try:
-                values = [float(row[i]) for i in idx]
-            except IndexError:
-                raise ConvertError(f"{what} {path}, row {line_no}: only {len(row)} fields, the header has {len(header)}") from None
-            except ValueError:
-                raise ConvertError(f"{what} {path}, row {line_no}: cannot read {[row[i] for i in idx]} as numbers") from None
-            bad = [c for c, v in zip(columns, values) if not math.isfinite(v)]
-            if bad:
-                raise ConvertError(f"{what} {path}, row {line_no}: NaN or infinite value in column(s) {bad}")
-            rows.append(values)
-            lines.append(line_no)
+    text = _read_text(path, what)
+    if delimiter in ("whitespace", "ws"):
+        reader: Iterable[list[str]] = (line.split() for line in text.splitlines())
+    else:
+        reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+    line_no = 0
+    header: list[str] | None = None
+    for row in reader:
+        line_no += 1
+        if row and any(f.strip() for f in row):
+            header = [h.strip() for h in row]
+            break
+    if header is None:
+        raise ConvertError(f"{what} {path}: the file is empty")
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ConvertError(f"{what} {path}: missing column(s) {missing}; the header (line {line_no}) has {header}")
+    idx = [header.index(c) for c in columns]
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    for row in reader:
+        line_no += 1
+        if not row or all(not f.strip() for f in row):
+            continue
+        try:
+            values = [float(row[i]) for i in idx]
+        except IndexError:
+            raise ConvertError(f"{what} {path}, row {line_no}: only {len(row)} fields, the header has {len(header)}") from None
+        except ValueError:
+            raise ConvertError(f"{what} {path}, row {line_no}: cannot read {[row[i] for i in idx]} as numbers") from None
+        bad = [c for c, v in zip(columns, values) if not math.isfinite(v)]
+        if bad:
+            raise ConvertError(f"{what} {path}, row {line_no}: NaN or infinite value in column(s) {bad}")
+        rows.append(values)
+        lines.append(line_no)
     if len(rows) < 2:
         raise ConvertError(f"{what} {path}: needs at least two data rows, found {len(rows)}")
     data = np.asarray(rows)
@@ -584,6 +615,10 @@ def check_time(path: str | Path, time: np.ndarray, lines: np.ndarray, what: str 
 def uniform_resample(time: np.ndarray, values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation onto t0 + i dt (the inputs here are band-limited or already uniform)."""
     n = int(math.floor((time[-1] - time[0]) / dt + 1e-9)) + 1
+    if n > MAX_RESAMPLED_SAMPLES:
+        raise ConvertError(
+            f"the record spans {time[-1] - time[0]:.6g} s, which is {n:,} samples of {dt:g} s (limit "
+            f"{MAX_RESAMPLED_SAMPLES:,}): check the time unit (--time-scale) or cut the record")
     grid = time[0] + np.arange(n) * dt
     return grid, np.stack([np.interp(grid, time, values[:, j]) for j in range(values.shape[1])], axis=1)
 
@@ -619,15 +654,30 @@ def turbulence_force(
     5. trim the filter's edge transients, resample to dt_out, time from 0."""
     from scipy import signal
 
-    dt_in = float(np.median(np.diff(time)))
-    if np.max(np.abs(np.diff(time) - dt_in)) > 1e-3 * dt_in:
+    steps = np.diff(time)
+    dt_in = float(np.median(steps))
+    gaps = np.flatnonzero(steps > GAP_INTERVALS * dt_in)
+    if gaps.size:
+        j = int(gaps[np.argmax(steps[gaps])])
+        warn(f"the velocity record has {gaps.size} time gap(s) longer than {GAP_INTERVALS:g} sample intervals "
+             f"({GAP_INTERVALS * dt_in:.4g} s); the longest, {steps[j]:.6g} s from time {time[j]:.6g} s, and the "
+             "others are bridged by linear interpolation (a straight line is not turbulence: cut the record there)")
+    if np.max(np.abs(steps - dt_in)) > 1e-3 * dt_in:
         time, velocity = uniform_resample(time, velocity, dt_in)
     fs = 1.0 / dt_in
     if not 0 < cutoff_hz < 0.5 * fs:
         raise ConvertError(f"--cutoff {cutoff_hz} Hz must lie in (0, {0.5 * fs:.3f}) Hz (Nyquist of the input)")
     sos = signal.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
-    filtered = signal.sosfiltfilt(sos, velocity, axis=0)
     window = max(sg_order + 2, int(round(sg_window_s * fs)) | 1)  # odd, longer than the polynomial order
+    # scipy's forward-backward filter pads 3 x (2 sections + 1 - trailing zeros) samples at each end
+    padlen = 3 * (2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum())))
+    needed = max(padlen + 1, window)
+    if len(time) < needed:
+        raise ConvertError(
+            f"the velocity record has {len(time)} samples; the order-{order} low pass run forward-backward needs "
+            f"more than {padlen} and the {sg_window_s:g}-s Savitzky-Golay window {window}: give at least {needed} "
+            "samples (a longer record)")
+    filtered = signal.sosfiltfilt(sos, velocity, axis=0)
     accel = signal.savgol_filter(filtered, window, sg_order, deriv=1, delta=dt_in, axis=0)
     mean_velocity = filtered.mean(axis=0)
     if mean == "velocity":
@@ -649,6 +699,7 @@ def turbulence_force(
         "mean_force_full_flow_N": [round(float(v), 2) for v in mean_force],
         "filtered_velocity_std_mps": [round(float(v), 4) for v in filtered.std(axis=0)],
         "savgol_window_samples": window,
+        "time_gaps_bridged": int(gaps.size),
     }
     return t_out - t_out[0], f_out, info
 
@@ -710,11 +761,26 @@ def convert_record(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def check_output(path: str | Path, overwrite: bool) -> None:
+    """Before any work: the output may be replaced only with --force, and its folder must exist and be writable."""
     path = Path(path)
+    if path.is_dir():
+        raise ConvertError(f"output {path} is a folder; name a file")
     if path.exists() and not overwrite:
         raise ConvertError(f"output {path} already exists; pass --force to overwrite it")
     if not path.parent.exists():
         raise ConvertError(f"output {path}: folder {path.parent} does not exist")
+    try:
+        files.check_writable_folder(path.parent, f"output {path}")
+    except PermissionError as err:
+        raise ConvertError(str(err)) from None
+
+
+def write_output(path: Path, write: Any) -> None:
+    """Staged write; a failure (read-only folder, disk full) is a ConvertError and leaves no temporary file."""
+    try:
+        files.write_atomic(path, write)
+    except OSError as err:
+        raise ConvertError(f"output {path}: cannot write it: {err.strerror or err}") from None
 
 
 def write_force_csv(path: str | Path, time: np.ndarray, force: np.ndarray, overwrite: bool = False,
@@ -725,11 +791,9 @@ def write_force_csv(path: str | Path, time: np.ndarray, force: np.ndarray, overw
     check_output(path, overwrite)
     if not np.all(np.isfinite(force)) or not np.all(np.diff(time) > 0):
         raise ConvertError(f"output {path}: refusing to write a non-finite or non-monotonic record")
-    tmp = path.with_name(path.name + ".tmp")
     data = np.column_stack([time, force])
-    np.savetxt(tmp, data, delimiter=",", header=",".join(OUTPUT_COLUMNS), comments="",
-               fmt=[f"%.{time_precision}f"] + [f"%.{precision}f"] * 3)
-    os.replace(tmp, path)
+    write_output(path, lambda tmp: np.savetxt(tmp, data, delimiter=",", header=",".join(OUTPUT_COLUMNS), comments="",
+                                              fmt=[f"%.{time_precision}f"] + [f"%.{precision}f"] * 3))
 
 
 def quantiles(x: np.ndarray, qs: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95)) -> dict[str, float]:
@@ -825,9 +889,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--env-config", default=None, help=f"vehicle yaml (default {DEFAULT_ENV_CONFIG})")
         if out:
             p.add_argument("--out", required=True, help="output CSV path")
-            p.add_argument("--force", action="store_true", help="overwrite an existing output")
+            p.add_argument("--force", action="store_true", help="overwrite an existing output (--out, --report)")
             p.add_argument("--scale", type=float, default=1.0, help="multiply the output force (default 1: physical)")
-        p.add_argument("--report", default=None, help="also write the statistics report as JSON to this path")
+        else:
+            p.add_argument("--force", action="store_true", help="overwrite an existing --report")
+        p.add_argument("--report", default=None,
+                       help="also write the statistics report as JSON to this path (not --out, not an input)")
 
     w = sub.add_parser("waves", help="NDBC spectral wave density -> irregular-wave Morison force",
                        description="Random-phase irregular waves from NDBC spectra (both the '#YY ... mm' and the "
@@ -920,15 +987,29 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.set_num_threads(1)  # a small offline job: do not compete for the shared cores
     try:
+        if args.report:
+            check_report(args)  # before the conversion: a refused report must not cost the run
         report = COMMANDS[args.command](args)
+        text = json.dumps(report, indent=2)
+        if args.report:
+            write_output(Path(args.report), files.text_writer(text + "\n"))
     except ConvertError as exc:
         print(f"dobnet-convert {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    text = json.dumps(report, indent=2)
     print(text)
-    if args.report:
-        Path(args.report).write_text(text + "\n")
     return 0
+
+
+def check_report(args: argparse.Namespace) -> None:
+    """--report must not be the CSV --out writes, nor an input, nor an existing file without --force."""
+    report = Path(args.report).resolve()
+    inputs = [args.input] if getattr(args, "input", None) else list(getattr(args, "inputs", None) or [])
+    inputs += [f for f in getattr(args, "files", None) or [] if not str(f).startswith("builtin:")]
+    if getattr(args, "out", None) and Path(args.out).resolve() == report:
+        raise ConvertError(f"--report {args.report} is the --out file: give the report its own name (e.g. .json)")
+    if any(Path(f).resolve() == report for f in inputs):
+        raise ConvertError(f"--report {args.report} is an input file: give the report its own name")
+    check_output(args.report, args.force)
 
 
 if __name__ == "__main__":

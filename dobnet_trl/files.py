@@ -77,3 +77,21 @@ def check_writable_folder(folder: Path, what: str) -> None:
             pass
     except OSError as err:
         raise PermissionError(f"{what}: cannot write in folder {folder}: {err.strerror or err}") from None
+
+
+def read_text(path: Path) -> str:
+    """A text input file as str: UTF-8 with or without a byte-order mark (spreadsheet exports add one), or UTF-16
+    with its BOM. Raises ValueError, saying why, for anything else (a binary file, another encoding)."""
+    data = path.read_bytes()
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        try:
+            return data.decode("utf-16")
+        except UnicodeDecodeError:
+            raise ValueError("starts with a UTF-16 byte-order mark but is not UTF-16 text") from None
+    if b"\x00" in data:
+        raise ValueError("is a binary file (it contains NUL bytes), not a text/CSV file")
+    try:
+        return data.decode("utf-8-sig")  # -sig: a leading BOM is dropped, not glued to the first header name
+    except UnicodeDecodeError as err:
+        raise ValueError(f"is not UTF-8 text (byte {err.start}: {data[err.start:err.start + 1]!r}); binary, or "
+                         "another encoding: save it as UTF-8 CSV") from None

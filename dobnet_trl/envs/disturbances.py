@@ -9,6 +9,7 @@ reads the whole table: both integrate exactly the same d(t).
 from __future__ import annotations
 
 import csv
+import io
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -21,6 +22,14 @@ import torch
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 CSV_COLUMNS = ("time_s", "fx_N", "fy_N", "fz_N")
 SOURCE_KINDS = ("none", "sinusoid", "recorded", "collected")
+# A record force beyond this many u_max is refused, before it turns the states into NaN (reported as a NaN action).
+# Measured with rise, dobc and trajopt: a force alternating +-60 kN every 0.05 s stays finite, +-120 kN makes the
+# RK4 step unstable (the quadratic drag becomes stiff), 1e30 N overflows float32 at once. 100 x u_max (12 kN) keeps
+# a factor 5 below that and is 70x the largest scenario (1.5 u_max): a record above it is a unit mistake, not a sea.
+MAX_FORCE_OVER_UMAX = 100.0
+# The record is resampled onto the integrator's stage grid (12.5 ms by default) and kept in memory twice (float64
+# and the simulation dtype): 20 M points are 69 h at 12.5 ms, 0.5 GB as float64.
+MAX_RECORD_POINTS = 20_000_000
 
 
 class DisturbanceDataError(ValueError):
@@ -209,7 +218,13 @@ def read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor, int]:
-    with path.open(newline="") as handle:
+    from dobnet_trl.files import read_text
+
+    try:
+        text = read_text(path)
+    except ValueError as err:
+        raise DisturbanceDataError(f"disturbance record {path}: {err}") from None
+    with io.StringIO(text, newline="") as handle:
         reader = csv.reader(handle)
         try:
             header = [h.strip() for h in next(reader)]
@@ -266,7 +281,24 @@ class RecordedDisturbance(Disturbance):
         if remove_mean:
             force = force - force.mean(0)
         record_duration = float(time[-1] - time[0])
-        uniform = resample_uniform(time, force * float(scale), grid.spacing)  # [R, 3] float64
+        points = int(math.floor(record_duration / grid.spacing + 1e-9)) + 1
+        if points > MAX_RECORD_POINTS:
+            raise DisturbanceDataError(
+                f"disturbance record {self.path}: it spans {record_duration:.6g} s (time_s {float(time[0]):g} to "
+                f"{float(time[-1]):g}, row {last_line}), which is {points:,} samples on the {grid.spacing:g}-s "
+                f"integrator grid ({points * 24 / 1e9:.3g} GB); the limit is {MAX_RECORD_POINTS:,} "
+                f"({MAX_RECORD_POINTS * grid.spacing / 3600:.0f} h): check that time_s is in seconds, or cut the record")
+        scaled = force * float(scale)
+        limit = MAX_FORCE_OVER_UMAX * u_max.detach().to("cpu", torch.float64).abs().max()
+        over = (scaled.abs() > limit).any(-1)
+        if not math.isfinite(float(scale)) or bool(over.any()):
+            i = int(over.nonzero()[0, 0]) if bool(over.any()) else 0
+            raise DisturbanceDataError(
+                f"disturbance record {self.path}: force {scaled[i].tolist()} N at time_s {float(time[i]):g} (after "
+                f"disturbance.scale={scale}) exceeds {MAX_FORCE_OVER_UMAX:g} x u_max = {float(limit):g} N, beyond "
+                "which the simulation is no longer meaningful (it overflows to NaN): check the unit of the force "
+                "columns (N) or set disturbance.scale")
+        uniform = resample_uniform(time, scaled, grid.spacing)  # [R, 3] float64
         if record_duration < grid.duration or uniform.shape[0] < grid.num_points:
             raise DisturbanceDataError(
                 f"disturbance record {self.path}: it lasts {record_duration:.3f} s (time_s {float(time[0])} to "
