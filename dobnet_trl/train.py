@@ -497,6 +497,44 @@ def validate_config(cfg: DictConfig) -> None:
         resolve_threads(cfg)
     except ValueError as err:
         raise TrainingError(str(err)) from None
+    _check_rates(cfg.train)
+
+
+# The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the
+# gradient's size, so lr >= 1 moves each weight by more than its whole initial scale at every step (train.lr=1e8
+# took the weights to 1e9): an error. Up to 1 a rate is only unusual: a warning outside [1e-6, 1e-2], where a run
+# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (the README's best is 2.1e-3).
+LR_ERROR_ABOVE = 1.0
+LR_WARN_RANGE = (1e-6, 1e-2)
+
+
+def _check_rates(t: DictConfig) -> None:
+    """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE."""
+    import warnings
+
+    def number(key: str) -> float:
+        try:
+            value = float(t.get(key))
+        except (TypeError, ValueError):
+            raise TrainingError(f"train.{key} must be a number, got {t.get(key)!r}") from None
+        if not math.isfinite(value):
+            raise TrainingError(f"train.{key} must be finite, got {value}")
+        return value
+
+    gamma, lmbda, lr = number("gamma"), number("gae_lambda"), number("lr")
+    if not 0 < gamma <= 1:
+        raise TrainingError(f"train.gamma must be in (0, 1] (a discount factor; the paper: 0.99), got {gamma}")
+    if not 0 <= lmbda <= 1:
+        raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
+    if lr <= 0:
+        raise TrainingError(f"train.lr must be > 0 (the paper: 7e-4), got {lr}")
+    if lr > LR_ERROR_ABOVE:
+        raise TrainingError(f"train.lr={lr:g} is above {LR_ERROR_ABOVE:g}: RMSprop/Adam move every weight by about lr "
+                            "per update, so the weights blow up (the paper: 7e-4)")
+    if not LR_WARN_RANGE[0] <= lr <= LR_WARN_RANGE[1]:
+        warnings.warn(f"train.lr={lr:g} is outside [{LR_WARN_RANGE[0]:g}, {LR_WARN_RANGE[1]:g}] (the paper: 7e-4): "
+                      f"{'expect no learning within the budget' if lr < LR_WARN_RANGE[0] else 'expect instability'}",
+                      stacklevel=3)
 
 
 def check_overrides(overrides: list[str]) -> None:
@@ -511,6 +549,9 @@ def check_overrides(overrides: list[str]) -> None:
     except Exception:
         return  # hydra reports syntax errors itself
     base = None
+    # Two passes: every method and group choice first (the key check composes the tree with them, which would fail
+    # on an unknown one with hydra's traceback instead of this message), then the keys.
+    key_overrides = []
     for ov in parsed:
         key = ov.key_or_group
         if key.startswith("hydra") or ov.package:
@@ -529,6 +570,9 @@ def check_overrides(overrides: list[str]) -> None:
             if bad:
                 raise TrainingError(f"unknown {key} {bad[0]!r}; valid choices: {', '.join(choices)}")
             continue
+        key_overrides.append(ov)
+    for ov in key_overrides:
+        key = ov.key_or_group
         if ov.is_add() or ov.is_force_add() or ov.is_delete():
             continue
         if base is None:  # the tree these keys live in: defaults + the (non-sweep) group choices given
@@ -541,7 +585,7 @@ def check_overrides(overrides: list[str]) -> None:
             top = [k for k in base.keys()]
             raise TrainingError(f"unknown config key {key!r}: {parent_key!r} is not a config section; "
                                 f"sections and keys: {', '.join(top)}")
-        if leaf not in parent:
+        if leaf not in parent.keys():  # keys(), not `in`: a required ??? value counts as absent for `in`
             valid = [str(k) for k in parent.keys()]
             hint = difflib.get_close_matches(leaf, valid, n=1)
             where = f" of {parent_key}" if parent_key else ""
