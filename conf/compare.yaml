@@ -13,6 +13,27 @@ example_episode: 0      # the episode drawn in the 3-D and observer figures
 extra_overrides: []     # passed to every evaluate call
 
 hydra:
+  help:
+    app_name: dobnet_trl.compare
+    header: |-
+      == ${hydra.help.app_name} ==
+      The paper's comparison: every method on the same realisations, one table (printed, and table.md), the
+      figures and summary.json in out_dir; one metrics JSON + .npz per method.
+      Usage: python -m dobnet_trl.compare disturbance=SCENARIO episodes=E seed=S out_dir=DIR [overwrite=true]
+      Options (this command's own):
+        disturbance=NAME     small | large | collected | recorded (+ disturbance.path=FILE.csv)
+        episodes=E           episodes per method (default 100)
+        seed=S               evaluation seed (default 1000)
+        out_dir=DIR          results folder (default results/<disturbance>)
+        methods=[a,b,...]    subset of methods (default all ten; trajopt runs first)
+        checkpoint_dir=DIR   where {method}-{small|large}.pt are read (default pretrained/)
+        overwrite=true       recompute and replace. Without it a method's JSON/npz in out_dir is reused only
+                             if its method, disturbance, episodes, seed and realisation hash (and checkpoint
+                             hash, when recorded) match; any other existing result is refused before anything runs
+        example_episode=K    the episode drawn in the 3-D and observer figures (default 0)
+        extra_overrides=[..] passed to every evaluate call
+    footer: |-
+      One method: python -m dobnet_trl.evaluate --help
   run:
     dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

@@ -12,6 +12,28 @@ oracle: null         # path of the trajopt JSON on the same realisations -> medi
 save_arrays: true
 
 hydra:
+  help:
+    app_name: dobnet_trl.evaluate
+    header: |-
+      == ${hydra.help.app_name} ==
+      One method on seeded disturbance realisations, identical for every method with the same disturbance,
+      episodes and seed. Writes the metrics JSON (out=) and the trajectories beside it (.npz); prints one line.
+      Usage: python -m dobnet_trl.evaluate +method=NAME disturbance=SCENARIO [disturbance.path=FILE.csv]
+             [checkpoint=PATH] episodes=E seed=S out=FILE.json [oracle=TRAJOPT.json] [overwrite=true]
+      Options (this command's own):
+        +method=NAME         required: rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt
+        disturbance=NAME     small | large | collected | recorded (+ disturbance.path=FILE.csv) | ...
+        checkpoint=PATH      learned methods only: a .pt, or a run folder (its final.pt, else its latest
+                             checkpoint); default pretrained/{method}-{small|large}.pt
+        episodes=E           episodes, all in one seeded batch (default 100)
+        seed=S               evaluation seed: initial states and disturbances (default 1000)
+        out=FILE.json        metrics JSON; FILE.npz is written beside it (save_arrays=false: not)
+        overwrite=true       replace an existing out= and its .npz (refused otherwise, before the run)
+        oracle=FILE.json     the trajopt JSON of the same realisations -> median_ratio_to_oracle
+        threads=N            torch threads (default 1)
+      Everything below can be overridden too (key=value), e.g. env.u_max or method.* gains.
+    footer: |-
+      All ten methods and the figures: python -m dobnet_trl.compare --help
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

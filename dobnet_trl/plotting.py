@@ -162,3 +162,37 @@ def results_table(metrics: Mapping[str, Mapping], columns: Sequence[str] = ()) -
 
 def load_metrics(path: Path) -> dict:
     return json.loads(Path(path).read_text())
+
+
+def results_folder_table(folder: Path) -> str:
+    """The results table of a folder's per-method metrics JSONs (compare's out_dir), methods in the paper's order."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    found = {p.stem: p for p in folder.glob("*.json") if p.stem in LABELS}
+    if not found:
+        raise FileNotFoundError(f"{folder}: no per-method metrics JSON ({', '.join(f'{m}.json' for m in LABELS)})")
+    return results_table({m: load_metrics(found[m]) for m in LABELS if m in found})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(
+        prog="python -m dobnet_trl.plotting",
+        description="The figures of section V are drawn by `python -m dobnet_trl.compare` (see its --help) from "
+        "the metrics JSON and .npz files it writes. This command prints the results table of such a folder "
+        "(markdown, the README's format) without writing anything.")
+    parser.add_argument("folder", type=Path, help="a results folder, e.g. results/large")
+    args = parser.parse_args(argv)
+    try:
+        print(results_folder_table(args.folder))
+    except (OSError, ValueError, KeyError) as err:
+        print(f"dobnet_trl.plotting: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
