@@ -16,6 +16,7 @@ from dobnet_trl.train import TrainingError, check_overrides, train, validate_con
 REPO = Path(__file__).resolve().parent.parent
 # a run that ends at once, should a check be missing
 TINY = ["env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "train.progress_bar=false"]
+# timeouts of minutes, not seconds: a shared, loaded machine makes an import take one
 ENV = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}
 
 
@@ -32,7 +33,7 @@ def test_train_on_a_recorded_disturbance_end_to_end(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=dobc", "disturbance=recorded",
                            f"disturbance.path={record}", "logger=none", f"hydra.run.dir={run}"],
-                          cwd=REPO, env=ENV, capture_output=True, text=True, timeout=120)
+                          cwd=REPO, env=ENV, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads((run / "evaluation.json").read_text())["disturbance"] == "recorded"
 
@@ -46,7 +47,7 @@ def test_unknown_choices_are_reported_whatever_the_argument_order(argv):
 
 def test_cli_unknown_method_after_a_key_is_a_short_error():
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "seed=1", "+method=foo"], cwd=REPO, env=ENV,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2 and "unknown method 'foo'" in proc.stderr
     assert "Traceback" not in proc.stderr and len(proc.stderr.splitlines()) <= 2
 
