@@ -261,9 +261,17 @@ def _params_and_dt(cfg: DictConfig, env: Any) -> tuple[VehicleParams, float, tor
     return VehicleParams.from_config(cfg.env), float(cfg.env.dt), torch.device(cfg.env.get("device", "cpu"))
 
 
-def controller_from_method_cfg(method: Mapping[str, Any], params: VehicleParams, dt: float) -> ClassicalController:
-    """Build RISE or DOBC from a method config (conf/method/rise.yaml or dobc.yaml)."""
+def controller_from_method_cfg(method: Mapping[str, Any], params: VehicleParams, dt: float,
+                               env_cfg: Mapping[str, Any] | None = None) -> ClassicalController:
+    """Build RISE, DOBC or the predictive MPC from a method config (conf/method/<name>.yaml); the predictive MPC
+    also needs the env config (its cost Q, R and integrator sub-steps)."""
     name = method["name"]
+    if name == "predictive_mpc":
+        from dobnet_trl.predictive import predictive_from_method_cfg
+
+        if env_cfg is None:
+            raise ValueError("predictive_mpc needs the env config (state_cost, action_cost, substeps)")
+        return predictive_from_method_cfg(method, params, dt, env_cfg)
     if name == "rise":
         return RISEController(params, dt, ks=method["ks"], alpha1=method["alpha1"], alpha2=method["alpha2"],
                               beta=method["beta"], e2_init_offset=method.get("e2_init_offset", True),
@@ -277,11 +285,11 @@ def controller_from_method_cfg(method: Mapping[str, Any], params: VehicleParams,
                               observer_form=method.get("observer_form", "corrected"),
                               mass_scale=nominal.get("mass_scale", 1.0), drag_scale=nominal.get("drag_scale", 1.0),
                               rbf=rbf)
-    raise ValueError(f"no classical controller named {name!r} (classical: rise, dobc; oracle: trajopt)")
+    raise ValueError(f"no classical controller named {name!r} (classical: rise, dobc, predictive_mpc; oracle: trajopt)")
 
 
 def make_controller(cfg: DictConfig, env: Any) -> TensorDictModuleBase:
-    """The policy of a classical (rise, dobc) or oracle (trajopt) method for `env`, from the full config.
+    """The policy of a classical (rise, dobc, predictive_mpc) or oracle (trajopt) method for `env`, from the full config.
 
     Append its primers to the env before rolling out:
         policy = make_controller(cfg, env); env.append_transform(get_primers_from_module(policy))
@@ -296,4 +304,4 @@ def make_controller(cfg: DictConfig, env: Any) -> TensorDictModuleBase:
     if kind != "classical":
         raise ValueError(f"make_controller builds kind classical/oracle methods, got {method.get('name')!r} ({kind})")
     params, dt, device = _params_and_dt(cfg, env)
-    return controller_from_method_cfg(method, params, dt).to(device)
+    return controller_from_method_cfg(method, params, dt, cfg.env).to(device)
