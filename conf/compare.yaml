@@ -3,7 +3,7 @@ defaults:
   - config
   - _self_
 
-methods: [rise, dobc, a2c, hwa2c_x, hwa2c_xu, ra2c_x, ra2c_xu, dobnet_n3, dobnet_n64, trajopt]
+methods: [rise, dobc, a2c, hwa2c_x, hwa2c_xu, ra2c_x, ra2c_xu, dobnet_n3, dobnet_n64, predictive_mpc, trajopt]
 episodes: 100
 seed: 1000              # evaluation realisations (same for every method)
 out_dir: results/${disturbance.name}

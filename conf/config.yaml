@@ -57,7 +57,7 @@ hydra:
       A2C training of the learned methods of DOB-Net (Wang et al.) on the batched AUV environment.
       Usage: python -m dobnet_trl.train +method=NAME [disturbance=small|large|...] [env.num_envs=N]
              [train.total_frames=F] [train.resume=PATH] [seed=S] [hydra.run.dir=DIR]
-      Methods (+method=): rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt
-      (rise, dobc and trajopt have nothing to train: train runs their evaluation.)
+      Methods (+method=): rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt predictive_mpc
+      (rise, dobc, trajopt and predictive_mpc have nothing to train: train runs their evaluation.)
     footer: |-
       Sweeps: python -m dobnet_trl.train --config-dir sweeps --config-name NAME -m  (see sweeps/README.md)

@@ -1,4 +1,5 @@
-"""The paper's comparison: all ten methods on one scenario, the same realisations, one table and the figures.
+"""The paper's comparison: the ten methods and the causal predictive MPC on one scenario, the same realisations,
+one table and the figures.
 
     python -m dobnet_trl.compare disturbance=large episodes=100 seed=1000 out_dir=results/large
 

@@ -8,7 +8,8 @@ from typing import Any, Iterable
 from omegaconf import DictConfig, OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-METHODS = ("rise", "dobc", "a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64", "trajopt")
+METHODS = ("rise", "dobc", "a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64", "trajopt",
+           "predictive_mpc")
 
 
 def group_choices(group: str) -> list[str]:

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 LABELS = {
     "rise": "RISE", "dobc": "DOBC", "a2c": "A2C", "hwa2c_x": "HWA2C-x", "hwa2c_xu": "HWA2C-xu",
     "ra2c_x": "RA2C-x", "ra2c_xu": "RA2C-xu", "dobnet_n3": "DOB-Net n=3", "dobnet_n64": "DOB-Net n=64",
-    "trajopt": "Traj. opt.",
+    "trajopt": "Traj. opt.", "predictive_mpc": "Predictive MPC",
 }
 HALF = 100
 

@@ -1,4 +1,4 @@
-"""One entry point that turns any of the ten methods into a TorchRL policy on a composed environment."""
+"""One entry point that turns any of the eleven methods into a TorchRL policy on a composed environment."""
 
 from __future__ import annotations
 

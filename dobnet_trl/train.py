@@ -498,8 +498,8 @@ def _load_resume(cfg: DictConfig) -> dict | None:
 
 
 def _run_evaluation_instead(cfg: DictConfig) -> float:
-    """rise / dobc / trajopt: nothing to train; evaluate them (so a sweep over all ten methods works). The
-    evaluation keys come from conf/evaluate.yaml; seed S evaluates on evaluate's seed + S (seed 0: the same
+    """rise / dobc / trajopt / predictive_mpc: nothing to train; evaluate them (so a sweep over all methods works).
+    The evaluation keys come from conf/evaluate.yaml; seed S evaluates on evaluate's seed + S (seed 0: the same
     episodes as `python -m dobnet_trl.evaluate`); metrics go to <run dir>/evaluation.json."""
     print(f"[train] method {cfg.method.name!r} is {cfg.method.kind} (not learned): there is nothing to train. "
           "Running its evaluation instead.")

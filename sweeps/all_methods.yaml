@@ -1,4 +1,4 @@
-# All ten methods x {small, large} x 3 seeds, in parallel on this machine (joblib).
+# All eleven methods x {small, large} x 3 seeds, in parallel on this machine (joblib).
 #   python -m dobnet_trl.train --config-dir sweeps --config-name all_methods
 # On a SLURM cluster, unchanged: add  hydra/launcher=submitit_slurm  (+ hydra.launcher.partition=...);
 # hydra/launcher=submitit_local runs the same code path as local subprocesses.
@@ -12,7 +12,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      +method: rise,dobc,a2c,hwa2c_x,hwa2c_xu,ra2c_x,ra2c_xu,dobnet_n3,dobnet_n64,trajopt
+      +method: rise,dobc,a2c,hwa2c_x,hwa2c_xu,ra2c_x,ra2c_xu,dobnet_n3,dobnet_n64,trajopt,predictive_mpc
       disturbance: small,large
       seed: 0,1,2
   sweep:
