@@ -1,8 +1,9 @@
 """Median distance over steps 101-200 against the prediction horizon H on `large` (100 episodes, seed 1000):
-MPC with perfect preview (trajopt mode=mpc) and the causal predictive MPC, both re-planning every 4 steps.
+MPC with perfect preview (trajopt mode=mpc) and the causal predictive MPC, with the same MPC settings (re-plan
+every 4 steps, 6 iLQR iterations per re-plan): the only difference is what the planner knows of d.
 
-    python scripts/horizon_curve.py --part preview     # -> results/large/horizon_curve_preview.json
-    python scripts/horizon_curve.py --part predictor   # -> results/large/horizon_curve_predictor.json
+    python scripts/horizon_curve.py --part preview --horizons 10 20 40 80   # -> results/large/horizon_curve/*.json
+    python scripts/horizon_curve.py --part predictor --horizons 10 20 80    # (one file per point: run in parallel)
     python scripts/horizon_curve.py --plot             # -> results/large/horizon_curve.png (+ .md table)
 """
 
@@ -18,19 +19,21 @@ from dobnet_trl.config import compose
 from dobnet_trl.evaluate import evaluate
 
 OUT = Path(__file__).resolve().parent.parent / "results" / "large"
-HORIZONS = (4, 10, 20, 40, 80)
+HORIZONS = (10, 20, 40, 80)
 REPLAN = 4
+ITERATIONS = 6  # conf/method/predictive_mpc.yaml mpc.max_iter
 
 
 def run(part: str, horizons: list[int]) -> dict:
-    path = OUT / f"horizon_curve_{part}.json"
-    rows = json.loads(path.read_text()) if path.exists() else {}
+    rows = {}
     for h in horizons:
-        if str(h) in rows:
+        path = OUT / "horizon_curve" / f"{part}_H{h}.json"
+        if path.exists():
             continue
         base = ["disturbance=large", "episodes=100", "seed=1000"]
         if part == "preview":
-            ov = ["+method=trajopt", "method.mode=mpc", f"method.horizon={h}", f"method.replan_every={min(REPLAN, h)}"]
+            ov = ["+method=trajopt", "method.mode=mpc", f"method.horizon={h}", f"method.replan_every={min(REPLAN, h)}",
+                  f"method.mpc.max_iter={ITERATIONS}"]
         else:
             ov = ["+method=predictive_mpc", f"method.horizon={h}", f"method.replan_every={min(REPLAN, h)}"]
         metrics, _ = evaluate(compose(ov + base, config_name="evaluate"))
@@ -38,7 +41,8 @@ def run(part: str, horizons: list[int]) -> dict:
                         "converged_radius_median": metrics["converged_radius"]["median"],
                         "realisation_sha256": metrics["realisation_sha256"], "overrides": ov + base}
         print(part, h, rows[str(h)]["median_101_200"], flush=True)
-        path.write_text(json.dumps(rows, indent=2, sort_keys=True))  # after each point: resumable
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(rows[str(h)], indent=2, sort_keys=True))  # one file per point: resumable
     return rows
 
 
@@ -46,7 +50,10 @@ def plot() -> None:
     from dobnet_trl import plotting  # noqa: F401  (sets the Agg backend)
     import matplotlib.pyplot as plt
 
-    parts = {p: json.loads((OUT / f"horizon_curve_{p}.json").read_text()) for p in ("preview", "predictor")}
+    parts: dict[str, dict] = {"preview": {}, "predictor": {}}
+    for f in sorted((OUT / "horizon_curve").glob("*_H*.json")):
+        part, h = f.stem.split("_H")
+        parts[part][h] = json.loads(f.read_text())
     # the default horizon (40) of the predictor is the evaluated method itself: reuse its result file
     default = json.loads((OUT / "predictive_mpc.json").read_text()) if (OUT / "predictive_mpc.json").exists() else None
     if default is not None and "40" not in parts["predictor"]:

@@ -17,6 +17,6 @@ predictor:
   deconvolve: true         # undo the observer's first-order lag on the forecast (predicts d, not dhat)
   bound: 3.0               # clip the forecast to +-bound * u_max
 mpc:
-  max_iter: 20             # iLQR iterations per re-plan (warm-started from the shifted previous plan)
+  max_iter: 6              # iLQR iterations per re-plan (warm-started from the shifted previous plan)
   ftol: 1.0e-10
   terminal_weight: 1.0     # Q_f = terminal_weight * Q at the end of the horizon
