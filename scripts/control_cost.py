@@ -1,6 +1,8 @@
 """Control-step cost of the model-based methods and DOB-Net: CPU time of the policy call per control step,
-over one 200-step `large` episode, at batch 1 and at batch 100 (one torch thread; thread CPU time, steadier
-than wall-clock when other jobs share the machine). The oracle's is its whole-episode plan divided by 200.
+over the first STEPS steps of a `large` episode (15 re-plans of the predictive MPC), at batch 1 and at batch 100
+(one torch thread; thread CPU time, steadier than wall-clock when other jobs share the machine). The oracle is
+not re-run: its row is the recorded whole-episode plan time of results/large/trajopt.json (wall-clock, 100
+episodes) divided by the 200 steps it serves.
 
     python scripts/control_cost.py   # -> results/bench/control_cost.{json,md}
 """
@@ -20,6 +22,7 @@ from dobnet_trl.envs import make_env_from_config
 
 OUT = Path(__file__).resolve().parent.parent / "results" / "bench"
 METHODS = ("rise", "dobc", "predictive_mpc", "dobnet_n64", "trajopt")
+STEPS = 60
 
 
 class Timed(TensorDictModuleBase):
@@ -41,19 +44,16 @@ def step_cost(method: str, batch: int) -> dict:
     cfg = compose([f"+method={method}", "disturbance=large"])
     env = make_env_from_config(cfg, num_envs=batch, seed=1000, history=method == "dobnet_n64")
     if method == "trajopt":
-        from dobnet_trl.trajopt import plan
-
-        env.reset()
-        t0 = time.thread_time()
-        plan(env.base_env.episode_realisation(), cfg.env, cfg.method)
-        total = time.thread_time() - t0
-        return {"ms_per_step_mean": 1e3 * total / 200, "note": "whole-episode plan / 200"}
+        if batch != 100:
+            return {"note": "not measured"}
+        solve = json.loads((OUT.parent / "large" / "trajopt.json").read_text())["oracle_solve_time_s"]
+        return {"ms_per_step_mean": 1e3 * solve / 200, "note": "recorded whole-episode plan (wall-clock) / 200"}
     from dobnet_trl.policies import make_policy
 
     policy = Timed(make_policy(cfg, env))
     td = env.reset()
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        env.rollout(200, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+        env.rollout(STEPS, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
     t = torch.tensor(policy.times[1:]) * 1e3  # the first call builds lazily
     return {"ms_per_step_mean": float(t.mean()), "ms_per_step_median": float(t.median()),
             "ms_per_step_max": float(t.max())}
@@ -66,7 +66,8 @@ def main() -> None:
     (OUT / "control_cost.json").write_text(json.dumps(rows, indent=2))
     lines = ["| method | batch 1: mean (median) [ms/step] | batch 100: mean (median) [ms/step] |", "|---|---|---|"]
     for m, r in rows.items():
-        cell = lambda x: f"{x['ms_per_step_mean']:.2f}" + (f" ({x['ms_per_step_median']:.2f})" if "ms_per_step_median" in x else "")  # noqa: E731
+        cell = lambda x: "-" if "ms_per_step_mean" not in x else f"{x['ms_per_step_mean']:.2f}" + (  # noqa: E731
+            f" ({x['ms_per_step_median']:.2f})" if "ms_per_step_median" in x else "")
         lines.append(f"| {m} | {cell(r['1'])} | {cell(r['100'])} |")
     (OUT / "control_cost.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
