@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from dobnet_trl.atomic import remove_stale_temporaries, write_atomic
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 
@@ -175,14 +175,32 @@ def write_json_atomic(path: Path, content: dict[str, Any], overwrite: bool = Fal
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists: choose another out=, or add overwrite=true to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(content, indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    text = json.dumps(content, indent=2, sort_keys=True)
+    write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object: savez would append ".npz" to a file name
+            np.savez_compressed(f, **arrays)
+
+    write_atomic(path, write)
+
+
+def remove_stale_outputs(out: Path) -> list[Path]:
+    """Temporaries of an earlier, killed write of this out= (and its .npz) whose process is gone; one line."""
+    removed = remove_stale_temporaries(out.parent, names=[out.name, out.with_suffix(".npz").name])
+    if removed:
+        print(f"evaluate: removed {len(removed)} stale temporary file(s) of an interrupted write: "
+              f"{', '.join(str(p) for p in removed)}")
+    return removed
 
 
 def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate, attach the oracle ratio when an oracle result on the same realisations is given, write out."""
     out = Path(cfg.out) if cfg.get("out") else None
+    if out is not None:
+        remove_stale_outputs(out)
     if out is not None and out.exists() and not cfg.get("overwrite", False):
         raise FileExistsError(f"{out} exists: choose another out=, or add overwrite=true to replace it")
     oracle = cfg.get("oracle")
@@ -198,10 +216,7 @@ def run_evaluation(cfg: DictConfig) -> dict[str, Any]:
     if out is not None:
         write_json_atomic(out, metrics, overwrite=bool(cfg.get("overwrite", False)))
         if cfg.get("save_arrays", True):
-            npz = out.with_suffix(".npz")
-            tmp = npz.with_suffix(".tmp.npz")
-            np.savez_compressed(tmp, **arrays)
-            os.replace(tmp, npz)
+            write_npz_atomic(out.with_suffix(".npz"), arrays)
     print(json.dumps({k: metrics[k] for k in ("method", "disturbance", "distance", "converged_radius", "return_mean")
                       if k in metrics}, indent=1))
     if "median_ratio_to_oracle" in metrics:

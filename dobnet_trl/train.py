@@ -24,12 +24,21 @@ from torchrl.envs import Transform, TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
 from torchrl.objectives import A2CLoss, ValueEstimators
 
+from dobnet_trl.atomic import remove_stale_temporaries, write_atomic
 from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
 
 CHECKPOINT_GLOB = "checkpoint_*.pt"
 FINAL_NAME = "final.pt"
+# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.atomic).
+CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
+
+# Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete
+# but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a
+# child process to stop the writer at an exact point; a module attribute, unlike an environment variable, cannot
+# leak into a user's run.
+checkpoint_write_hook = None
 
 
 class TrainingError(RuntimeError):
@@ -253,10 +262,23 @@ def make_logger(cfg: DictConfig, run_dir: Path):
 
 # ---------------------------------------------------------------------------------------------------- checkpoints
 def save_checkpoint(path: Path, state: dict) -> None:
-    """Write then rename: a reader (or a SIGKILL) never sees a half-written file."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    """Write NAME.tmp<pid>, then rename: a reader never sees a half-written file. A SIGKILL in between leaves the
+    temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
+    hook = checkpoint_write_hook
+    write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
+                 before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
+    if hook is not None:
+        hook("renamed", Path(path))
+
+
+def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
+    """Remove the temporaries of interrupted checkpoint writes in run_dir (this writer's names only, and only
+    those whose process is gone) and say so in one line."""
+    removed = remove_stale_temporaries(run_dir, CHECKPOINT_NAMES)
+    if removed:
+        print(f"[train] removed {len(removed)} stale temporary file(s) of an interrupted checkpoint write in "
+              f"{run_dir}: {', '.join(p.name for p in removed)}")
+    return removed
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
@@ -315,6 +337,7 @@ def train(cfg: DictConfig) -> float:
 
     resume = _load_resume(cfg)
     _check_run_dir(run_dir, resuming=resume is not None, overwrite=bool(t.get("overwrite", False)))
+    remove_stale_checkpoint_temporaries(run_dir)
     torch.manual_seed(int(cfg.seed))
 
     env = make_env(cfg)
