@@ -9,13 +9,20 @@ atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt
 
 from __future__ import annotations
 
+import copy
 import difflib
 import functools
+import logging
 import math
 import os
+import re
+import shlex
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -38,7 +45,7 @@ CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
 # but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a
 # child process to stop the writer at an exact point; a module attribute, unlike an environment variable, cannot
 # leak into a user's run.
-checkpoint_write_hook = None
+checkpoint_write_hook: Callable[[str, Path], None] | None = None
 
 
 class TrainingError(RuntimeError):
@@ -47,6 +54,19 @@ class TrainingError(RuntimeError):
 
 class NonFiniteError(TrainingError):
     """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
+
+
+class CheckpointError(TrainingError):
+    """A checkpoint file that cannot be read (empty, truncated, not a checkpoint); the message names the file."""
+
+
+class TrainingInterrupted(TrainingError):
+    """SIGINT / SIGTERM: a checkpoint was written and the resume command printed; exit with `exit_code`."""
+
+    def __init__(self, message: str, exit_code: int, checkpoint: Path | None):
+        super().__init__(message)
+        self.exit_code = exit_code
+        self.checkpoint = checkpoint
 
 
 # ---------------------------------------------------------------------------------------------------- env
@@ -276,8 +296,8 @@ def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
     those whose process is gone) and say so in one line."""
     removed = remove_stale_temporaries(run_dir, CHECKPOINT_NAMES)
     if removed:
-        print(f"[train] removed {len(removed)} stale temporary file(s) of an interrupted checkpoint write in "
-              f"{run_dir}: {', '.join(p.name for p in removed)}")
+        _say(f"removed {len(removed)} stale temporary file(s) of an interrupted checkpoint write in "
+             f"{run_dir}: {', '.join(p.name for p in removed)}")
     return removed
 
 
@@ -289,7 +309,17 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         path = latest_checkpoint(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    return torch.load(path, map_location="cpu", weights_only=True)
+    hint = ("a write that was interrupted, or not a file written by dobnet_trl.train; resume from an earlier "
+            "checkpoint_*.pt of its folder or delete it")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): {hint}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch's messages (EOFError, zip / unpickling errors) do not name the file
+        raise CheckpointError(f"cannot read checkpoint {path} ({type(err).__name__}: {err}): {hint}") from err
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, not a training checkpoint: {hint}")
+    return state
 
 
 def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
@@ -327,17 +357,21 @@ def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:
 
 # ---------------------------------------------------------------------------------------------------- training
 def train(cfg: DictConfig) -> float:
-    """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises)."""
+    """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises).
+    SIGINT / SIGTERM write a checkpoint and raise TrainingInterrupted (the CLI exits with its exit_code)."""
     validate_config(cfg)
     if cfg.method.kind != "learned":
         return _run_evaluation_instead(cfg)
-    torch.set_num_threads(resolve_threads(cfg))
-    run_dir = _run_dir(cfg)
-    t = cfg.train
+    run = start_run(cfg)
+    try:
+        with _StopOnSignal() as stop:
+            return _train(run.cfg, run.run_dir, run.resume, run.start_note, stop)
+    finally:
+        run.close()
 
-    resume = _load_resume(cfg)
-    _check_run_dir(run_dir, resuming=resume is not None, overwrite=bool(t.get("overwrite", False)))
-    remove_stale_checkpoint_temporaries(run_dir)
+
+def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str, stop: "_StopOnSignal") -> float:
+    t = cfg.train
     torch.manual_seed(int(cfg.seed))
 
     env = make_env(cfg)
@@ -355,8 +389,8 @@ def train(cfg: DictConfig) -> float:
         if resume.get("env_rng") is not None:
             env.base_env.set_rng_state(resume["env_rng"])
         if not resume.get("at_episode_boundary", False):
-            print(f"[train] note: resuming from a checkpoint taken mid-episode ({frames} frames): "
-                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
+            _say(f"note: resuming from a checkpoint taken mid-episode ({frames} frames): "
+                 "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
     frames_per_batch = num_envs * int(t.frames_per_env)
     remaining = max(0, total_frames - frames)
     remaining = math.ceil(remaining / frames_per_batch) * frames_per_batch
@@ -369,8 +403,8 @@ def train(cfg: DictConfig) -> float:
     recorder = next(tr for tr in env.transform if isinstance(tr, ResetRNGRecorder))
     h_keys = hidden_keys(cfg.method)
     cfg_dict = OmegaConf.to_container(cfg, resolve=True)
-    print(f"[train] {cfg.method.name} on disturbance={cfg.disturbance.name}: {num_envs} envs x {t.frames_per_env} "
-          f"steps per update, {total_frames:,} frames, collector={cfg.collector.name}, run dir {run_dir}")
+    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {num_envs} envs x {t.frames_per_env} "
+         f"steps per update, {total_frames:,} frames, collector={cfg.collector.name}, run dir {run_dir}{start_note}")
 
     def checkpoint(name: str, at_boundary: bool) -> Path:
         env_rng = None
@@ -434,51 +468,425 @@ def train(cfg: DictConfig) -> float:
             pbar.update(data.numel())
             if frames % every == 0 and frames < total_frames:
                 last_ckpt = checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=True)
+            if stop.signum is not None and frames < total_frames:
+                break
         steps_per_episode = int(cfg.env.max_steps)
+        if stop.signum is not None and frames < total_frames:
+            _interrupt(stop.signum, cfg, run_dir, frames, at_boundary=(frames // num_envs) % steps_per_episode == 0,
+                       checkpoint=checkpoint)
         last_ckpt = checkpoint(FINAL_NAME, at_boundary=(frames // num_envs) % steps_per_episode == 0)
     finally:
         pbar.close()
         if collector is not None:
             collector.shutdown()
         if logger is not None and cfg.logger.backend == "wandb":
-            logger.experiment.finish()  # a multirun's next job must not log into this run
+            _finish_wandb(logger, sys.exc_info()[1])  # a multirun's next job must not log into this run
     fps = (frames - frames_start) / max(time.perf_counter() - t_start, 1e-9)
-    print(f"[train] done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
-          f"checkpoint {last_ckpt}")
+    _say(f"done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
+         f"checkpoint {last_ckpt}")
     return last_reward
 
 
-def _run_dir(cfg: DictConfig) -> Path:
+# ---------------------------------------------------------------------------------------------------- signals
+class _StopOnSignal:
+    """SIGINT / SIGTERM during training only set a flag: the loop finishes the update in flight, writes a
+    checkpoint and stops (an exception raised inside the collector or the optimizer step could leave either
+    half-done). A second signal stops at once, without a checkpoint. Handlers can only be set from the main
+    thread; elsewhere (a launcher's worker thread) the signals keep their default behaviour."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> "_StopOnSignal":
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt  # the second one: the CLI prints one line and exits without a checkpoint
+        self.signum = signum
+        print(f"\n[train] {signal.Signals(signum).name} received: finishing the update in flight, then writing a "
+              "checkpoint (send it again to stop at once, without one)", flush=True)
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def resume_command(cfg: DictConfig, run_dir: Path) -> str:
+    """The command that continues this run in its folder (the resumed run takes its config from the checkpoint)."""
+    return f"python -m dobnet_trl.train +method={cfg.method.name} train.resume={shlex.quote(str(run_dir))}"
+
+
+def _interrupt(signum: int, cfg: DictConfig, run_dir: Path, frames: int, at_boundary: bool, checkpoint) -> None:
+    name = f"checkpoint_{frames:012d}.pt"
+    # A periodic checkpoint of this very state may have just been written: keep it rather than rewrite it.
+    path = run_dir / name if (run_dir / name).is_file() else checkpoint(name, at_boundary=at_boundary)
+    where = "at an episode boundary" if at_boundary else "mid-episode: the episodes in flight restart on resume"
+    message = (f"interrupted by {signal.Signals(signum).name} at {frames:,} frames; checkpoint {path} ({where}). "
+               f"Resume with: {resume_command(cfg, run_dir)}")
+    _say(message)
+    raise TrainingInterrupted(message, exit_code=128 + int(signum), checkpoint=path)
+
+
+def _finish_wandb(logger, error: BaseException | None) -> None:
+    """Close the wandb run with the run's real outcome (an interruption is not exit code 0) and print how to
+    upload it: offline runs sit under <run dir>/wandb/, where `wandb sync` from elsewhere does not look."""
+    run = logger.experiment
+    exit_code = 0 if error is None else getattr(error, "exit_code", 1)
+    if isinstance(error, TrainingInterrupted):
+        run.summary["interrupted"] = True
+    sync_dir = Path(run.dir).parent if getattr(run, "dir", None) else None
+    offline = bool(getattr(getattr(run, "settings", None), "_offline", False))
+    run.finish(exit_code=exit_code)
+    if offline and sync_dir is not None:
+        _say(f"wandb offline run {sync_dir.name}; upload it with: wandb sync {shlex.quote(str(sync_dir))}")
+
+
+# ---------------------------------------------------------------------------------------------------- run folder
+# Keys a resumed run may change: they extend the run or change how it is logged, checkpointed or threaded, not
+# what it computes. Any other key given on the command line with a value unlike the checkpoint's is refused.
+RESUME_MAY_CHANGE = ("train.total_frames", "train.resume", "train.run_dir", "train.overwrite", "train.progress_bar",
+                     "train.log_every_updates", "train.checkpoint_every_frames", "logger", "threads")
+RUN_LOG_NAME = "train.log"
+HYDRA_SUBDIR = ".hydra"
+_CHECKPOINT_RE = re.compile(r"checkpoint_(\d{12})\.pt")
+
+# The [train] lines go to the console (print) and, through this logger, to the run folder's train.log. It does not
+# propagate: under hydra the root logger's console handler would print every line twice.
+_RUN_LOG = logging.getLogger("dobnet_trl.train.run")
+_RUN_LOG.propagate = False
+_RUN_LOG.setLevel(logging.INFO)
+
+
+def _say(message: str) -> None:
+    print(f"[train] {message}", flush=True)
+    _RUN_LOG.info(message)
+
+
+class Run:
+    """A started training run: the config that runs (for a resume: the checkpoint's, see resume_config), its
+    folder, the checkpoint it resumes (or None) and the log file attached for it (close() detaches it)."""
+
+    def __init__(self, cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
+                 log_handler: logging.Handler | None):
+        self.cfg, self.run_dir, self.resume, self.start_note = cfg, run_dir, resume, start_note
+        self._log_handler = log_handler
+
+    def close(self) -> None:
+        if self._log_handler is not None:
+            _RUN_LOG.removeHandler(self._log_handler)
+            self._log_handler.close()
+            self._log_handler = None
+
+
+def start_run(cfg: DictConfig) -> Run:
+    """Everything before the first update that can refuse a run, in an order that writes nothing when it does:
+    load the checkpoint to resume (clear errors naming the file), take its config (refusing conflicting
+    overrides), choose the folder (a resume continues in the run's own folder unless told otherwise), refuse or
+    set aside existing checkpoints, and only then create the folder, its train.log and its .hydra/ files. A
+    failed start leaves no empty folder behind (hydra creates its run folder before train is called)."""
+    hydra_dir = _hydra_output_dir()
+    try:
+        resume, resume_path = _load_resume(cfg)
+        if resume is not None:
+            cfg = resume_config(cfg, resume, resume_path)
+        torch.set_num_threads(resolve_threads(cfg))
+        run_dir = _run_dir(cfg, resume_path)
+        in_place = resume_path is not None and _same_dir(resume_path.parent, run_dir)
+        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.get("overwrite", False)))
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        _discard_if_empty(hydra_dir)
+        raise
+    if hydra_dir is not None and not _same_dir(hydra_dir, run_dir):
+        _move_hydra_log(hydra_dir, run_dir)  # hydra's own log follows the run; its empty folder goes
+        _discard_if_empty(hydra_dir)
+    handler = logging.FileHandler(run_dir / RUN_LOG_NAME, mode="a", encoding="utf-8")
+    handler.setFormatter(logging.Formatter("[%(asctime)s] %(message)s"))
+    _RUN_LOG.addHandler(handler)
+    run = Run(cfg, run_dir, resume, "", handler)
+    try:
+        if resume_path is None:
+            if bool(cfg.train.get("overwrite", False)):
+                old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
+                _set_aside(run_dir, old, "train.overwrite=true")
+        elif in_place:
+            run.start_note = f"; resuming {resume_path.name} ({int(resume['frames']):,} frames) in place"
+            _prepare_in_place_resume(cfg, run_dir, resume_path, int(resume["frames"]))
+        else:
+            run.start_note = f"; resuming {resume_path} ({int(resume['frames']):,} frames)"
+        remove_stale_checkpoint_temporaries(run_dir)
+        _write_hydra_files(run_dir, cfg)
+    except BaseException:
+        run.close()
+        raise
+    return run
+
+
+def _hydra_output_dir() -> Path | None:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except (ImportError, ValueError):  # not under a hydra app (dobnet_trl.config.compose)
+        return None
+
+
+def _hydra_run_dir_given() -> bool:
+    """hydra.run.dir on the command line, or a multirun (each job has its own folder): a resume goes there."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+    except (ImportError, ValueError):
+        return False
+    if hc.mode == RunMode.MULTIRUN:
+        return True
+    return any(str(o).lstrip("+").split("=", 1)[0] == "hydra.run.dir" for o in hc.overrides.hydra)
+
+
+def _same_dir(a: Path, b: Path) -> bool:
+    return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _run_dir(cfg: DictConfig, resume_path: Path | None = None) -> Path:
+    """train.run_dir, else (for a resume of a run folder's checkpoint, unless hydra.run.dir is given) the run's
+    own folder, else hydra's run folder (or runs/<timestamp> outside hydra). Does not create it."""
     if cfg.train.get("run_dir"):
-        path = Path(cfg.train.run_dir)
-    else:
-        try:
-            from hydra.core.hydra_config import HydraConfig
-
-            path = Path(HydraConfig.get().runtime.output_dir)
-        except ValueError:  # not under a hydra app (dobnet_trl.config.compose): a timestamped folder
-            path = Path("runs") / time.strftime("%Y-%m-%d_%H-%M-%S")
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+        return Path(cfg.train.run_dir)
+    if resume_path is not None and _is_run_checkpoint(resume_path) and not _hydra_run_dir_given():
+        return resume_path.parent
+    hydra_dir = _hydra_output_dir()
+    if hydra_dir is not None:
+        return hydra_dir
+    return Path("runs") / time.strftime("%Y-%m-%d_%H-%M-%S")
 
 
-def _check_run_dir(run_dir: Path, resuming: bool, overwrite: bool) -> None:
-    existing = sorted(run_dir.glob(CHECKPOINT_GLOB)) + sorted(run_dir.glob(FINAL_NAME))
-    if existing and not resuming and not overwrite:
+def _is_run_checkpoint(path: Path) -> bool:
+    """A checkpoint this writer names (final.pt, checkpoint_<frames>.pt): its folder is a run folder. Any other
+    .pt (e.g. pretrained/NAME.pt) is not continued in place."""
+    return path.name == FINAL_NAME or _CHECKPOINT_RE.fullmatch(path.name) is not None
+
+
+def _checkpoints(run_dir: Path) -> list[Path]:
+    """The checkpoints this writer wrote in run_dir, in frame order, final.pt last."""
+    periodic = sorted(p for p in run_dir.glob(CHECKPOINT_GLOB) if _CHECKPOINT_RE.fullmatch(p.name))
+    return periodic + [p for p in [run_dir / FINAL_NAME] if p.is_file()]
+
+
+def _refuse_existing(run_dir: Path, resume_path: Path | None, in_place: bool, overwrite: bool) -> None:
+    existing = _checkpoints(run_dir) if run_dir.is_dir() else []
+    if not existing or overwrite or in_place:
+        return
+    if resume_path is None:
         raise TrainingError(
             f"{run_dir} already holds checkpoints ({existing[-1].name}, ...): refusing to overwrite them. "
             f"Continue that run with train.resume={run_dir}, choose another hydra.run.dir, "
-            "or pass train.overwrite=true.")
+            "or pass train.overwrite=true (the old checkpoints are then moved to a replaced-<time>/ folder).")
+    raise TrainingError(
+        f"{run_dir} already holds checkpoints of another run ({existing[-1].name}, ...): refusing to resume "
+        f"{resume_path} into it. Resume in the checkpoint's own folder (leave out hydra.run.dir / train.run_dir), "
+        "choose an empty folder, or pass train.overwrite=true (the old checkpoints are then moved aside).")
 
 
-def _load_resume(cfg: DictConfig) -> dict | None:
-    if not cfg.train.get("resume"):
+def _set_aside(run_dir: Path, paths: list[Path], why: str) -> Path | None:
+    """Move paths into a new run_dir/replaced-<time>/ (nothing is deleted) and say so in one line."""
+    if not paths:
         return None
-    state = load_checkpoint(cfg.train.resume)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    backup, n = run_dir / f"replaced-{stamp}", 1
+    while backup.exists():
+        n += 1
+        backup = run_dir / f"replaced-{stamp}-{n}"
+    backup.mkdir()
+    for path in paths:
+        os.replace(path, backup / path.name)
+    _say(f"{why}: moved {', '.join(p.name for p in paths)} to {backup}")
+    return backup
+
+
+def _prepare_in_place_resume(cfg: DictConfig, run_dir: Path, resume_path: Path, frames: int) -> None:
+    """Checkpoints later than the one resumed belong to a future this run rewrites: set them aside. When a
+    finished run is extended (train.total_frames above its frames), its final.pt becomes checkpoint_<frames>.pt,
+    so the folder's latest checkpoint is right even if the extension stops before its first checkpoint."""
+    later = []
+    for path in _checkpoints(run_dir):
+        if _same_dir(path, resume_path):
+            continue
+        match = _CHECKPOINT_RE.fullmatch(path.name)
+        if match is None or int(match.group(1)) > frames:  # final.pt is never earlier than a periodic one
+            later.append(path)
+    _set_aside(run_dir, later, f"resuming {resume_path.name} ({frames:,} frames) in place")
+    if resume_path.name == FINAL_NAME and int(cfg.train.total_frames) > frames:
+        target = run_dir / f"checkpoint_{frames:012d}.pt"
+        if target.exists():
+            _set_aside(run_dir, [resume_path], "extending the run")
+        else:
+            os.replace(resume_path, target)
+            _say(f"extending the run to {int(cfg.train.total_frames):,} frames: its final.pt ({frames:,} frames) "
+                 f"is now {target.name}")
+
+
+def _write_hydra_files(run_dir: Path, cfg: DictConfig) -> None:
+    """.hydra/{config,overrides,hydra}.yaml, written here (conf/config.yaml sets hydra.output_subdir: null) only
+    once the run folder checks passed: a refused run must not rewrite the record of the run beside its
+    checkpoints. config.yaml is the config that runs (a resumed run's: the checkpoint's)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+    except (ImportError, ValueError):
+        return
+    if hc.output_subdir is not None:
+        return  # hydra wrote them itself (hydra.output_subdir given on the command line)
+    out = run_dir / HYDRA_SUBDIR
+    out.mkdir(exist_ok=True)
+    for name, content in (("config.yaml", cfg), ("overrides.yaml", hc.overrides.task),
+                          ("hydra.yaml", HydraConfig.instance().cfg)):
+        text = OmegaConf.to_yaml(content)
+        write_atomic(out / name, lambda tmp, text=text: tmp.write_text(text, encoding="utf-8"))
+
+
+def _move_hydra_log(hydra_dir: Path, run_dir: Path) -> None:
+    """Point hydra's job log file handler (hydra_dir/<job>.log) at the same name in run_dir."""
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, logging.FileHandler) and _same_dir(Path(handler.baseFilename).parent, hydra_dir):
+            moved = logging.FileHandler(run_dir / Path(handler.baseFilename).name, mode="a", encoding="utf-8")
+            moved.setFormatter(handler.formatter)
+            moved.setLevel(handler.level)
+            root.removeHandler(handler)
+            handler.close()
+            root.addHandler(moved)
+
+
+def _discard_if_empty(folder: Path | None) -> None:
+    """Remove a folder that holds nothing but empty log files (what hydra creates before train runs), and
+    hydra's default folders above it (outputs/<date>/) when they are left empty too."""
+    if folder is None or not folder.is_dir():
+        return
+    entries = list(folder.iterdir())
+    if any(not (e.is_file() and not e.is_symlink() and e.suffix == ".log" and e.stat().st_size == 0)
+           for e in entries):
+        return
+    for handler in list(logging.getLogger().handlers):  # hydra's file handler keeps the log open
+        if isinstance(handler, logging.FileHandler) and _same_dir(Path(handler.baseFilename).parent, folder):
+            logging.getLogger().removeHandler(handler)
+            handler.close()
+    for entry in entries:
+        entry.unlink()
+    folder.rmdir()
+    parent = folder.parent
+    if re.fullmatch(r"\d{4}-\d{2}-\d{2}", parent.name) and not any(parent.iterdir()):
+        parent.rmdir()
+        if parent.parent.name == "outputs" and not any(parent.parent.iterdir()):
+            parent.parent.rmdir()
+
+
+def _load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:
+    """The checkpoint train.resume names (a .pt, or a run folder: its final.pt, else its latest checkpoint)."""
+    if not cfg.train.get("resume"):
+        return None, None
+    path = Path(cfg.train.resume)
+    if path.is_dir():
+        path = latest_checkpoint(path)
+    state = load_checkpoint(path)
     if state.get("method") != cfg.method.name:
-        raise TrainingError(f"train.resume checkpoint is for method {state.get('method')!r}, "
+        raise TrainingError(f"train.resume checkpoint {path} is for method {state.get('method')!r}, "
                             f"not {cfg.method.name!r}")
-    return state
+    if not isinstance(state.get("cfg"), dict):
+        raise CheckpointError(f"checkpoint {path} holds no training config: it cannot be resumed")
+    return state, path
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _under(key: str, prefixes) -> bool:
+    return any(key == p or key.startswith(p + ".") for p in prefixes)
+
+
+def _given_keys(cfg: DictConfig) -> set[str]:
+    """The keys this invocation sets: those named on a hydra command line (a group name stands for its whole
+    section) plus those whose value differs from the defaults of the method (train(compose([...])) from Python,
+    and presets, which set keys under other names)."""
+    given: set[str] = set()
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        given.update(str(o).lstrip("+~").split("=", 1)[0] for o in HydraConfig.get().overrides.task)
+    except (ImportError, ValueError):
+        pass
+    defaults = _flatten(OmegaConf.to_container(compose([f"+method={cfg.method.name}"]), resolve=True))
+    missing = object()
+    given.update(k for k, v in _flatten(OmegaConf.to_container(cfg, resolve=True)).items()
+                 if defaults.get(k, missing) != v)
+    return given
+
+
+def _drop(tree: dict, dotted: str) -> None:
+    *parents, leaf = dotted.split(".")
+    for part in parents:
+        tree = tree.get(part)
+        if not isinstance(tree, dict):
+            return
+    tree.pop(leaf, None)
+
+
+def _overlay(base: dict, top: dict) -> dict:
+    """top over base, recursively; a config-group section whose name differs is taken whole from top (another
+    group option has other keys)."""
+    out = dict(base)
+    for key, value in top.items():
+        below = base.get(key)
+        if isinstance(value, dict) and isinstance(below, dict) and value.get("name") == below.get("name"):
+            out[key] = _overlay(below, value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def resume_config(cfg: DictConfig, state: dict, path: Path | str = "the checkpoint") -> DictConfig:
+    """The config a resumed run runs with: the checkpoint's, with the RESUME_MAY_CHANGE keys this invocation
+    gives, and today's defaults for keys newer than the checkpoint. A key outside RESUME_MAY_CHANGE given with a
+    value unlike the checkpoint's is refused (TrainingError listing them): silently keeping it would make the
+    recorded config lie (an optimizer state restored with the old lr), and taking it would make a different run."""
+    stored = state["cfg"]
+    current = OmegaConf.to_container(cfg, resolve=True)
+    given = _given_keys(cfg)
+    old, new = _flatten(stored), _flatten(current)
+    conflicts = [k for k in new if k in old and new[k] != old[k] and _under(k, given)
+                 and not _under(k, RESUME_MAY_CHANGE)]
+    if conflicts:
+        # A changed group option (disturbance=small) differs in many keys: name the option, not each key.
+        groups = {k[: -len(".name")] for k in conflicts if k.endswith(".name")}
+        shown = [f"{k[: -len('.name')]}={new[k]} (checkpoint: {old[k]})" if k.endswith(".name") and k[:-5] in groups
+                 else f"{k}={new[k]} (checkpoint: {old[k]})"
+                 for k in conflicts if k.endswith(".name") or not _under(k, groups)]
+        raise TrainingError(
+            f"train.resume={cfg.train.resume}: these overrides conflict with the config of {path}: "
+            f"{', '.join(shown)}. A resumed run keeps its checkpoint's config: drop them (the run continues with "
+            f"the checkpoint's values) or start a new run. Keys that may change on resume: "
+            f"{', '.join(RESUME_MAY_CHANGE)}.")
+    kept = copy.deepcopy(stored)
+    for key in RESUME_MAY_CHANGE:
+        if any(_under(g, [key]) for g in given):
+            _drop(kept, key)  # given now: this invocation's value
+    return OmegaConf.create(_overlay(current, kept))
 
 
 def _run_evaluation_instead(cfg: DictConfig) -> float:
@@ -497,7 +905,10 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
     ecfg = OmegaConf.merge(OmegaConf.create(eval_keys), OmegaConf.to_container(cfg, resolve=True))
     ecfg.seed = int(eval_keys.get("seed", 0)) + int(cfg.seed)
     if not ecfg.get("out"):
-        ecfg.out = str(_run_dir(cfg) / "evaluation.json")
+        run_dir = _run_dir(cfg)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_hydra_files(run_dir, cfg)
+        ecfg.out = str(run_dir / "evaluation.json")
     print(f"[train] evaluation: {ecfg.get('episodes')} episodes, seed {ecfg.seed}, metrics -> {ecfg.out}")
     result = run_evaluation(ecfg)
     if isinstance(result, dict) and "return_mean" in result:
@@ -589,7 +1000,10 @@ def _hydra_main():
 
     @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base=None)
     def main(cfg: DictConfig) -> float:
-        return train(cfg)
+        try:
+            return train(cfg)
+        except TrainingInterrupted as err:  # already said (one line, with the resume command): no traceback
+            raise SystemExit(err.exit_code) from None
 
     return main
 
@@ -607,6 +1021,9 @@ def cli(argv: list[str] | None = None) -> None:
     except TrainingError as err:  # only reached with HYDRA_FULL_ERROR=1; hydra prints it otherwise
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
+    except KeyboardInterrupt:  # before training started, or a second Ctrl-C: no checkpoint, no traceback
+        print("[train] interrupted: stopped at once, no checkpoint written by this stop", file=sys.stderr)
+        sys.exit(128 + signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -136,11 +136,15 @@ def test_cli_trains_and_rejects_bad_input(tmp_path):
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (run / "final.pt").is_file() and list((run / "wandb").glob("offline-run-*"))
-    # The same folder again without train.resume: refused, checkpoints untouched.
+    assert "dobnet_n64 on disturbance=large" in (run / "train.log").read_text()  # the run's log, not empty
+    recorded = {p.name: p.read_bytes() for p in (run / ".hydra").iterdir()}
+    assert {"config.yaml", "overrides.yaml", "hydra.yaml"} <= recorded.keys()
+    # The same folder again without train.resume: refused, checkpoints and the recorded config untouched.
     mtime = (run / "final.pt").stat().st_mtime_ns
     proc = subprocess.run(cmd + ["train.lr=1e-3"], cwd=REPO, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode != 0 and "refusing to overwrite" in proc.stdout + proc.stderr
     assert (run / "final.pt").stat().st_mtime_ns == mtime
+    assert {p.name: p.read_bytes() for p in (run / ".hydra").iterdir()} == recorded
     # (misspelled keys: test_config_errors_list_valid_choices, in-process; same code path)
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=dobnet"], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=60)
