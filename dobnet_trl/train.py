@@ -538,7 +538,12 @@ def _finish_wandb(logger, error: BaseException | None) -> None:
     """Close the wandb run with the run's real outcome (an interruption is not exit code 0) and print how to
     upload it: offline runs sit under <run dir>/wandb/, where `wandb sync` from elsewhere does not look."""
     run = logger.experiment
-    exit_code = 0 if error is None else getattr(error, "exit_code", 1)
+    if error is None:
+        exit_code = 0
+    elif isinstance(error, KeyboardInterrupt):  # a second Ctrl-C
+        exit_code = 128 + int(signal.SIGINT)
+    else:
+        exit_code = getattr(error, "exit_code", 1)
     if isinstance(error, TrainingInterrupted):
         run.summary["interrupted"] = True
     sync_dir = Path(run.dir).parent if getattr(run, "dir", None) else None
@@ -612,15 +617,15 @@ def start_run(cfg: DictConfig) -> Run:
     _RUN_LOG.addHandler(handler)
     run = Run(cfg, run_dir, resume, "", handler)
     try:
-        if resume_path is None:
-            if bool(cfg.train.get("overwrite", False)):
-                old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
-                _set_aside(run_dir, old, "train.overwrite=true")
-        elif in_place:
+        if in_place:
             run.start_note = f"; resuming {resume_path.name} ({int(resume['frames']):,} frames) in place"
             _prepare_in_place_resume(cfg, run_dir, resume_path, int(resume["frames"]))
         else:
-            run.start_note = f"; resuming {resume_path} ({int(resume['frames']):,} frames)"
+            if bool(cfg.train.get("overwrite", False)):
+                old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
+                _set_aside(run_dir, old, "train.overwrite=true")
+            if resume_path is not None:
+                run.start_note = f"; resuming {resume_path} ({int(resume['frames']):,} frames)"
         remove_stale_checkpoint_temporaries(run_dir)
         _write_hydra_files(run_dir, cfg)
     except BaseException:

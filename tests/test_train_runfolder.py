@@ -79,6 +79,21 @@ def test_resume_runs_the_checkpoints_config_in_place_and_records_it(finished):
     assert "resuming final.pt (240 frames) in place" in log and "is now checkpoint_000000000240.pt" in log
 
 
+def test_resuming_an_older_checkpoint_in_place_sets_the_later_ones_aside(finished, tmp_path):
+    old_final = _digests(finished)["final.pt"]
+    train(compose(TINY + [f"train.resume={finished / 'checkpoint_000000000160.pt'}"]))
+    (backup,) = finished.glob("replaced-*")
+    assert sorted(p.name for p in backup.iterdir()) == ["final.pt"] and _digests(backup)["final.pt"] == old_final
+    again, first = load_checkpoint(finished / "final.pt"), torch.load(backup / "final.pt", weights_only=True)
+    for key in first["actor"]:  # resumed at an episode boundary: the same run
+        assert torch.equal(again["actor"][key], first["actor"][key])
+    # Resuming into another run's folder is refused (it would mix two runs' checkpoints).
+    other = tmp_path / "other"
+    train(compose(TINY + [f"train.run_dir={other}"]))
+    with pytest.raises(TrainingError, match="holds checkpoints of another run"):
+        train(compose(TINY + [f"train.resume={finished}", f"train.run_dir={other}"]))
+
+
 def test_overwrite_sets_the_old_run_aside(finished, monkeypatch):
     old_final = _digests(finished)["final.pt"]
 
