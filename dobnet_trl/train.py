@@ -607,7 +607,10 @@ def start_run(cfg: DictConfig) -> Run:
         _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.get("overwrite", False)))
         run_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
-        _discard_if_empty(hydra_dir)
+        try:
+            _discard_if_empty(hydra_dir)
+        except OSError:  # tidying up must not hide the reason the start failed
+            pass
         raise
     if hydra_dir is not None and not _same_dir(hydra_dir, run_dir):
         _move_hydra_log(hydra_dir, run_dir)  # hydra's own log follows the run; its empty folder goes

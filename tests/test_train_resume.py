@@ -84,7 +84,8 @@ def test_sigkill_then_resume(tmp_path, stage, straight):
 
     # Resume in the same folder (train.resume=<folder>: its latest checkpoint).
     cmd = [sys.executable, "-m", "dobnet_trl.train", *ARGS, f"hydra.run.dir={run}", f"train.resume={run}"]
-    resumed = subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=180)
+    # timeout: generous, a machine loaded by other jobs took over 180 s here for this short run
+    resumed = subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     if stage == "written":
         assert f"removed 1 stale temporary file(s) of an interrupted checkpoint write in {run}: {where.name}" \

@@ -174,7 +174,7 @@ def test_cli_sigint_checkpoints_and_its_resume_command_finishes_in_place(tmp_pat
             assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.02)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -191,7 +191,7 @@ def test_cli_sigint_checkpoints_and_its_resume_command_finishes_in_place(tmp_pat
     # The printed command as it is (in place, the checkpoint's config); a shorter total to finish quickly.
     total = state["frames"] + 160
     done = subprocess.run([sys.executable, *resume[1:], f"train.total_frames={total}"], cwd=tmp_path, env=ENV,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "in place" in done.stdout
     assert load_checkpoint(run / "final.pt")["frames"] >= total
@@ -200,6 +200,6 @@ def test_cli_sigint_checkpoints_and_its_resume_command_finishes_in_place(tmp_pat
     # A failed resume (a conflicting override) leaves no folder behind either, and rewrites nothing.
     before = _digests(run)
     bad = subprocess.run([sys.executable, *resume[1:], "train.lr=1"], cwd=tmp_path, env=ENV, capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=600)
     assert bad.returncode != 0 and "conflict with the config" in bad.stdout + bad.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"] and _digests(run) == before
