@@ -24,6 +24,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import files
+from dobnet_trl.atomic import remove_stale_temporaries
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 
@@ -188,6 +189,15 @@ def write_json_atomic(path: Path, content: dict[str, Any], overwrite: bool = Fal
     files.write_atomic(path, files.json_writer(content))
 
 
+def remove_stale_outputs(out: Path) -> list[Path]:
+    """Temporaries of an earlier, killed write of this out= (and its .npz) whose process is gone; one line."""
+    removed = remove_stale_temporaries(out.parent, names=[out.name, out.with_suffix(".npz").name])
+    if removed:
+        print(f"evaluate: removed {len(removed)} stale temporary file(s) of an interrupted write: "
+              f"{', '.join(str(p) for p in removed)}")
+    return removed
+
+
 def sidecar_path(out: Path) -> Path:
     """The trajectory arrays written beside the metrics JSON."""
     return out.with_suffix(".npz")
@@ -245,6 +255,8 @@ def summary_line(metrics: dict[str, Any]) -> str:
 
 def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
     """Evaluate, attach the oracle ratio when an oracle result on the same realisations is given, write out."""
+    if cfg.get("out"):  # temporaries of an earlier, killed write of this out= (issue: stale files)
+        remove_stale_outputs(Path(str(cfg.out)))
     paths = output_paths(cfg)  # before the run: a refusal after minutes of rollouts helps nobody
     oracle = cfg.get("oracle")
     oracle_metrics = None
