@@ -133,7 +133,7 @@ def test_training_batches_get_zero_hidden_at_episode_starts():
 
 
 def test_loss_runs_recurrent_over_env_time_batches():
-    cfg, _, actor, critic = _setup("dobnet_n3", num_envs=2, max_steps=7)
+    cfg, _, actor, critic = _setup("dobnet_n3", num_envs=2, max_steps=7, extra=("preset=a2c",))  # the A2CLoss
     env = make_env(cfg, actor=actor)
     loss = make_loss(cfg, actor, critic)
     collector = make_collector(cfg, env, actor, total_frames=40)

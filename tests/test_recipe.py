@@ -64,7 +64,7 @@ def test_privileged_critic_reads_the_preview_and_the_actor_does_not():
     td2["disturbance_preview"] = td2["disturbance_preview"] + 1.0
     assert not torch.allclose(critic(td2)["state_value"], v1)  # the critic's value depends on the future push
     # the default critic (the paper's) reads no preview and the env writes none
-    plain = make_env(compose(["+method=dobnet_n64", *TINY]))
+    plain = make_env(compose(["+method=dobnet_n64", *TINY, "train.critic_preview_steps=[]"]))
     assert "disturbance_preview" not in plain.reset().keys()
 
 
@@ -88,7 +88,7 @@ def test_ppo_with_one_epoch_one_minibatch_is_the_a2c_update():
     """At the first pass the probability ratio is 1, so the clipped surrogate's gradient is A2C's policy gradient:
     with one epoch of one minibatch (and plain SGD-like RMSprop state), both updates move the weights alike."""
     common = ["+method=dobnet_n3", *TINY, "train.normalize_advantage=true"]
-    a2c = _first_update_grads(compose(common))
+    a2c = _first_update_grads(compose(common + ["train.algorithm=a2c"]))
     ppo = _first_update_grads(compose(common + ["train.algorithm=ppo", "train.ppo_epochs=1",
                                                 "train.ppo_minibatches=1"]))
     assert a2c.keys() == ppo.keys()

@@ -93,7 +93,9 @@ def test_nan_loss_stops_with_clear_error_and_keeps_last_checkpoint(tmp_path, mon
 
     monkeypatch.setattr(T, "make_loss", poisoned)
     with pytest.raises(TrainingError, match="non-finite loss.*checkpoint_000000000160.pt"):
-        train(compose(["+method=a2c", *TINY, "train.total_frames=400", "logger=none", f"train.run_dir={tmp_path}"]))
+        # preset=a2c: one loss call per update (PPO makes 16)
+        train(compose(["+method=a2c", "preset=a2c", *TINY, "train.total_frames=400", "logger=none",
+                       f"train.run_dir={tmp_path}"]))
     assert (tmp_path / "checkpoint_000000000160.pt").is_file() and not (tmp_path / "final.pt").exists()
     good = load_checkpoint(tmp_path / "checkpoint_000000000160.pt")
     assert all(torch.isfinite(v).all() for v in good["actor"].values())

@@ -21,7 +21,7 @@ def _greedy_return(cfg, actor_state=None) -> float:
 
 def test_a2c_improves_on_trivial_task(tmp_path):
     torch.set_num_threads(1)
-    cfg = compose(["+method=a2c", "disturbance=none", "env.num_envs=32", "env.max_steps=40",
+    cfg = compose(["+method=a2c", "preset=a2c", "disturbance=none", "env.num_envs=32", "env.max_steps=40",
                    "train.total_frames=64000", "train.lr=2e-3", "logger=none", "train.progress_bar=false",
                    f"train.run_dir={tmp_path}"])
     torch.manual_seed(cfg.seed)

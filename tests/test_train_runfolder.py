@@ -23,7 +23,7 @@ from dobnet_trl.config import compose
 from dobnet_trl.train import CheckpointError, TrainingError, TrainingInterrupted, load_checkpoint, train
 
 REPO = Path(__file__).resolve().parent.parent
-TINY = ["+method=a2c", "env.num_envs=4", "env.max_steps=20", "train.total_frames=240",
+TINY = ["+method=a2c", "preset=a2c", "env.num_envs=4", "env.max_steps=20", "train.total_frames=240",
         "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none"]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true",
        "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
