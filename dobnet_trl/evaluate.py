@@ -24,7 +24,6 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import files
-from dobnet_trl.atomic import remove_stale_temporaries
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 
@@ -191,7 +190,7 @@ def write_json_atomic(path: Path, content: dict[str, Any], overwrite: bool = Fal
 
 def remove_stale_outputs(out: Path) -> list[Path]:
     """Temporaries of an earlier, killed write of this out= (and its .npz) whose process is gone; one line."""
-    removed = remove_stale_temporaries(out.parent, names=[out.name, out.with_suffix(".npz").name])
+    removed = files.remove_stale_temporaries(out.parent, names=[out.name, out.with_suffix(".npz").name])
     if removed:
         print(f"evaluate: removed {len(removed)} stale temporary file(s) of an interrupted write: "
               f"{', '.join(str(p) for p in removed)}")

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 
 def temp_path(path: Path) -> Path:
@@ -42,10 +43,19 @@ def commit(staged: Sequence[tuple[Path, Path]]) -> None:
         raise
 
 
-def write_atomic(path: str | os.PathLike, write: Callable[[Path], None]) -> None:
-    """One file, written through a staging file."""
+def write_atomic(path: str | os.PathLike, write: Callable[[Path], None],
+                 before_rename: Callable[[Path], None] | None = None) -> None:
+    """One file, written through a staging file. `before_rename(tmp)` runs between the write and the rename (a
+    test hook: a kill there must leave only a temporary that the next writer removes)."""
     path = Path(path)
-    commit([(stage(path, write), path)])
+    tmp = stage(path, write)
+    if before_rename is not None:
+        try:
+            before_rename(tmp)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+    commit([(tmp, path)])
 
 
 def text_writer(text: str) -> Callable[[Path], None]:
@@ -95,3 +105,51 @@ def read_text(path: Path) -> str:
     except UnicodeDecodeError as err:
         raise ValueError(f"is not UTF-8 text (byte {err.start}: {data[err.start:err.start + 1]!r}); binary, or "
                          "another encoding: save it as UTF-8 CSV") from None
+
+
+# ---------------------------------------------------------------------------------------------------- stale temporaries
+# A SIGKILL between the write and the rename leaves `NAME.tmp<pid>` behind; nothing else removes it, so the next
+# writer of the same folder (a resumed run, the same evaluation again) calls `remove_stale_temporaries` first. Only
+# this writer's exact pattern is matched, and a temporary whose process is still alive is left alone.
+TMP_MARK = ".tmp"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # our own leftover (an earlier in-process write that raised): we are not writing it now
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+def stale_temporaries(folder: Path, name_pattern: str, names: Iterable[str] | None = None) -> list[Path]:
+    """Temporaries `<name>.tmp<pid>` in folder whose writer is gone. `name_pattern`: a regular expression that the
+    whole <name> must match (e.g. r"checkpoint_\\d{12}\\.pt|final\\.pt"); or `names`: the exact names."""
+    folder = Path(folder)
+    names = list(names) if names is not None else None
+    if not folder.is_dir() or (names is not None and not names) or (names is None and not name_pattern):
+        return []
+    base = "|".join(re.escape(n) for n in names) if names is not None else name_pattern
+    regex = re.compile(rf"(?:{base}){re.escape(TMP_MARK)}(\d+)")
+    found = []
+    for entry in sorted(folder.iterdir()):
+        match = regex.fullmatch(entry.name)
+        if match and entry.is_file() and not entry.is_symlink() and not _pid_alive(int(match.group(1))):
+            found.append(entry)
+    return found
+
+
+def remove_stale_temporaries(folder: Path, name_pattern: str = "", names: Iterable[str] | None = None) -> list[Path]:
+    """Delete stale_temporaries(...) and return what was removed (the caller prints one line about it)."""
+    removed = []
+    for path in stale_temporaries(folder, name_pattern, names):
+        try:
+            path.unlink()
+        except FileNotFoundError:  # removed meanwhile by someone else: fine
+            continue
+        removed.append(path)
+    return removed

@@ -32,14 +32,14 @@ from torchrl.modules.utils import get_primers_from_module
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
 
-from dobnet_trl.atomic import remove_stale_temporaries, write_atomic
+from dobnet_trl.files import remove_stale_temporaries, write_atomic
 from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
 
 CHECKPOINT_GLOB = "checkpoint_*.pt"
 FINAL_NAME = "final.pt"
-# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.atomic).
+# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
 CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
 
 # Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete

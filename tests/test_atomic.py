@@ -1,4 +1,4 @@
-"""Atomic writes and the removal of stale temporaries (issue 17): only this writer's exact names, only dead
+"""Atomic writes (dobnet_trl.files) and the removal of stale temporaries (issue 17): only this writer's exact names, only dead
 writers' files; evaluate removes those of its out= before writing."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from dobnet_trl.atomic import remove_stale_temporaries, temp_path, write_atomic
+from dobnet_trl.files import remove_stale_temporaries, temp_path, write_atomic
 from dobnet_trl.train import CHECKPOINT_NAMES
 
 
