@@ -244,8 +244,9 @@ def cmd_table(args: argparse.Namespace) -> None:
         "optimistic: shown for the learning curve only). For scale, on `large`: RISE 0.175 m, DOBC 0.199 m, oracle "
         "0.045 m; on `small`: RISE 0.013 m, DOBC 0.015 m, oracle 0.003 m. Budget `S-FM-Nenvs`: scenario, frames per "
         "run, environments.",
-        "Arms: `scripts/study.py` (`ARMS`). Regenerate: `python scripts/study.py run --arms ARM... --seeds 0 1 "
-        "--frames F` then `python scripts/study.py table`.",
+        "Arms: `scripts/study.py` (`ARMS`). Regenerate: `python scripts/study.py run --arms ARM... --seeds 0 1 --envs 64 "
+        "[--scenario small] --frames F` then `python scripts/study.py table`; wall-clock was measured with 3-5 runs "
+        "sharing the 2 cores.",
         "",
         "| budget | arm | seeds | final distance, median (min-max) | converged radius (median) | best ckpt (median) "
         "| wall-clock per run |",
