@@ -253,8 +253,9 @@ def make_actor_critic(
 
     # V(x_t, u_{t-1}, h_{t-1}): the method's inputs plus the last recurrent state the controller read.
     # critic_preview_steps (train.critic_preview_steps; asymmetric actor-critic): the critic also reads the true
-    # disturbance now and k steps ahead ("disturbance_preview", written by the env only in training). The actor stays causal; the
-    # critic only has to explain the return, and most of a return's spread between episodes is the future push.
+    # disturbance now and k steps ahead ("disturbance_preview", written by the env only in training). The actor
+    # stays causal; the critic only has to explain the return, and most of a return's spread between episodes is
+    # the future push.
     h_keys = critic_hidden_keys(method_cfg)
     preview = list(critic_preview_steps)
     critic_keys, critic_scales, critic_in = list(in_keys), list(scales), in_size

@@ -103,9 +103,8 @@ def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = No
 
 
 def critic_preview_steps(cfg: DictConfig) -> list[int]:
-    """train.critic_preview_steps (checkpoints trained before it moved there kept it under method:)."""
-    steps = cfg.train.get("critic_preview_steps") or cfg.method.get("critic_preview_steps") or []
-    return [int(k) for k in steps]
+    """train.critic_preview_steps (absent in checkpoints from before the option: no preview)."""
+    return [int(k) for k in cfg.train.get("critic_preview_steps") or []]
 
 
 def _has_recurrent(module) -> bool:
