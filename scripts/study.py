@@ -87,6 +87,7 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     """Evaluate every checkpoint of one run not evaluated yet; returns {checkpoint name: metrics}."""
     import torch
 
+    from dobnet_trl import files
     from dobnet_trl.config import compose
     from dobnet_trl.evaluate import add_oracle_ratio, evaluate
 
@@ -112,9 +113,7 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
             "train_reward": state.get("reward_mean"),
         }
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(done, indent=1))
-    os.replace(tmp, out)
+    files.write_atomic(out, files.json_writer(done))
     return done
 
 
@@ -144,6 +143,8 @@ def constant_push_error(checkpoint: Path | None, method: str = "dobnet_n64", axi
 def cmd_push(args: argparse.Namespace) -> None:
     import torch
 
+    from dobnet_trl import files
+
     torch.set_num_threads(1)
     out = RESULTS / "constant_push.json"
     found = json.loads(out.read_text()) if out.is_file() else {}
@@ -154,7 +155,7 @@ def cmd_push(args: argparse.Namespace) -> None:
         if key not in found:
             found[key] = constant_push_error(f)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(found, indent=1))
+    files.write_atomic(out, files.json_writer(found))
     for key, value in found.items():
         print(f"{key}: steady error {100 * value:.2f} cm under 60 N (0.5 u_max) on x")
 
