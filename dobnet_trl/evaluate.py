@@ -26,6 +26,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.policies import make_policy, resolve_checkpoint
+from dobnet_trl.trajopt import OpenLoopPolicy, plan
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
 CONVERGED_WINDOW = 50  # converged region: max distance over the last 50 steps
@@ -89,8 +91,6 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     kind = str(cfg.method.kind)
     info: dict[str, Any] = {}
     if kind == "oracle":
-        from dobnet_trl.trajopt import OpenLoopPolicy, plan
-
         td0 = env.reset()
         realisation = base.episode_realisation()
         start = time.perf_counter()
@@ -99,8 +99,6 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
         info["solver"] = result.summary()
         policy = OpenLoopPolicy(result.controls)
     else:
-        from dobnet_trl.policies import make_policy
-
         policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
         td0 = env.reset()
         realisation = base.episode_realisation()
@@ -120,8 +118,6 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         raise ValueError(f"method {cfg.method.name} is {kind}: it has no trained weights, so checkpoint={checkpoint} "
                          "would be ignored; remove checkpoint=")
     if kind == "learned":
-        from dobnet_trl.policies import resolve_checkpoint
-
         checkpoint = resolve_checkpoint(cfg, checkpoint)
     start = time.perf_counter()
     rollout, info = rollout_method(cfg, episodes, seed, checkpoint)

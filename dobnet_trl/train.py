@@ -1,10 +1,11 @@
 """A2C training of the learned methods (paper Algorithm 1) with TorchRL: `python -m dobnet_trl.train +method=NAME`.
 
-Pieces, in the order the loop uses them: make_env (batched AUV env + primers of the recurrent policy),
-make_models (dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
+Pieces, in the order the loop uses them: make_method_env and make_models (dobnet_trl.checkpoints: the batched
+AUV env with the primers of the recurrent policy, and the networks of dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
 make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
 make_logger (wandb offline / csv / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written
-atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt file or a run folder).
+atomically into the run folder (dobnet_trl.checkpoints reads them); `train.resume=PATH` continues a run (PATH: a
+.pt file or a run folder).
 """
 
 from __future__ import annotations
@@ -21,44 +22,33 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from torchrl.envs import Transform, TransformedEnv
-from torchrl.modules.utils import get_primers_from_module
+from torchrl.envs import TransformedEnv
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
 
-from dobnet_trl.files import remove_stale_temporaries, write_atomic
+# The checkpoint and model-building names are re-exported here: this module used to define them.
+from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
+                                    TrainingError, actor_from_checkpoint, checkpoint_interval, critic_preview_steps,
+                                    latest_checkpoint, load_checkpoint, make_method_env, make_models, save_checkpoint)
 from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
-from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
+from dobnet_trl.evaluate import run_evaluation
+from dobnet_trl.files import remove_stale_temporaries, write_atomic
+from dobnet_trl.models import hidden_keys
+from dobnet_trl.plain_actor import FastPolicy
 
-CHECKPOINT_GLOB = "checkpoint_*.pt"
-FINAL_NAME = "final.pt"
-# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
-CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
-
-# Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete
-# but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a
-# child process to stop the writer at an exact point; a module attribute, unlike an environment variable, cannot
-# leak into a user's run.
-checkpoint_write_hook: Callable[[str, Path], None] | None = None
-
-
-class TrainingError(RuntimeError):
-    """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
+# The training loop's name for make_method_env (kept so that code written against train.make_env still runs).
+make_env = make_method_env
 
 
 class NonFiniteError(TrainingError):
     """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
-
-
-class CheckpointError(TrainingError):
-    """A checkpoint file that cannot be read (empty, truncated, not a checkpoint); the message names the file."""
 
 
 class TrainingInterrupted(TrainingError):
@@ -71,48 +61,6 @@ class TrainingInterrupted(TrainingError):
 
 
 # ---------------------------------------------------------------------------------------------------- env
-class ResetRNGRecorder(Transform):
-    """Remembers the base env's RNG state just before each reset.
-
-    A checkpoint taken at an episode boundary stores this state, so a resumed run's first (full) reset draws
-    exactly the episodes that the uninterrupted run drew there (the collector has already reset by then)."""
-
-    lean_safe = True  # a reset hook only: LeanTransformedEnv may keep its fast step path (envs/transforms.py)
-
-    def __init__(self, base_env):
-        super().__init__()
-        self._base = [base_env]  # a list: keep the env out of the transform's module tree
-        self.state_before_reset: torch.Tensor | None = None
-
-    def _reset_env_preprocess(self, tensordict):
-        self.state_before_reset = self._base[0].get_rng_state().clone()
-        return tensordict
-
-
-def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
-    """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
-    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
-                               preview_steps=critic_preview_steps(cfg))
-    if actor is None:
-        actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
-    primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
-    if primers is not None:
-        env.append_transform(primers)
-    env.append_transform(ResetRNGRecorder(env.base_env))
-    return env
-
-
-def critic_preview_steps(cfg: DictConfig) -> list[int]:
-    """train.critic_preview_steps (absent in checkpoints from before the option: no preview)."""
-    return [int(k) for k in cfg.train.get("critic_preview_steps") or []]
-
-
-def _has_recurrent(module) -> bool:
-    from torchrl.modules import GRUModule, LSTMModule
-
-    return any(isinstance(m, (GRUModule, LSTMModule)) for m in module.modules())
-
-
 def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
     # Module-level (picklable) factory for MultiSyncCollector workers.
     torch.set_num_threads(1)  # the workers share the cores: one thread each
@@ -120,14 +68,6 @@ def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
 
 
 # ---------------------------------------------------------------------------------------------------- models
-def make_models(cfg: DictConfig, env) -> tuple:
-    actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
-                                      value_scale=float(cfg.train.value_scale),
-                                      critic_preview_steps=critic_preview_steps(cfg))
-    device = env.device
-    return actor.to(device), critic.to(device)
-
-
 def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
     """A2CLoss (train.algorithm=a2c, the paper's) or ClipPPOLoss (train.algorithm=ppo: several clipped epochs over
     each batch, the recurrent states as collected). Advantages always come from `compute_advantages`."""
@@ -204,8 +144,6 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     if cfg.collector.name == "single":
         # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
         # faster collection at 16 envs, 1.24x at 256: status in README); traj ids are never read by A2C.
-        from dobnet_trl.export import FastPolicy
-
         return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
                          device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
@@ -335,16 +273,6 @@ def make_logger(cfg: DictConfig, run_dir: Path):
 
 
 # ---------------------------------------------------------------------------------------------------- checkpoints
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write NAME.tmp<pid>, then rename: a reader never sees a half-written file. A SIGKILL in between leaves the
-    temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
-    hook = checkpoint_write_hook
-    write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
-                 before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
-    if hook is not None:
-        hook("renamed", Path(path))
-
-
 def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
     """Remove the temporaries of interrupted checkpoint writes in run_dir (this writer's names only, and only
     those whose process is gone) and say so in one line."""
@@ -353,62 +281,6 @@ def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
         _say(f"removed {len(removed)} stale temporary file(s) of an interrupted checkpoint write in "
              f"{run_dir}: {', '.join(p.name for p in removed)}")
     return removed
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """A training checkpoint (weights_only=True: tensors and plain containers only). PATH may be a run folder:
-    its final.pt, else its latest checkpoint_*.pt."""
-    path = Path(path)
-    if path.is_dir():
-        path = latest_checkpoint(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    hint = ("a write that was interrupted, or not a file written by dobnet_trl.train; resume from an earlier "
-            "checkpoint_*.pt of its folder or delete it")
-    if path.stat().st_size == 0:
-        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): {hint}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch's messages (EOFError, zip / unpickling errors) do not name the file
-        raise CheckpointError(f"cannot read checkpoint {path} ({type(err).__name__}: {err}): {hint}") from err
-    if not isinstance(state, dict):
-        raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, not a training checkpoint: {hint}")
-    return state
-
-
-def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
-    """The trained actor of a checkpoint (and the env it expects, with the primers of its recurrent states):
-    `actor, env = actor_from_checkpoint("run/final.pt")`; pass `env` (built by `make_env` from the same
-    config) to reuse one."""
-    state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
-    # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
-    stored = OmegaConf.create(state["cfg"])
-    defaults = compose([f"+method={stored.method.name}"])
-    OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
-    cfg = OmegaConf.merge(defaults, stored)
-    if env is None:
-        env = make_env(cfg)
-    actor, _ = make_models(cfg, env)
-    actor.load_state_dict(state["actor"])
-    return actor, env
-
-
-def latest_checkpoint(run_dir: Path) -> Path:
-    run_dir = Path(run_dir)
-    if (run_dir / FINAL_NAME).is_file():
-        return run_dir / FINAL_NAME
-    found = sorted(run_dir.glob(CHECKPOINT_GLOB))
-    if not found:
-        raise FileNotFoundError(f"no checkpoint (final.pt or {CHECKPOINT_GLOB}) in {run_dir}")
-    return found[-1]
-
-
-def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:
-    """train.checkpoint_every_frames rounded up to whole rounds of episodes (all envs truncate together every
-    max_steps steps), so that periodic checkpoints fall on episode boundaries and resume exactly."""
-    steps = math.lcm(int(cfg.env.max_steps), int(cfg.train.frames_per_env))
-    unit = steps * num_envs
-    return max(1, math.ceil(int(cfg.train.checkpoint_every_frames) / unit)) * unit
 
 
 # ---------------------------------------------------------------------------------------------------- training
@@ -965,11 +837,6 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
     episodes as `python -m dobnet_trl.evaluate`); metrics go to <run dir>/evaluation.json."""
     print(f"[train] method {cfg.method.name!r} is {cfg.method.kind} (not learned): there is nothing to train. "
           "Running its evaluation instead.")
-    try:
-        from dobnet_trl.evaluate import run_evaluation
-    except ImportError as err:
-        print(f"[train] dobnet_trl.evaluate.run_evaluation is not available ({err}); nothing to do.")
-        return float("nan")
     eval_keys = OmegaConf.load(CONF_DIR / "evaluate.yaml")
     eval_keys = {k: v for k, v in OmegaConf.to_container(eval_keys).items() if k not in ("defaults", "hydra")}
     ecfg = OmegaConf.merge(OmegaConf.create(eval_keys), OmegaConf.to_container(cfg, resolve=True))
@@ -1014,8 +881,6 @@ LR_WARN_RANGE = (1e-6, 1e-2)
 
 def _check_rates(t: DictConfig) -> None:
     """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE."""
-    import warnings
-
     def number(key: str) -> float:
         try:
             value = float(t.get(key))
@@ -1045,8 +910,6 @@ def check_overrides(overrides: list[str]) -> None:
     """Fail early, with the valid choices, on an unknown method or a misspelled key (hydra's own messages for a
     key say only 'not in struct')."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    from dobnet_trl.config import compose
 
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import dobnet_trl.checkpoints as C
 import dobnet_trl.train as T
 
 
@@ -29,7 +30,7 @@ def main() -> None:
         while True:  # block until killed
             time.sleep(60)
 
-    T.checkpoint_write_hook = hook
+    C.checkpoint_write_hook = hook
     sys.argv = [sys.argv[0], *sys.argv[4:]]
     T.cli()
 

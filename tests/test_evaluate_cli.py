@@ -22,10 +22,10 @@ def _eval_cfg(method: str, *extra: str):
 
 def _random_checkpoint(tmp_path: Path, method: str) -> Path:
     """A checkpoint as train writes it, with untrained weights (enough to test loading and evaluation)."""
-    from dobnet_trl.train import make_env, make_models
+    from dobnet_trl.checkpoints import make_method_env, make_models
 
     cfg = compose([f"+method={method}", "env.num_envs=2"])
-    env = make_env(cfg)
+    env = make_method_env(cfg)
     actor, critic = make_models(cfg, env)
     from omegaconf import OmegaConf
 

@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from dobnet_trl import train as T
+from dobnet_trl.checkpoints import make_method_env, make_models
 from dobnet_trl.export import ControllerStep, controller_from_actor, load_exported, main
 
 try:
@@ -33,9 +33,9 @@ def _rollout(make_cfg, method, extra=(), num_envs=2, steps=EPISODE + 30, seed=0)
     (auto-reset inside the rollout), with random (untrained) weights; plus a checkpoint-like dict."""
     cfg = make_cfg(f"+method={method}", f"env.num_envs={num_envs}", "logger=none", *extra)
     torch.manual_seed(seed)
-    env = T.make_env(cfg)
-    actor, critic = T.make_models(cfg, env)
-    env = T.make_env(cfg, actor=actor)
+    env = make_method_env(cfg)
+    actor, critic = make_models(cfg, env)
+    env = make_method_env(cfg, actor=actor)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.rollout(steps, actor, break_when_any_done=False)
     checkpoint = {"cfg": OmegaConf.to_container(cfg, resolve=True), "method": method, "frames": 0,
@@ -124,8 +124,8 @@ def test_deterministic_action_is_torchrl_deterministic_sample(make_cfg, extra):
 
     cfg = make_cfg("+method=a2c", "env.num_envs=1", "logger=none", *extra)
     torch.manual_seed(0)
-    env = T.make_env(cfg)
-    actor, _ = T.make_models(cfg, env)
+    env = make_method_env(cfg)
+    actor, _ = make_models(cfg, env)
     with torch.no_grad():  # large weights: pre-tanh locations far out, the saturated regime
         for p in actor.parameters():
             p.mul_(20.0)
@@ -146,8 +146,8 @@ def test_exported_program_has_a_dynamic_batch(make_cfg, tmp_path):
 
     cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
     torch.manual_seed(0)
-    env = T.make_env(cfg)
-    actor, _ = T.make_models(cfg, env)
+    env = make_method_env(cfg)
+    actor, _ = make_models(cfg, env)
     step = controller_from_actor(actor, env)
     export_program(step, tmp_path / "c.pt2")
     module, _ = load_exported(tmp_path / "c.pt2")
@@ -175,14 +175,14 @@ def test_fast_policy_collects_the_same_batches_as_the_torchrl_actor(make_cfg, me
     writes and on what the env returns; also under DETERMINISTIC exploration."""
     from torchrl.collectors import Collector
 
-    from dobnet_trl.export import FastPolicy
+    from dobnet_trl.plain_actor import FastPolicy
 
     cfg = make_cfg(f"+method={method}", "env.num_envs=3", "env.max_steps=7", "logger=none", *extra)
     batches = []
     for fast in (False, True):
         torch.manual_seed(0)
-        env = T.make_env(cfg)
-        actor, _ = T.make_models(cfg, env)
+        env = make_method_env(cfg)
+        actor, _ = make_models(cfg, env)
         policy = FastPolicy(actor) if fast else actor
         collector = Collector(env, policy, frames_per_batch=3 * 20, total_frames=3 * 20 * 2)
         batches.append([b.clone() for b in collector])
@@ -199,23 +199,23 @@ def test_fast_policy_collects_the_same_batches_as_the_torchrl_actor(make_cfg, me
 
 @pytest.mark.parametrize("method", ["dobnet_n64", "hwa2c_xu"])
 def test_training_env_takes_the_lean_path_with_the_same_batches(make_cfg, method):
-    """train.make_env's env (primers + ResetRNGRecorder) steps through LeanTransformedEnv's fast path, also with
+    """make_method_env's env (primers + ResetRNGRecorder) steps through LeanTransformedEnv's fast path, also with
     the recurrent policy's ("next", hidden) preset, and collects exactly what TorchRL's own TransformedEnv path
     collects from the same seed (resets inside the batch included)."""
     from torchrl.collectors import Collector
     from torchrl.envs import TransformedEnv
 
-    from dobnet_trl.export import FastPolicy
+    from dobnet_trl.plain_actor import FastPolicy
 
     cfg = make_cfg(f"+method={method}", "env.num_envs=3", "env.max_steps=7", "logger=none")
     batches = []
     for lean in (True, False):
         torch.manual_seed(0)
-        env = T.make_env(cfg)
+        env = make_method_env(cfg)
         assert env._lean()
         if not lean:  # the same base env and transforms under TorchRL's generic step
             env = TransformedEnv(env.base_env, env.transform.clone())
-        actor, _ = T.make_models(cfg, env)
+        actor, _ = make_models(cfg, env)
         collector = Collector(env, FastPolicy(actor), frames_per_batch=3 * 20, total_frames=3 * 20 * 2,
                               track_traj_ids=False)
         batches.append([b.clone() for b in collector])

@@ -10,7 +10,8 @@ from torchrl.modules import set_recurrent_mode
 
 from dobnet_trl.config import compose
 from dobnet_trl.models import critic_hidden_keys, hidden_keys, make_actor_critic
-from dobnet_trl.train import make_collector, make_env, make_loss
+from dobnet_trl.checkpoints import make_method_env
+from dobnet_trl.train import make_collector, make_loss
 
 LEARNED = ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
 RECURRENT = ("ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
@@ -24,7 +25,7 @@ def _one_thread():
 def _setup(method, num_envs=3, max_steps=7, extra=()):
     cfg = compose([f"+method={method}", f"env.num_envs={num_envs}", f"env.max_steps={max_steps}", *extra])
     torch.manual_seed(0)
-    env = make_env(cfg)
+    env = make_method_env(cfg)
     actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
     return cfg, env, actor, critic
 
@@ -33,7 +34,7 @@ def _setup(method, num_envs=3, max_steps=7, extra=()):
 def test_keys_and_bounds(method):
     cfg, _, actor, critic = _setup(method)
     # The env's primers must come from this actor: rebuild the env around it.
-    env = make_env(cfg, actor=actor)
+    env = make_method_env(cfg, actor=actor)
     with set_exploration_type(ExplorationType.RANDOM):
         td = env.rollout(9, actor, break_when_any_done=False)
     u_max = torch.tensor(list(cfg.env.u_max))
@@ -79,7 +80,7 @@ def test_hidden_state_never_leaks_across_episode_boundary(method):
     recomputation over [envs, time] (what A2CLoss runs) reproduces the collected outputs, so it restarts the
     hidden state at the same place."""
     cfg, _, actor, critic = _setup(method, num_envs=3, max_steps=7)
-    env = make_env(cfg, actor=actor)
+    env = make_method_env(cfg, actor=actor)
     collector = make_collector(cfg, env, actor, total_frames=3 * 20 * 2)
     it = iter(collector)
     next(it)
@@ -134,7 +135,7 @@ def test_training_batches_get_zero_hidden_at_episode_starts():
 
 def test_loss_runs_recurrent_over_env_time_batches():
     cfg, _, actor, critic = _setup("dobnet_n3", num_envs=2, max_steps=7, extra=("preset=a2c",))  # the A2CLoss
-    env = make_env(cfg, actor=actor)
+    env = make_method_env(cfg, actor=actor)
     loss = make_loss(cfg, actor, critic)
     collector = make_collector(cfg, env, actor, total_frames=40)
     data = next(iter(collector))
@@ -152,7 +153,7 @@ def test_loss_runs_recurrent_over_env_time_batches():
 
 def test_tanh_normal_alternative_stays_within_limits():
     cfg, _, actor, _ = _setup("a2c", extra=["method.distribution=tanh_normal", "method.loc_bound=3.0"])
-    env = make_env(cfg, actor=actor)
+    env = make_method_env(cfg, actor=actor)
     with set_exploration_type(ExplorationType.RANDOM):
         td = env.rollout(5, actor, break_when_any_done=False)
     assert (td["action"].abs() <= torch.tensor(list(cfg.env.u_max))).all()

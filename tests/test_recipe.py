@@ -9,7 +9,8 @@ from torchrl.envs.utils import check_env_specs
 
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.train import a2c_update, load_checkpoint, make_env, make_loss, make_models, make_optimizer, train
+from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
+from dobnet_trl.train import a2c_update, make_loss, make_optimizer, train
 
 TINY = ["env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
         "train.progress_bar=false", "logger=none"]
@@ -53,7 +54,7 @@ def test_preview_rows_follow_partial_resets():
 
 def test_privileged_critic_reads_the_preview_and_the_actor_does_not():
     cfg = compose(["+method=dobnet_n64", *TINY, f"train.critic_preview_steps={PREVIEW}"])
-    env = make_env(cfg)
+    env = make_method_env(cfg)
     actor, critic = make_models(cfg, env)
     assert "disturbance_preview" in critic.in_keys
     assert "disturbance_preview" not in actor.in_keys
@@ -64,13 +65,13 @@ def test_privileged_critic_reads_the_preview_and_the_actor_does_not():
     td2["disturbance_preview"] = td2["disturbance_preview"] + 1.0
     assert not torch.allclose(critic(td2)["state_value"], v1)  # the critic's value depends on the future push
     # the default critic (the paper's) reads no preview and the env writes none
-    plain = make_env(compose(["+method=dobnet_n64", *TINY, "train.critic_preview_steps=[]"]))
+    plain = make_method_env(compose(["+method=dobnet_n64", *TINY, "train.critic_preview_steps=[]"]))
     assert "disturbance_preview" not in plain.reset().keys()
 
 
 def _first_update_grads(cfg):
     torch.manual_seed(0)
-    env = make_env(cfg)
+    env = make_method_env(cfg)
     actor, critic = make_models(cfg, env)
     loss = make_loss(cfg, actor, critic)
     opt = make_optimizer(cfg, loss)
@@ -116,7 +117,7 @@ def test_ppo_minibatches_cover_every_environment_once_per_epoch(monkeypatch):
     seen = []
     cfg = compose(["+method=a2c", *TINY, "env.num_envs=6", "train.algorithm=ppo", "train.ppo_minibatches=4",
                    "train.ppo_epochs=2"])
-    env = make_env(cfg)
+    env = make_method_env(cfg)
     actor, critic = make_models(cfg, env)
     loss = make_loss(cfg, actor, critic)
     original = type(loss).forward

@@ -176,11 +176,12 @@ def test_non_learned_method_says_nothing_to_train(tmp_path, capsys, monkeypatch)
 
 
 def test_gradient_clipping_joint_and_separate():
-    from dobnet_trl.train import clip_gradients, make_env, make_loss, make_models
+    from dobnet_trl.checkpoints import make_method_env, make_models
+    from dobnet_trl.train import clip_gradients, make_loss
 
     for mode in ("joint", "separate"):
         cfg = compose(["+method=a2c", "env.num_envs=2", f"train.clip_grad={mode}", "train.max_grad_norm=0.5"])
-        env = make_env(cfg)
+        env = make_method_env(cfg)
         actor, critic = make_models(cfg, env)
         loss = make_loss(cfg, actor, critic)
         for p in loss.parameters():

@@ -6,11 +6,12 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl.config import compose
-from dobnet_trl.train import load_checkpoint, make_env, make_models, train
+from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
+from dobnet_trl.train import train
 
 
 def _greedy_return(cfg, actor_state=None) -> float:
-    env = make_env(cfg, num_envs=64, seed=123)  # fixed evaluation episodes
+    env = make_method_env(cfg, num_envs=64, seed=123)  # fixed evaluation episodes
     actor, _ = make_models(cfg, env)
     if actor_state is not None:
         actor.load_state_dict(actor_state)

@@ -19,6 +19,7 @@ import pytest
 import torch
 
 import dobnet_trl.train as T
+from dobnet_trl import checkpoints
 from dobnet_trl.config import compose
 from dobnet_trl.train import CheckpointError, TrainingError, TrainingInterrupted, load_checkpoint, train
 
@@ -154,7 +155,7 @@ def test_wandb_records_the_interruption_and_prints_the_sync_command(tmp_path, mo
         if stage == "renamed" and path.name == "checkpoint_000000000080.pt":
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(T, "checkpoint_write_hook", interrupt)
+    monkeypatch.setattr(checkpoints, "checkpoint_write_hook", interrupt)
     with pytest.raises(TrainingInterrupted) as err:
         train(compose(cfg + [f"train.run_dir={tmp_path / 'b'}"]))
     assert err.value.exit_code == 128 + signal.SIGINT

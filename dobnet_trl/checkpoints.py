@@ -1,0 +1,168 @@
+"""Checkpoints and the models a config builds: the library half of training, which evaluation, export and the
+policy factory import (none of them imports the training script).
+
+- `make_method_env(cfg)`: the batched env of a learned method (CatFrames only where it reads histories) with the
+  primers of its recurrent policy and the RNG recorder an exact resume needs; `make_models(cfg, env)`: its actor and
+  critic.
+- `save_checkpoint` / `load_checkpoint` / `latest_checkpoint`: training checkpoints (`checkpoint_<frames>.pt`,
+  `final.pt`), written atomically; `actor_from_checkpoint`: the trained actor of one, on today's config defaults.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Callable
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import Transform, TransformedEnv
+from torchrl.modules import GRUModule, LSTMModule
+from torchrl.modules.utils import get_primers_from_module
+
+from dobnet_trl.config import compose
+from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.files import write_atomic
+from dobnet_trl.models import make_actor_critic, needs_history
+
+__all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError", "CheckpointError", "ResetRNGRecorder",
+           "make_method_env", "critic_preview_steps", "make_models", "save_checkpoint", "load_checkpoint",
+           "actor_from_checkpoint", "latest_checkpoint", "checkpoint_interval"]
+
+
+CHECKPOINT_GLOB = "checkpoint_*.pt"
+FINAL_NAME = "final.pt"
+# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
+CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
+
+# Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete
+# but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a
+# child process to stop the writer at an exact point; a module attribute, unlike an environment variable, cannot
+# leak into a user's run.
+checkpoint_write_hook: Callable[[str, Path], None] | None = None
+
+
+class TrainingError(RuntimeError):
+    """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
+
+
+class CheckpointError(TrainingError):
+    """A checkpoint file that cannot be read (empty, truncated, not a checkpoint); the message names the file."""
+
+
+class ResetRNGRecorder(Transform):
+    """Remembers the base env's RNG state just before each reset.
+
+    A checkpoint taken at an episode boundary stores this state, so a resumed run's first (full) reset draws
+    exactly the episodes that the uninterrupted run drew there (the collector has already reset by then)."""
+
+    lean_safe = True  # a reset hook only: LeanTransformedEnv may keep its fast step path (envs/transforms.py)
+
+    def __init__(self, base_env):
+        super().__init__()
+        self._base = [base_env]  # a list: keep the env out of the transform's module tree
+        self.state_before_reset: torch.Tensor | None = None
+
+    def _reset_env_preprocess(self, tensordict):
+        self.state_before_reset = self._base[0].get_rng_state().clone()
+        return tensordict
+
+
+def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
+    """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
+    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
+                               preview_steps=critic_preview_steps(cfg))
+    if actor is None:
+        actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
+    primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
+    if primers is not None:
+        env.append_transform(primers)
+    env.append_transform(ResetRNGRecorder(env.base_env))
+    return env
+
+
+def critic_preview_steps(cfg: DictConfig) -> list[int]:
+    """train.critic_preview_steps (absent in checkpoints from before the option: no preview)."""
+    return [int(k) for k in cfg.train.get("critic_preview_steps") or []]
+
+
+def _has_recurrent(module) -> bool:
+    return any(isinstance(m, (GRUModule, LSTMModule)) for m in module.modules())
+
+
+def make_models(cfg: DictConfig, env) -> tuple:
+    """(actor, critic) of cfg.method for env, with the network parameters of cfg.train, on the env's device."""
+    actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
+                                      value_scale=float(cfg.train.value_scale),
+                                      critic_preview_steps=critic_preview_steps(cfg))
+    device = env.device
+    return actor.to(device), critic.to(device)
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write NAME.tmp<pid>, then rename: a reader never sees a half-written file. A SIGKILL in between leaves the
+    temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
+    hook = checkpoint_write_hook
+    write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
+                 before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
+    if hook is not None:
+        hook("renamed", Path(path))
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A training checkpoint (weights_only=True: tensors and plain containers only). PATH may be a run folder:
+    its final.pt, else its latest checkpoint_*.pt."""
+    path = Path(path)
+    if path.is_dir():
+        path = latest_checkpoint(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    hint = ("a write that was interrupted, or not a file written by dobnet_trl.train; resume from an earlier "
+            "checkpoint_*.pt of its folder or delete it")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): {hint}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch's messages (EOFError, zip / unpickling errors) do not name the file
+        raise CheckpointError(f"cannot read checkpoint {path} ({type(err).__name__}: {err}): {hint}") from err
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, not a training checkpoint: {hint}")
+    return state
+
+
+def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
+    """The trained actor of a checkpoint (and the env it expects, with the primers of its recurrent states):
+    `actor, env = actor_from_checkpoint("run/final.pt")`; pass `env` (built by `make_method_env` from the same
+    config) to reuse one."""
+    state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
+    # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
+    stored = OmegaConf.create(state["cfg"])
+    defaults = compose([f"+method={stored.method.name}"])
+    OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
+    cfg = OmegaConf.merge(defaults, stored)
+    if env is None:
+        env = make_method_env(cfg)
+    actor, _ = make_models(cfg, env)
+    actor.load_state_dict(state["actor"])
+    return actor, env
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    """A run folder's final.pt, else its latest checkpoint_<frames>.pt."""
+    run_dir = Path(run_dir)
+    if (run_dir / FINAL_NAME).is_file():
+        return run_dir / FINAL_NAME
+    found = sorted(run_dir.glob(CHECKPOINT_GLOB))
+    if not found:
+        raise FileNotFoundError(f"no checkpoint (final.pt or {CHECKPOINT_GLOB}) in {run_dir}")
+    return found[-1]
+
+
+def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:
+    """train.checkpoint_every_frames rounded up to whole rounds of episodes (all envs truncate together every
+    max_steps steps), so that periodic checkpoints fall on episode boundaries and resume exactly."""
+    steps = math.lcm(int(cfg.env.max_steps), int(cfg.train.frames_per_env))
+    unit = steps * num_envs
+    return max(1, math.ceil(int(cfg.train.checkpoint_every_frames) / unit)) * unit
+
