@@ -37,7 +37,8 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dobnet_trl.checkpoints import actor_from_checkpoint, load_checkpoint, make_method_env
-from dobnet_trl.plain_actor import PlainActor
+# FastPolicy and GRUStep lived here before dobnet_trl.plain_actor: re-exported for code that imports them from here.
+from dobnet_trl.plain_actor import FastPolicy, GRUStep, PlainActor  # noqa: F401
 
 __all__ = ["ControllerStep", "controller_from_actor", "controller_from_checkpoint", "export_program", "export_onnx",
            "load_exported", "interface", "main"]

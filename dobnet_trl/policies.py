@@ -11,7 +11,9 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
 
+from dobnet_trl.checkpoints import actor_from_checkpoint, latest_checkpoint, load_checkpoint
 from dobnet_trl.config import METHODS
+from dobnet_trl.controllers import make_controller
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 # Models trained on the simulated scenarios; the measured ("collected") and recorded disturbances are test-only,
@@ -36,8 +38,6 @@ def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | N
     kind = method_kind(cfg)
     name = str(cfg.method.name)
     if kind == "classical":
-        from dobnet_trl.controllers import make_controller
-
         policy = make_controller(cfg, env)
     elif kind == "learned":
         policy = load_learned_actor(cfg, env, checkpoint)
@@ -57,8 +57,6 @@ def resolve_checkpoint(cfg: DictConfig, checkpoint: str | Path | None) -> Path:
     name = str(cfg.method.name)
     path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
     if path.is_dir():
-        from dobnet_trl.train import latest_checkpoint
-
         try:
             return latest_checkpoint(path)
         except FileNotFoundError as err:
@@ -74,8 +72,6 @@ def resolve_checkpoint(cfg: DictConfig, checkpoint: str | Path | None) -> Path:
 def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
     """The trained actor of a checkpoint, built with the training config it stores (input scales, architecture),
     merged over today's defaults so that a checkpoint from before a new config key still loads."""
-    from dobnet_trl.train import actor_from_checkpoint, load_checkpoint
-
     name = str(cfg.method.name)
     path = resolve_checkpoint(cfg, checkpoint)
     state: dict[str, Any] = load_checkpoint(path)

@@ -3,7 +3,7 @@
 Between the feedback baselines (RISE, DOBC: only the present estimate) and the oracle (the whole future d), this
 controller uses what a real vehicle has: the observation, its own previous action and its own state.
 
-1. Observer: the corrected nonlinear DOB of the DOBC (`controllers.DOBCController`, c = 10 /s), whose dhat is an
+1. Observer: the corrected nonlinear DOB of the DOBC (`classical.DOBCController`, c = 10 /s), whose dhat is an
    exact first-order low-pass of the one-step inverse dynamics dtilde_t (the step-mean of d over [t, t+1]):
        dhat_{t+1} = (1 - c dt) dhat_t + c dt dtilde_t.
 2. Predictor: per environment and axis, an autoregressive model fitted by batched least squares to the last
@@ -25,8 +25,9 @@ from typing import Any, Mapping
 
 import torch
 
-from dobnet_trl.controllers import ClassicalController, DOBCController
+from dobnet_trl.classical import ClassicalController, DOBCController
 from dobnet_trl.envs.physics import VehicleParams
+from dobnet_trl.trajopt import Problem, _ilqr
 
 __all__ = ["PREDICTOR_FORMS", "ar_fit", "ar_forecast", "deconvolve_observer", "predict_step_means",
            "PredictiveMPCController"]
@@ -203,8 +204,6 @@ class PredictiveMPCController(ClassicalController):
 
     def solve(self, obs: torch.Tensor, means: torch.Tensor, guess: torch.Tensor) -> torch.Tensor:
         """Box-iLQR plans [B, H, 3] from states obs [B, 6] under predicted step means [B, H+1, 3]."""
-        from dobnet_trl.trajopt import Problem, _ilqr
-
         x = obs.to(torch.float64)
         problem = Problem(position=x[:, :3], velocity=x[:, 3:], windows=_stage_windows(means, self.substeps),
                           params=self._params64, dt=self.dt, substeps=self.substeps, state_cost=self.state_cost,

@@ -32,6 +32,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch.func import jvp
 
+from dobnet_trl.classical import classical_from_method_cfg
 from dobnet_trl.envs.physics import VehicleParams, integrate_period
 
 __all__ = [
@@ -396,8 +397,6 @@ def warm_start_controls(problem: Problem, warm_start: str = "dobc",
                         method_cfgs: Mapping[str, Mapping[str, Any]] | None = None) -> torch.Tensor:
     """Initial controls [B, T, 3]: the closed-loop control sequence of DOBC or RISE on the same realisations,
     zeros, or ("best") per block the cheapest of the three (valid because the axes decouple)."""
-    from dobnet_trl.controllers import controller_from_method_cfg
-
     if warm_start not in WARM_STARTS:
         raise ValueError(f"trajopt warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
     zeros = torch.zeros(problem.batch, problem.horizon, 3, dtype=torch.float64, device=problem.position.device)
@@ -408,7 +407,7 @@ def warm_start_controls(problem: Problem, warm_start: str = "dobc",
     candidates, costs = [zeros], [rollout_cost(problem, zeros)]
     for name in names:
         cfg = (method_cfgs or {}).get(name) or _load_method_cfg(name)
-        policy = controller_from_method_cfg(cfg, params32, problem.dt).to(problem.position.device)
+        policy = classical_from_method_cfg(cfg, params32, problem.dt).to(problem.position.device)
         u, c = simulate_policy(policy, problem)
         candidates.append(u)
         costs.append(c)

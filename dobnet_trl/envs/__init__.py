@@ -8,6 +8,7 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
+from dobnet_trl.config import compose, group_choices, kwargs_to_overrides
 from dobnet_trl.envs.auv import AUVEnv
 from dobnet_trl.envs.disturbances import DisturbanceDataError, make_disturbance
 from dobnet_trl.envs.transforms import LeanTransformedEnv, PreviousAction
@@ -44,8 +45,6 @@ def make_env(num_envs: int | None = None, disturbance: str | None = None, seed: 
              history: bool = True, overrides: list[str] | None = None, **kwargs: Any) -> TransformedEnv:
     """`make_env(num_envs=8, disturbance="large", seed=0)`: keyword arguments map onto the hydra config
     (env.* fields by name, `disturbance_<field>` onto disturbance.*, raw hydra `overrides` last)."""
-    from dobnet_trl.config import compose, group_choices, kwargs_to_overrides
-
     ov = kwargs_to_overrides({"disturbance": group_choices("disturbance")}, num_envs=num_envs,
                              disturbance=disturbance, seed=seed, **kwargs)
     cfg = compose(ov + list(overrides or []))

@@ -19,6 +19,8 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
+from dobnet_trl.files import read_text
+
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 CSV_COLUMNS = ("time_s", "fx_N", "fy_N", "fz_N")
 SOURCE_KINDS = ("none", "sinusoid", "recorded", "collected")
@@ -218,8 +220,6 @@ def read_force_csv(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _parse_force_csv(path: Path) -> tuple[torch.Tensor, torch.Tensor, int]:
-    from dobnet_trl.files import read_text
-
     try:
         text = read_text(path)
     except ValueError as err:

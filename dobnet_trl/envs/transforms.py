@@ -12,6 +12,8 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 from torchrl.envs.transforms import Transform
 
+from dobnet_trl.envs.auv import AUVEnv
+
 
 class PreviousAction(Transform):
     """Writes u_{t-1} as an observation ("prev_action"): the applied (clipped) force of the last step, zero
@@ -87,8 +89,6 @@ class LeanTransformedEnv(TransformedEnv):
         cached = self.__dict__.get("_lean_cache")
         if cached is not None and cached[0] == key:
             return cached[1]
-        from dobnet_trl.envs.auv import AUVEnv
-
         chain = list(transform.transforms) if isinstance(transform, Compose) else [transform]
         lean = isinstance(base, AUVEnv) and transform is not None and all(_lean_safe(t) for t in chain)
         # None of the lean transforms changes the batch size or the device: the base env's hold.
