@@ -20,7 +20,7 @@ import torch
 from omegaconf import DictConfig
 
 from dobnet_trl import files, plotting
-from dobnet_trl.config import CONF_DIR, METHODS, compose, resolve_threads
+from dobnet_trl.config import CONF_DIR, METHODS, compose, method_kind, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation
 from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
@@ -83,7 +83,7 @@ def plan_comparison(cfg: DictConfig, order: list[str], ckpt_dir: Path, out_dir: 
         npz = out.with_suffix(".npz")
         expected: dict[str, Any] = {"method": method, "disturbance": scenario, "episodes": episodes, "seed": seed,
                                     "realisation_sha256": sha}
-        if compose([f"+method={method}"]).method.kind == "learned":
+        if method_kind(method) == "learned":
             checkpoint = ckpt_dir / f"{method}-{TRAINING_SCENARIO.get(scenario, 'large')}.pt"
             if not checkpoint.is_file():
                 plan["skipped"][method] = f"no checkpoint {checkpoint}"

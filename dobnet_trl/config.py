@@ -2,14 +2,74 @@
 
 from __future__ import annotations
 
+import difflib
+import functools
 from pathlib import Path
 from typing import Any, Iterable
 
 from omegaconf import DictConfig, OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-METHODS = ("rise", "dobc", "a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64", "trajopt",
-           "predictive_mpc")
+
+# ------------------------------------------------------------------------------------------------- method registry
+# Every method is a file conf/method/<name>.yaml whose `kind` says what it is: learned (trained by train.py, loaded
+# from a checkpoint), classical (a controller built from its gains) or oracle (plans with the whole episode's
+# disturbance). The registry below reads them; nothing else lists the methods or decides their kind.
+METHOD_KINDS = ("learned", "classical", "oracle")
+# Only the order in which messages, help and tables list the methods (the paper's); a method file not named here
+# is listed after these, alphabetically.
+_DISPLAY_ORDER = ("rise", "dobc", "a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64",
+                  "trajopt", "predictive_mpc")
+
+
+@functools.lru_cache(maxsize=1)
+def method_registry() -> dict[str, str]:
+    """name -> kind of every conf/method/<name>.yaml, in display order. A file whose `name` is not its file name or
+    whose `kind` is not one of METHOD_KINDS is an error here, before any command uses it."""
+    kinds: dict[str, str] = {}
+    for path in sorted((CONF_DIR / "method").glob("*.yaml")):
+        cfg = OmegaConf.load(path)
+        if cfg.get("name") != path.stem:
+            raise ValueError(f"{path}: name must be {path.stem!r} (the file name), got {cfg.get('name')!r}")
+        if cfg.get("kind") not in METHOD_KINDS:
+            raise ValueError(f"{path}: kind must be one of {', '.join(METHOD_KINDS)}, got {cfg.get('kind')!r}")
+        kinds[path.stem] = str(cfg.kind)
+    rank = {name: i for i, name in enumerate(_DISPLAY_ORDER)}
+    return dict(sorted(kinds.items(), key=lambda item: (rank.get(item[0], len(rank)), item[0])))
+
+
+METHODS = tuple(method_registry())
+
+
+def unknown_method_message(name: Any) -> str:
+    """'unknown method NAME (did you mean ...?); valid choices: ...' (every command's wording)."""
+    hint = difflib.get_close_matches(str(name), METHODS, n=1)
+    return (f"unknown method {name!r}{f' (did you mean {hint[0]!r}?)' if hint else ''}; "
+            f"valid choices: {', '.join(METHODS)}")
+
+
+def method_kind(name: str) -> str:
+    """The kind of method `name` (learned, classical or oracle); ValueError listing the methods if unknown."""
+    kind = method_registry().get(str(name))
+    if kind is None:
+        raise ValueError(unknown_method_message(name))
+    return kind
+
+
+def methods_of_kind(kind: str) -> tuple[str, ...]:
+    """The methods of one kind, in display order."""
+    if kind not in METHOD_KINDS:
+        raise ValueError(f"kind must be one of {', '.join(METHOD_KINDS)}, got {kind!r}")
+    return tuple(name for name, k in method_registry().items() if k == kind)
+
+
+def method_config(name: str) -> DictConfig:
+    """conf/method/<name>.yaml as it ships (no hydra composition)."""
+    method_kind(name)  # an unknown name fails with the list of methods
+    return OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml")
+
+
+# ------------------------------------------------------------------------------------------------- composing
 
 
 def group_choices(group: str) -> list[str]:

@@ -16,6 +16,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from dobnet_trl.classical import (ClassicalController, DOBCController, RISEController, OBSERVER_FORMS,
                                   classical_from_method_cfg)
+from dobnet_trl.config import method_kind
 from dobnet_trl.envs.physics import VehicleParams
 from dobnet_trl.predictive import predictive_from_method_cfg
 from dobnet_trl.trajopt import make_oracle_policy
@@ -54,7 +55,7 @@ def make_controller(cfg: DictConfig, env: Any) -> TensorDictModuleBase:
     (the oracle has no state and no primer).
     """
     method = cfg.method
-    kind = method.get("kind", None)
+    kind = method_kind(method.name)
     if kind == "oracle":
         return make_oracle_policy(cfg, env)
     if kind != "classical":

@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.policies import make_policy, resolve_checkpoint
+from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
 from dobnet_trl.trajopt import OpenLoopPolicy, plan
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
@@ -88,7 +88,7 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     [episodes, max_steps] and extra information (realisation, solver report for the oracle)."""
     env = make_env_from_config(cfg, num_envs=episodes, seed=seed, history=True)
     base = env.base_env
-    kind = str(cfg.method.kind)
+    kind = method_kind(cfg)
     info: dict[str, Any] = {}
     if kind == "oracle":
         td0 = env.reset()
@@ -113,7 +113,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     episodes, seed = int(cfg.episodes), int(cfg.seed)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    kind, checkpoint = str(cfg.method.kind), cfg.get("checkpoint")
+    kind, checkpoint = method_kind(cfg), cfg.get("checkpoint")
     if checkpoint and kind != "learned":
         raise ValueError(f"method {cfg.method.name} is {kind}: it has no trained weights, so checkpoint={checkpoint} "
                          "would be ignored; remove checkpoint=")
@@ -255,7 +255,7 @@ def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
     paths = output_paths(cfg)  # before the run: a refusal after minutes of rollouts helps nobody
     oracle = cfg.get("oracle")
     oracle_metrics = None
-    if oracle and str(cfg.method.kind) != "oracle":
+    if oracle and method_kind(cfg) != "oracle":
         if not Path(oracle).is_file():
             raise FileNotFoundError(f"oracle={oracle}: no such file (run +method=trajopt with the same "
                                     "disturbance, episodes and seed first, with out= that path)")

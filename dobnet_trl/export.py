@@ -37,6 +37,7 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dobnet_trl.checkpoints import actor_from_checkpoint, load_checkpoint, make_method_env
+from dobnet_trl.config import method_kind
 # FastPolicy and GRUStep lived here before dobnet_trl.plain_actor: re-exported for code that imports them from here.
 from dobnet_trl.plain_actor import FastPolicy, GRUStep, PlainActor  # noqa: F401
 
@@ -124,8 +125,9 @@ def controller_from_checkpoint(checkpoint: str | Path | dict) -> tuple[Controlle
     """(ControllerStep, interface dict) of a training checkpoint (dobnet_trl.checkpoints: "cfg", "actor", ...)."""
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
     cfg = OmegaConf.create(state["cfg"])
-    if cfg.method.kind != "learned":
-        raise ValueError(f"method {cfg.method.name!r} is {cfg.method.kind}: only learned methods export")
+    kind = method_kind(str(cfg.method.name))
+    if kind != "learned":
+        raise ValueError(f"method {cfg.method.name!r} is {kind}: only learned methods export")
     env = make_method_env(cfg, num_envs=1)
     actor, env = actor_from_checkpoint(state, env=env)
     actor.eval()

@@ -13,6 +13,7 @@ from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.checkpoints import actor_from_checkpoint, latest_checkpoint, load_checkpoint
 from dobnet_trl.config import METHODS
+from dobnet_trl.config import method_kind as _kind_of
 from dobnet_trl.controllers import make_controller
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
@@ -22,9 +23,10 @@ TRAINING_SCENARIO = {"small": "small", "large": "large"}
 
 
 def method_kind(cfg: DictConfig) -> str:
+    """The kind of cfg's method, from the method registry (dobnet_trl.config.method_kind)."""
     if "method" not in cfg or cfg.method is None:
         raise ValueError(f"no method selected: add +method=NAME with NAME one of {', '.join(METHODS)}")
-    return str(cfg.method.kind)
+    return _kind_of(str(cfg.method.name))
 
 
 def default_checkpoint(method: str, scenario: str) -> Path:

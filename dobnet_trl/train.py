@@ -37,7 +37,8 @@ from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
 from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
                                     TrainingError, actor_from_checkpoint, checkpoint_interval, critic_preview_steps,
                                     latest_checkpoint, load_checkpoint, make_method_env, make_models, save_checkpoint)
-from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
+from dobnet_trl.config import (CONF_DIR, METHODS, compose, group_choices, method_kind, resolve_threads,
+                               unknown_method_message)
 from dobnet_trl.evaluate import run_evaluation
 from dobnet_trl.files import remove_stale_temporaries, write_atomic
 from dobnet_trl.models import hidden_keys
@@ -288,7 +289,7 @@ def train(cfg: DictConfig) -> float:
     """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises).
     SIGINT / SIGTERM write a checkpoint and raise TrainingInterrupted (the CLI exits with its exit_code)."""
     validate_config(cfg)
-    if cfg.method.kind != "learned":
+    if method_kind(cfg.method.name) != "learned":
         return _run_evaluation_instead(cfg)
     run = start_run(cfg)
     try:
@@ -835,7 +836,7 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
     """rise / dobc / trajopt / predictive_mpc: nothing to train; evaluate them (so a sweep over all methods works).
     The evaluation keys come from conf/evaluate.yaml; seed S evaluates on evaluate's seed + S (seed 0: the same
     episodes as `python -m dobnet_trl.evaluate`); metrics go to <run dir>/evaluation.json."""
-    print(f"[train] method {cfg.method.name!r} is {cfg.method.kind} (not learned): there is nothing to train. "
+    print(f"[train] method {cfg.method.name!r} is {method_kind(cfg.method.name)} (not learned): there is nothing to train. "
           "Running its evaluation instead.")
     eval_keys = OmegaConf.load(CONF_DIR / "evaluate.yaml")
     eval_keys = {k: v for k, v in OmegaConf.to_container(eval_keys).items() if k not in ("defaults", "hydra")}
@@ -857,11 +858,8 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
 def validate_config(cfg: DictConfig) -> None:
     if "method" not in cfg or cfg.method is None:
         raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
-    name = cfg.method.get("name")
-    if name not in METHODS:
-        raise TrainingError(f"unknown method {name!r}; valid choices: {', '.join(METHODS)}")
-    if cfg.method.get("kind") not in ("learned", "classical", "oracle"):
-        raise TrainingError(f"method {name}: kind must be learned, classical or oracle, got {cfg.method.get('kind')!r}")
+    if cfg.method.get("name") not in METHODS:
+        raise TrainingError(unknown_method_message(cfg.method.get("name")))
     if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
         raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
     try:
@@ -927,11 +925,9 @@ def check_overrides(overrides: list[str]) -> None:
             values = [str(v) for v in _override_values(ov)]
             bad = [v for v in values if v not in METHODS]
             if bad:
-                hint = difflib.get_close_matches(bad[0], METHODS, n=1)
-                raise TrainingError(f"unknown method {bad[0]!r}{f' (did you mean {hint[0]!r}?)' if hint else ''}; "
-                                    f"valid choices: {', '.join(METHODS)}")
+                raise TrainingError(unknown_method_message(bad[0]))
             continue
-        if key in ("env", "disturbance", "collector", "logger", "preset", "sweep"):
+        if key in ("env", "disturbance", "collector", "logger", "preset"):
             choices = group_choices(key)
             bad = [str(v) for v in _override_values(ov) if str(v) not in choices]
             if bad:

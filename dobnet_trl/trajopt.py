@@ -33,6 +33,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch.func import jvp
 
 from dobnet_trl.classical import classical_from_method_cfg
+from dobnet_trl.config import method_config
 from dobnet_trl.envs.physics import VehicleParams, integrate_period
 
 __all__ = [
@@ -387,12 +388,6 @@ class TrajOptResult:
         }
 
 
-def _load_method_cfg(name: str) -> DictConfig:
-    from dobnet_trl.config import CONF_DIR
-
-    return OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml")
-
-
 def warm_start_controls(problem: Problem, warm_start: str = "dobc",
                         method_cfgs: Mapping[str, Mapping[str, Any]] | None = None) -> torch.Tensor:
     """Initial controls [B, T, 3]: the closed-loop control sequence of DOBC or RISE on the same realisations,
@@ -406,7 +401,7 @@ def warm_start_controls(problem: Problem, warm_start: str = "dobc",
     params32 = problem.params.to(dtype=torch.float32)
     candidates, costs = [zeros], [rollout_cost(problem, zeros)]
     for name in names:
-        cfg = (method_cfgs or {}).get(name) or _load_method_cfg(name)
+        cfg = (method_cfgs or {}).get(name) or method_config(name)
         policy = classical_from_method_cfg(cfg, params32, problem.dt).to(problem.position.device)
         u, c = simulate_policy(policy, problem)
         candidates.append(u)

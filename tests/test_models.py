@@ -8,12 +8,12 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 
-from dobnet_trl.config import compose
+from dobnet_trl.config import compose, methods_of_kind
 from dobnet_trl.models import critic_hidden_keys, hidden_keys, make_actor_critic
 from dobnet_trl.checkpoints import make_method_env
 from dobnet_trl.train import make_collector, make_loss
 
-LEARNED = ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
+LEARNED = methods_of_kind("learned")
 RECURRENT = ("ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
 
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from dobnet_trl.config import METHODS, compose
+from dobnet_trl.config import METHODS, compose, methods_of_kind
 from dobnet_trl.train import TrainingError, check_overrides, load_checkpoint, train
 
-LEARNED = ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
+LEARNED = methods_of_kind("learned")
 REPO = Path(__file__).resolve().parent.parent
 # Tiny runs: 4 envs, 20-step episodes (one episode per update), 240 frames; checkpoints every 160 frames.
 TINY = ["env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
@@ -110,6 +110,8 @@ def test_config_errors_list_valid_choices():
         check_overrides(["env.num_env=4"])
     with pytest.raises(TrainingError, match="unknown disturbance 'huge'; valid choices: .*large"):
         check_overrides(["disturbance=huge"])
+    with pytest.raises(TrainingError, match="unknown config key 'sweep'"):  # there is no sweep group
+        check_overrides(["sweep=grid"])
     check_overrides(["+method=a2c", "train.lr=1e-3", "env.num_envs=4", "+train.new_key=1", "seed=3"])  # fine
     with pytest.raises(TrainingError, match="pass \\+method=NAME with NAME one of: " + ", ".join(METHODS)):
         train(compose(["train.run_dir=/nonexistent"]))
@@ -167,9 +169,7 @@ def test_non_learned_method_says_nothing_to_train(tmp_path, capsys, monkeypatch)
     import dobnet_trl.train as T
 
     calls = []
-    monkeypatch.setitem(sys.modules, "dobnet_trl.evaluate",
-                        type(sys)("dobnet_trl.evaluate"))
-    sys.modules["dobnet_trl.evaluate"].run_evaluation = lambda c: calls.append(c.method.name) or {"return_mean": -5.0}
+    monkeypatch.setattr(T, "run_evaluation", lambda c: calls.append(c.method.name) or {"return_mean": -5.0})
     assert T.train(cfg) == -5.0
     assert calls == ["rise"] and "nothing to train" in capsys.readouterr().out
     assert not list(tmp_path.glob("*.pt"))

@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from dobnet_trl.config import METHODS
+from dobnet_trl.config import METHODS, methods_of_kind
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEPS = REPO / "sweeps"
 TINY = ["disturbance=none", "seed=0", "env.num_envs=4", "env.max_steps=20", "train.total_frames=160",
         "train.progress_bar=false", "logger=none"]
-LEARNED = ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
+LEARNED = methods_of_kind("learned")
 
 
 def _sweep(config_name: str, out: Path, *overrides: str) -> subprocess.CompletedProcess:
