@@ -53,6 +53,16 @@ train:
   ppo_epochs: 4                 # ppo only: passes over each collected batch
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
+  # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
+  warm_start: null              # null | predictive_mpc | dobc | rise
+  warm_start_rounds: 20         # DAgger rounds, each one episode (env.max_steps) per environment
+  warm_start_epochs: 2          # passes over all rounds' data after each round
+  warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
+  warm_start_lr: 1.0e-3         # Adam, actor only
+  warm_start_teacher_fraction: 1.0     # share of environments the teacher drives in round 1 ...
+  warm_start_teacher_fraction_decay: 0.5   # ... times this per round (the student drives the rest)
+  warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
+  warm_start_critic_updates: 50 # first RL updates after a warm start: critic only (the actor keeps the clone)
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   resume: null                  # a checkpoint .pt or a run folder (its final.pt / latest checkpoint)
   run_dir: null                 # null: hydra's run folder

@@ -255,11 +255,13 @@ def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> Tens
 
 
 def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, optimizer: torch.optim.Optimizer,
-               actor, critic, h_keys: list[str], num_envs: int) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
+               actor, critic, h_keys: list[str], num_envs: int,
+               critic_only: bool = False) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
     """One A2C update on a collected batch (the training loop's body; bench.ProjectA2C times this very function):
     [envs, time] reshape, zeroed hidden inputs at episode starts, reward scaling, advantages (no grad), A2CLoss,
     backward, gradient clipping, optimizer step. Returns (data, loss_td, grad_norm); raises NonFiniteError,
-    before the optimizer step, on a non-finite loss or gradient norm."""
+    before the optimizer step, on a non-finite loss or gradient norm. critic_only: step the critic's loss alone
+    (after a warm start, so that the cloned actor waits for a critic fitted to it)."""
     t = cfg.train
     data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
     zero_hidden_at_episode_starts(data, h_keys)
@@ -272,15 +274,17 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
             adv = data["advantage"]
             data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
     if isinstance(loss_module, ClipPPOLoss):
-        return _ppo_epochs(cfg, data, loss_module, optimizer, actor, critic, num_envs)
+        return _ppo_epochs(cfg, data, loss_module, optimizer, actor, critic, num_envs, critic_only)
     loss_td = loss_module(data)
-    grad_norm = _gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module)
+    grad_norm = _gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module, critic_only)
     return data, loss_td, grad_norm
 
 
-def _gradient_step(cfg: DictConfig, loss_td: TensorDictBase, optimizer, actor, critic, loss_module) -> torch.Tensor:
+def _gradient_step(cfg: DictConfig, loss_td: TensorDictBase, optimizer, actor, critic, loss_module,
+                   critic_only: bool = False) -> torch.Tensor:
     # The losses omit "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
-    loss = sum(loss_td[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in loss_td.keys())
+    terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy")
+    loss = sum(loss_td[k] for k in terms if k in loss_td.keys())
     if not torch.isfinite(loss):
         raise NonFiniteError(f"non-finite loss ({loss.item()})")
     optimizer.zero_grad(set_to_none=True)
@@ -293,7 +297,7 @@ def _gradient_step(cfg: DictConfig, loss_td: TensorDictBase, optimizer, actor, c
 
 
 def _ppo_epochs(cfg: DictConfig, data: TensorDictBase, loss_module: ClipPPOLoss, optimizer, actor, critic,
-                num_envs: int) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
+                num_envs: int, critic_only: bool = False) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
     """train.ppo_epochs passes over the batch in train.ppo_minibatches minibatches of whole environments
     ([envs/M, time]: each minibatch keeps its 20-step sequences and their stored initial recurrent states, the
     usual recurrent-PPO choice). The behaviour log-probabilities are computed once, before the first step."""
@@ -307,7 +311,7 @@ def _ppo_epochs(cfg: DictConfig, data: TensorDictBase, loss_module: ClipPPOLoss,
     for _ in range(int(t.ppo_epochs)):
         for idx in torch.randperm(num_envs).tensor_split(minibatches):
             loss_td = loss_module(data[idx])
-            norms.append(_gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module))
+            norms.append(_gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module, critic_only))
     return data, loss_td, torch.stack(norms).mean()
 
 
@@ -447,6 +451,30 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         if not resume.get("at_episode_boundary", False):
             _say(f"note: resuming from a checkpoint taken mid-episode ({frames} frames): "
                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
+    warm = resume.get("warm_start") if resume is not None else None
+    if resume is None and t.get("warm_start"):
+        # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
+        # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
+        # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
+        from dobnet_trl.warm_start import warm_start
+
+        _say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {num_envs} episodes)")
+        result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: stop.signum is not None,
+                            say=_say)
+        warm = {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
+                "seconds": result.seconds, "history": result.history}
+        if stop.signum is not None:
+            raise TrainingInterrupted(
+                f"interrupted by {signal.Signals(stop.signum).name} during the warm start (round {result.rounds}); "
+                "no checkpoint written: start the run again", exit_code=128 + int(stop.signum), checkpoint=None)
+        # The clone before any RL (frames 0): evaluable like any checkpoint, and a resume from it goes on with RL.
+        # Taken before the collector exists, so the env's RNG state is the one its first reset will draw from.
+        save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt", {
+            "cfg": OmegaConf.to_container(cfg, resolve=True), "method": cfg.method.name, "frames": 0, "updates": 0,
+            "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
+            "env_rng": env.base_env.get_rng_state(), "torch_rng": torch.get_rng_state(), "at_episode_boundary": True,
+            "reward_mean": float("nan"), "recent_rewards": [], "warm_start": warm})
+    critic_only_updates = int(t.get("warm_start_critic_updates", 0)) if warm is not None else 0
     frames_per_batch = num_envs * int(t.frames_per_env)
     remaining = max(0, total_frames - frames)
     remaining = math.ceil(remaining / frames_per_batch) * frames_per_batch
@@ -472,7 +500,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             "cfg": cfg_dict, "method": cfg.method.name, "frames": frames, "updates": updates,
             "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
             "env_rng": env_rng, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
-            "reward_mean": last_reward, "recent_rewards": list(rewards),
+            "reward_mean": last_reward, "recent_rewards": list(rewards), "warm_start": warm,
         }
         path = run_dir / name
         save_checkpoint(path, state)
@@ -499,7 +527,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             updates += 1
             try:
                 data, loss_td, grad_norm = a2c_update(cfg, data, loss_module, optimizer, actor, critic, h_keys,
-                                                         num_envs)
+                                                         num_envs, critic_only=updates <= critic_only_updates)
             except NonFiniteError as err:
                 raise TrainingError(f"{err} at {frames:,} frames (update {updates}); stopping. Last good checkpoint: "
                                     f"{last_ckpt or 'none written yet'}. Try a lower train.lr.") from None
@@ -1002,6 +1030,13 @@ def validate_config(cfg: DictConfig) -> None:
     except ValueError as err:
         raise TrainingError(str(err)) from None
     _check_rates(cfg.train)
+    teacher = cfg.train.get("warm_start")
+    if teacher is not None:
+        from dobnet_trl.warm_start import TEACHERS
+
+        if str(teacher) not in TEACHERS:
+            raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
+                                f"controller to clone), got {teacher!r}")
 
 
 # The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the

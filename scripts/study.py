@@ -50,6 +50,15 @@ ARMS: dict[str, dict[str, str]] = {
     # and a steady push in training (constant offset per episode, U(-0.25, 0.25) x u_max): integral-like action
     "ppo_privileged_stable_bias": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
                                    "disturbance.bias": "0.25"},
+    # the new default recipe after a warm start: DAgger from the causal predictive MPC (dobnet_trl/warm_start.py),
+    # checkpoints every 0.5 M frames for the frames-to-quality curve
+    "ppo_privileged_stable_warm_mpc": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
+                                       "train.warm_start": "predictive_mpc", "train.warm_start_rounds": "30",
+                                       "train.warm_start_epochs": "2", "train.warm_start_minibatch_envs": "16",
+                                       "train.warm_start_lr": "1e-3", "train.warm_start_teacher_fraction": "1.0",
+                                       "train.warm_start_teacher_fraction_decay": "0.5",
+                                       "train.warm_start_log_std": "-2.0", "train.warm_start_critic_updates": "50",
+                                       "train.checkpoint_every_frames": "500000"},
 }
 
 
@@ -111,6 +120,8 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
             "ratio_to_oracle": metrics.get("median_ratio_to_oracle"),
             "return_mean": metrics["return_mean"],
             "train_reward": state.get("reward_mean"),
+            # env frames of the warm start before RL (train.warm_start), not counted in "frames"
+            "warm_start_frames": int((state.get("warm_start") or {}).get("frames", 0)),
         }
     out.parent.mkdir(parents=True, exist_ok=True)
     files.write_atomic(out, files.json_writer(done))

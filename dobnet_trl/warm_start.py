@@ -1,0 +1,195 @@
+"""Warm start of a learned method from a teacher controller: DAgger, then the usual RL (`train.warm_start=NAME`).
+
+Why: the predictive MPC (`+method=predictive_mpc`, docs/predictive-mpc.md) holds `large` at 0.07 m with only the
+observation and its own past actions, i.e. with exactly what DOB-Net's actor reads. So a DOB-Net can in principle
+represent a controller that good; RL from scratch does not find it within the budget (docs/training-recipe.md).
+The paper's authors pre-trained a base controller on trajectory-optimisation solutions for the same reason.
+
+DAgger (Ross et al. 2011) rather than plain behaviour cloning: a clone trained only on the teacher's own states
+drifts into states the teacher never visits, where it was never taught. Here every round runs one episode per
+environment; in a fraction `teacher_fraction` of the environments the teacher acts (decaying by
+`teacher_fraction_decay` per round), in the others the student, with its exploration noise, so the labelled states
+are the ones the student (and RL after it) visits. Every visited step is labelled with the teacher's action
+(the teacher follows the applied actions through its observer, so its state is right under either actor). The
+student's mean action is fitted to the label by mean squared error in thrust-limit units, over whole episodes
+(the GRUs see each sequence from its start), on the data of all rounds so far.
+
+The actor's log std is set to `log_std` before the first round: RL then starts from a near-deterministic clone
+instead of the initial std of 1 u_max, which would hide the clone under noise. The critic is untouched here; the
+first `critic_updates` RL updates then train only the critic (train.py), so that the first policy updates do not
+follow a random critic's advantages.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import AddStateIndependentNormalScale, TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import set_recurrent_mode
+from torchrl.modules.utils import get_primers_from_module
+
+from dobnet_trl.config import CONF_DIR
+
+__all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_loss",
+           "warm_start"]
+
+# Teachers: classical controllers that read only what the learned actor reads (observation, previous applied
+# action, own state). The oracle (trajopt) reads the future disturbance: cloning it would teach a causal network
+# to guess the future from nothing, so it is not offered.
+TEACHERS = ("predictive_mpc", "dobc", "rise")
+
+
+@dataclass
+class WarmStartResult:
+    frames: int = 0                      # env frames the warm start used (teacher and student steps alike)
+    rounds: int = 0
+    seconds: float = 0.0
+    history: list[dict] = field(default_factory=list)  # per round: loss, the student's median distance 101-200...
+
+
+def make_teacher(name: str, cfg: DictConfig, env) -> TensorDictModuleBase:
+    """The classical controller `conf/method/<name>.yaml` for env's vehicle model (its shipped settings)."""
+    from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
+
+    if name not in TEACHERS:
+        raise ValueError(f"train.warm_start must be null or one of {', '.join(TEACHERS)}, got {name!r}")
+    method = OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml")
+    params, dt, device = _params_and_dt(cfg, env)
+    return controller_from_method_cfg(method, params, dt, cfg.env).to(device)
+
+
+class TeacherMix(TensorDictModuleBase):
+    """Runs the student and the teacher on every step; applies the teacher's action on the rows of
+    `teacher_rows` ([N] bool) and the student's elsewhere; writes the teacher's action as "teacher_action"."""
+
+    def __init__(self, student: TensorDictModuleBase, teacher: TensorDictModuleBase):
+        super().__init__()
+        self.student, self.teacher = student, teacher
+        self.in_keys = list(dict.fromkeys([*student.in_keys, *teacher.in_keys]))
+        self.out_keys = list(dict.fromkeys([*student.out_keys, *teacher.out_keys, "teacher_action"]))
+        self.teacher_rows: torch.Tensor | None = None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.student(tensordict)
+        student_action = tensordict.get("action")
+        self.teacher(tensordict)  # overwrites "action"; its state follows the applied action via "prev_action"
+        teacher_action = tensordict.get("action")
+        tensordict.set("teacher_action", teacher_action)
+        rows = self.teacher_rows
+        if rows is not None:
+            rows = rows.reshape(-1, *([1] * (teacher_action.ndim - 1)))
+            tensordict.set("action", torch.where(rows, teacher_action, student_action))
+        return tensordict
+
+
+def set_log_std(actor, log_std: float) -> None:
+    """Set the state-independent log std (thrust-limit units) of a learned actor."""
+    heads = [m for m in actor.modules() if isinstance(m, AddStateIndependentNormalScale)]
+    if not heads:
+        raise ValueError("the actor has no state-independent std to set (AddStateIndependentNormalScale)")
+    with torch.no_grad():
+        for head in heads:
+            head.state_independent_scale.fill_(float(log_std))
+
+
+def cloning_loss(actor, batch: TensorDictBase, u_max: torch.Tensor) -> torch.Tensor:
+    """Mean squared error, in thrust-limit units, between the actor's deterministic action and "teacher_action"
+    over [envs, time] sequences (recurrent mode: the GRUs run over each whole sequence from its first step)."""
+    with set_recurrent_mode(True):
+        dist = actor.get_dist(batch.select(*actor.in_keys, strict=False).copy())
+    mean = dist.deterministic_sample
+    return ((mean - batch["teacher_action"]) / u_max).pow(2).mean()
+
+
+# Inputs of the learned actors that are observations (everything else they read is a recurrent state)
+_INPUT_KEYS = ("observation", "prev_action", "observation_history", "prev_action_history", "is_init")
+
+
+def _median_distance(data: TensorDictBase) -> float:
+    """Median over episodes of the per-episode median distance over steps 101-200 (the comparison's metric)."""
+    distance = data["next", "observation"][..., :3].norm(dim=-1)
+    late = distance[:, 100:] if distance.shape[1] > 100 else distance
+    return float(late.median(-1).values.median())
+
+
+def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
+               stop: Callable[[], bool] = lambda: False, say: Callable[[str], None] = print) -> WarmStartResult:
+    """DAgger from the teacher `cfg.train.warm_start` into `actor` (in place): see the module docstring.
+
+    `make_env(num_envs=..., seed=...)` builds the method's training env; the warm start uses its own env (seed
+    cfg.seed + 1_000_003), so the RL phase after it draws the same episodes as a run without a warm start.
+    `stop()` is polled between rounds (a signal): the rounds done so far are kept."""
+    from dobnet_trl.export import FastPolicy
+
+    t = cfg.train
+    rounds = int(t.warm_start_rounds)
+    epochs = int(t.warm_start_epochs)
+    minibatch = int(t.warm_start_minibatch_envs)
+    fraction, decay = float(t.warm_start_teacher_fraction), float(t.warm_start_teacher_fraction_decay)
+    if rounds < 1 or epochs < 1 or minibatch < 1:
+        raise ValueError("train.warm_start_rounds, _epochs and _minibatch_envs must be >= 1, got "
+                         f"{rounds}, {epochs}, {minibatch}")
+    if not (0.0 <= fraction <= 1.0 and 0.0 <= decay <= 1.0):
+        raise ValueError(f"train.warm_start_teacher_fraction and _decay must lie in [0, 1], got {fraction}, {decay}")
+    env = make_env(seed=int(cfg.seed) + 1_000_003)
+    teacher = make_teacher(str(t.warm_start), cfg, env)
+    env.append_transform(get_primers_from_module(teacher))
+    num_envs, steps = env.batch_size[0], int(cfg.env.max_steps)
+    u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
+    set_log_std(actor, float(t.warm_start_log_std))
+    mix = TeacherMix(FastPolicy(actor), teacher)
+    hidden = [k for k in actor.in_keys if k not in _INPUT_KEYS]  # GRU states: zero at every sequence start
+    keep = [k for k in actor.in_keys if k not in hidden] + ["teacher_action", ("next", "observation")]
+    # Adam on the actor only, its own state: the RL optimizer starts fresh after the warm start.
+    optimizer = torch.optim.Adam(actor.parameters(), lr=float(t.warm_start_lr))
+    generator = torch.Generator().manual_seed(int(cfg.seed) + 1_000_003)
+    result, dataset = WarmStartResult(), []
+    start = time.perf_counter()
+    for r in range(rounds):
+        share = fraction * decay ** r
+        mix.teacher_rows = torch.rand(num_envs, generator=generator) < share
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            data = env.rollout(steps, mix, break_when_any_done=False)
+        result.frames += data.numel()
+        student_rows = ~mix.teacher_rows
+        hidden_shapes = {k: data[k].shape[2:] for k in hidden}
+        dataset.append(data.select(*keep, strict=False).clone())
+        pool = torch.cat(dataset, 0)
+        losses = []
+        for _ in range(epochs):
+            order = torch.randperm(pool.shape[0], generator=generator)
+            for idx in order.split(minibatch):
+                batch = pool[idx]
+                for key, shape in hidden_shapes.items():
+                    batch.set(key, torch.zeros(*batch.shape, *shape))
+                loss = cloning_loss(actor, batch, u_max)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start round {r + 1}")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.max_grad_norm) * 10)
+                optimizer.step()
+                losses.append(loss.item())
+        student = data[student_rows] if bool(student_rows.any()) else None
+        entry = {"round": r + 1, "frames": result.frames, "teacher_share": round(share, 4),
+                 "loss": sum(losses[-max(1, len(losses) // epochs):]) / max(1, len(losses) // epochs),
+                 "student_distance_101_200": _median_distance(student) if student is not None else math.nan,
+                 "teacher_distance_101_200": (_median_distance(data[mix.teacher_rows])
+                                              if bool(mix.teacher_rows.any()) else math.nan)}
+        result.history.append(entry)
+        say(f"warm start round {r + 1}/{rounds}: teacher on {int(mix.teacher_rows.sum())}/{num_envs} envs, "
+            f"cloning loss {entry['loss']:.4f}, student median distance 101-200 "
+            f"{entry['student_distance_101_200']:.3f} m ({result.frames:,} frames, "
+            f"{time.perf_counter() - start:.0f} s)")
+        result.rounds = r + 1
+        if stop():
+            break
+    result.seconds = time.perf_counter() - start
+    return result

@@ -1,0 +1,150 @@
+"""train.warm_start: DAgger from a classical teacher (dobnet_trl/warm_start.py), then RL with critic-only updates."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules.utils import get_primers_from_module
+
+from dobnet_trl.config import compose
+from dobnet_trl.export import FastPolicy
+from dobnet_trl.train import TrainingError, a2c_update, load_checkpoint, make_env, make_loss, make_models, \
+    make_optimizer, train
+from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
+
+TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large"]
+WARM = ["train.warm_start=dobc", "train.warm_start_rounds=2", "train.warm_start_epochs=1",
+        "train.warm_start_minibatch_envs=2"]
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    torch.set_num_threads(1)
+
+
+def _setup(overrides=()):
+    cfg = compose(["+method=dobnet_n64", *TINY, *overrides])
+    torch.manual_seed(0)
+    env = make_env(cfg)
+    actor, critic = make_models(cfg, env)
+    return cfg, env, actor, critic
+
+
+def _teacher_rollout(cfg, env, policy, seed):
+    env.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return env.rollout(int(cfg.env.max_steps), policy, break_when_any_done=False)
+
+
+def test_mix_applies_the_teacher_where_asked_and_labels_every_step():
+    cfg, _, actor, _ = _setup()
+    env = make_env(cfg)
+    teacher = make_teacher("dobc", cfg, env)
+    env.append_transform(get_primers_from_module(teacher))
+    mix = TeacherMix(FastPolicy(actor), teacher)
+    mix.teacher_rows = torch.tensor([True, False, True, False])
+    data = _teacher_rollout(cfg, env, mix, seed=3)
+    applied = data["action"]
+    torch.testing.assert_close(applied[mix.teacher_rows], data["teacher_action"][mix.teacher_rows])
+    assert not torch.allclose(applied[~mix.teacher_rows], data["teacher_action"][~mix.teacher_rows])
+    # the teacher driving alone: the same actions as the teacher rows of the mix (same seed, same episodes)
+    env2 = make_env(cfg)
+    alone = make_teacher("dobc", cfg, env2)
+    env2.append_transform(get_primers_from_module(alone))
+    ref = _teacher_rollout(cfg, env2, alone, seed=3)
+    torch.testing.assert_close(ref["action"][mix.teacher_rows], applied[mix.teacher_rows])
+
+
+def test_cloning_loss_is_zero_on_the_actors_own_actions_and_has_gradients():
+    cfg, env, actor, _ = _setup()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        data = env.rollout(int(cfg.env.max_steps), FastPolicy(actor), break_when_any_done=False)
+    u_max = env.action_spec.space.high.reshape(-1, 3)[0]
+    data.set("teacher_action", data["action"])
+    assert cloning_loss(actor, data, u_max).item() < 1e-10
+    data.set("teacher_action", torch.zeros_like(data["action"]))
+    loss = cloning_loss(actor, data, u_max)
+    loss.backward()
+    grads = [p.grad for p in actor.parameters() if p.grad is not None]
+    assert loss.item() > 0 and grads and all(torch.isfinite(g).all() for g in grads)
+
+
+def test_set_log_std_sets_the_exploration_std():
+    cfg, env, actor, _ = _setup()
+    set_log_std(actor, -2.0)
+    td = FastPolicy(actor)(env.reset())
+    torch.testing.assert_close(td["scale"], torch.full_like(td["scale"], torch.tensor(-2.0).exp().item()))
+
+
+def test_dagger_moves_the_student_towards_the_teacher():
+    cfg, env, actor, _ = _setup([*WARM, "train.warm_start_rounds=3", "train.warm_start_epochs=10",
+                                 "train.warm_start_lr=3e-3"])
+    # a fixed labelled set: the teacher's own episodes on other seeds
+    probe_env = make_env(cfg)
+    teacher = make_teacher("dobc", cfg, probe_env)
+    probe_env.append_transform(get_primers_from_module(teacher))
+    mix = TeacherMix(FastPolicy(actor), teacher)
+    mix.teacher_rows = torch.ones(4, dtype=torch.bool)
+    probe = _teacher_rollout(cfg, probe_env, mix, seed=99)
+    for key in ("observer_hidden", "dynamics_hidden"):
+        probe.set(key, torch.zeros_like(probe[key]))
+    u_max = env.action_spec.space.high.reshape(-1, 3)[0]
+    with torch.no_grad():
+        before = cloning_loss(actor, probe, u_max).item()
+    result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
+    with torch.no_grad():
+        after = cloning_loss(actor, probe, u_max).item()
+    assert result.rounds == 3 and result.frames == 3 * 4 * 20
+    assert [h["round"] for h in result.history] == [1, 2, 3]
+    assert result.history[0]["teacher_share"] == 1.0 and result.history[1]["teacher_share"] == 0.5
+    assert after < 0.5 * before, (before, after)
+
+
+def test_critic_only_update_leaves_the_actor_unchanged():
+    cfg, env, actor, critic = _setup(["train.total_frames=80"])
+    loss = make_loss(cfg, actor, critic)
+    optimizer = make_optimizer(cfg, loss)
+    with torch.no_grad():
+        data = env.rollout(int(cfg.train.frames_per_env), FastPolicy(actor), break_when_any_done=False)
+    actor_before = [p.detach().clone() for p in actor.parameters()]
+    critic_before = [p.detach().clone() for p in critic.parameters()]
+    a2c_update(cfg, data.reshape(-1), loss, optimizer, actor, critic, ["observer_hidden", "dynamics_hidden"], 4,
+               critic_only=True)
+    assert all(torch.equal(a, b) for a, b in zip(actor_before, actor.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(critic_before, critic.parameters()))
+
+
+def test_train_with_warm_start_records_it_in_the_checkpoint(tmp_path):
+    cfg = compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=160", "train.warm_start_critic_updates=1",
+                   f"train.run_dir={tmp_path}"])
+    train(cfg)
+    state = load_checkpoint(tmp_path / "final.pt")
+    warm = state["warm_start"]
+    assert warm["teacher"] == "dobc" and warm["rounds"] == 2 and warm["frames"] == 2 * 4 * 20
+    assert len(warm["history"]) == 2
+    assert state["frames"] == 160  # the RL budget is train.total_frames; the warm start's frames are extra
+    clone = load_checkpoint(tmp_path / "checkpoint_000000000000.pt")  # the clone before RL
+    assert clone["frames"] == 0 and clone["warm_start"]["rounds"] == 2
+    assert not all(torch.equal(a, b) for a, b in zip(clone["actor"].values(), state["actor"].values()))
+
+
+def test_resume_from_the_clone_goes_on_with_rl_without_a_second_warm_start(tmp_path, capsys):
+    cfg = compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=80", f"train.run_dir={tmp_path}"])
+    train(cfg)
+    (tmp_path / "final.pt").unlink()
+    capsys.readouterr()
+    train(compose(["+method=dobnet_n64", f"train.resume={tmp_path / 'checkpoint_000000000000.pt'}",
+                   "train.progress_bar=false", "logger=none"]))
+    out = capsys.readouterr().out
+    assert "warm start round" not in out
+    state = load_checkpoint(tmp_path / "final.pt")
+    assert state["frames"] == 80 and state["warm_start"]["teacher"] == "dobc"
+
+
+@pytest.mark.parametrize("teacher", ["trajopt", "dobnet_n64", "nonsense"])
+def test_unknown_teacher_is_refused_before_anything_is_written(tmp_path, teacher):
+    run_dir = tmp_path / "run"
+    with pytest.raises(TrainingError, match="train.warm_start must be null or one of"):
+        train(compose(["+method=dobnet_n64", *TINY, f"train.warm_start={teacher}", f"train.run_dir={run_dir}"]))
+    assert not run_dir.exists()
