@@ -149,6 +149,3 @@ def resolve_threads(cfg: DictConfig) -> int:
         raise ValueError(f"threads must be an integer >= 1 or auto, got {value!r}")
     return threads
 
-
-def to_container(cfg: DictConfig) -> dict:
-    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]

@@ -41,6 +41,9 @@ __all__ = ["ARCHS", "TDModule", "ScaledConcat", "ForceUnits", "CriticInput", "ma
 ARCHS = ("mlp", "recurrent", "dobnet")
 OBS_SIZE = 6
 ACT_SIZE = 3
+# A floor on the policy's std (thrust-limit units): without it a TanhNormal's std can collapse (measured: entropy
+# -51 and exploding gradients after 13 M frames).
+MIN_SCALE = 1e-4
 
 
 class TDModule(TensorDictModule):
@@ -167,7 +170,6 @@ def make_actor_critic(
     method_cfg: Mapping[str, Any],
     env,
     obs_scale: Sequence[float] | None = None,
-    history_length: int | None = None,
     value_scale: float = 1.0,
     critic_preview_steps: Sequence[int] = (),
 ) -> tuple[ProbabilisticActor, TensorDictSequential]:
@@ -181,11 +183,10 @@ def make_actor_critic(
     u_max_dev = action_spec.space.high.reshape(-1, ACT_SIZE)[0].to(torch.float32)  # on the env's device
     u_max = u_max_dev.cpu()
     obs_scale_t = torch.as_tensor(list(obs_scale) if obs_scale is not None else [1.0] * OBS_SIZE, dtype=torch.float32)
-    if history_length is None:
-        spec = env.observation_spec
-        history_length = spec["observation_history"].shape[-1] // OBS_SIZE if "observation_history" in spec.keys() else 1
-    hidden = int(method_cfg.get("hidden_size", 64))
-    depth = int(method_cfg.get("mlp_depth", 2))
+    spec = env.observation_spec  # the CatFrames window the env carries (env.history_length), if any
+    history_length = spec["observation_history"].shape[-1] // OBS_SIZE if "observation_history" in spec.keys() else 1
+    hidden = int(method_cfg["hidden_size"])
+    depth = int(method_cfg["mlp_depth"])
     in_keys = method_inputs(method_cfg)
     scales = _input_scales(in_keys, obs_scale_t, u_max, history_length)
     in_size = sum(int(s.numel()) for s in scales)
@@ -210,17 +211,14 @@ def make_actor_critic(
             ),
         ]
         head_in_key, head_in_size = "controller_input", hidden + OBS_SIZE
-    distribution = method_cfg.get("distribution", "normal")
+    distribution = method_cfg["distribution"]
     head = _mlp(head_in_size, ACT_SIZE, hidden, depth)
     modules += [
         # "loc", "scale": the Gaussian in thrust-limit units ([-1, 1] = +-u_max).
         TDModule(nn.Sequential(head, nn.Tanh()) if distribution == "normal" else head,
                  in_keys=[head_in_key], out_keys=["loc"]),
         TDModule(
-            AddStateIndependentNormalScale(ACT_SIZE, init_value=float(method_cfg.get("init_log_std", 0.0)),
-                                           # a floor on the std: without it a TanhNormal's std can collapse
-                                           # (measured: entropy -51 and exploding gradients after 13 M frames)
-                                           scale_lb=float(method_cfg.get("min_scale", 1e-4))),
+            AddStateIndependentNormalScale(ACT_SIZE, init_value=float(method_cfg["init_log_std"]), scale_lb=MIN_SCALE),
             in_keys=["loc"],
             out_keys=["loc", "scale"],
         ),

@@ -1,8 +1,8 @@
 """A2C training of the learned methods (paper Algorithm 1) with TorchRL: `python -m dobnet_trl.train +method=NAME`.
 
 Pieces, in the order the loop uses them: make_method_env and make_models (dobnet_trl.checkpoints: the batched
-AUV env with the primers of the recurrent policy, and the networks of dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
-make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
+AUV env with the primers of the recurrent policy, and the networks of dobnet_trl.models), make_loss (A2CLoss or
+ClipPPOLoss; compute_advantages: GAE with lambda = 1, the k-step returns of Algorithm 1), make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
 make_logger (wandb offline / csv / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written
 atomically into the run folder (dobnet_trl.checkpoints reads them); `train.resume=PATH` continues a run (PATH: a
 .pt file or a run folder).
@@ -24,14 +24,14 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
-from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
+from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 # The checkpoint and model-building names are re-exported here: this module used to define them.
 from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
@@ -78,13 +78,13 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         critic_coeff=float(t.critic_coeff),
         loss_critic_type=str(t.loss_critic_type),
         # TanhNormal has no closed-form entropy: the loss uses a Monte-Carlo estimate.
-        samples_mc_entropy=int(t.get("samples_mc_entropy", 1)),
+        samples_mc_entropy=int(t.samples_mc_entropy),
         # No target networks: call the actor and critic as they are instead of swapping their parameters in
         # functionally on every call (same parameters in the same order, bit-identical losses and gradients;
         # measured 2-3 % of the update at 256 envs).
         functional=False,
     )
-    algorithm = str(t.get("algorithm", "a2c"))
+    algorithm = str(t.algorithm)
     if algorithm == "a2c":
         loss = A2CLoss(actor_network=actor, critic_network=critic, **common)
     elif algorithm == "ppo":
@@ -93,11 +93,7 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         loss.set_keys(sample_log_prob="action_log_prob")
     else:
         raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
-    # GAE with lambda = 1 is exactly Algorithm 1's k-step returns (bootstrapped at the rollout end and at
-    # truncations, zero at terminations). deactivate_vmap: the vmap path breaks on recurrent critics.
-    loss.make_value_estimator(
-        ValueEstimators.GAE, gamma=float(t.gamma), lmbda=float(t.gae_lambda), deactivate_vmap=True
-    )
+    # No value estimator is set up: the losses read the "advantage" and "value_target" of compute_advantages.
     return loss
 
 
@@ -117,7 +113,7 @@ def clip_gradients(cfg: DictConfig, actor, critic, loss_module) -> torch.Tensor:
 def learning_rate(cfg: DictConfig, frames: int) -> float:
     """train.lr, or with train.lr_schedule=linear, train.lr decayed linearly to 0 at train.total_frames (the usual
     PPO annealing): a function of the frames seen, so a resumed run continues the same schedule."""
-    lr, schedule = float(cfg.train.lr), str(cfg.train.get("lr_schedule", "constant"))
+    lr, schedule = float(cfg.train.lr), str(cfg.train.lr_schedule)
     if schedule == "constant":
         return lr
     if schedule == "linear":
@@ -567,7 +563,7 @@ def start_run(cfg: DictConfig) -> Run:
         torch.set_num_threads(resolve_threads(cfg))
         run_dir = _run_dir(cfg, resume_path)
         in_place = resume_path is not None and _same_dir(resume_path.parent, run_dir)
-        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.get("overwrite", False)))
+        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.overwrite))
         run_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
         try:
@@ -587,7 +583,7 @@ def start_run(cfg: DictConfig) -> Run:
             run.start_note = f"; resuming {resume_path.name} ({int(resume['frames']):,} frames) in place"
             _prepare_in_place_resume(cfg, run_dir, resume_path, int(resume["frames"]))
         else:
-            if bool(cfg.train.get("overwrite", False)):
+            if bool(cfg.train.overwrite):
                 old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
                 _set_aside(run_dir, old, "train.overwrite=true")
             if resume_path is not None:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
 
 import pytest
 import torch
@@ -11,7 +9,7 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, RewardScaling, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from dobnet_trl.envs import AUVEnv, make_env
+from dobnet_trl.envs import AUVEnv, make_env, make_env_from_config
 from dobnet_trl.envs.physics import integrate_period
 
 NONE, F64 = "disturbance=none", "env.sim_dtype=float64"
@@ -159,12 +157,20 @@ def test_disturbance_table_view_and_assignment(make_base_env):
         env.disturbance_table = torch.zeros(3, 10, 3)
 
 
-def test_no_host_only_calls_in_the_step_path():
-    # Device-agnostic code: nothing in the env's hot path converts to numpy or moves to the CPU.
-    root = Path(__file__).resolve().parent.parent / "dobnet_trl" / "envs"
-    for name in ("auv.py", "physics.py", "disturbances.py", "transforms.py"):
-        text = (root / name).read_text()
-        assert not re.search(r"\.numpy\(|\.cpu\(|device=\"cpu\"\)", text), name
+def test_no_host_only_calls_in_the_step_path(make_cfg, monkeypatch):
+    # Device-agnostic code: stepping the composed env (with partial resets) never converts to numpy or moves a
+    # tensor to the CPU, which on a GPU would synchronise every step.
+    env = make_env_from_config(make_cfg("env.max_steps=5"), num_envs=3, seed=0)
+    td = env.reset()
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError("a host-only call (.numpy() / .cpu()) in the env's step path")
+
+    monkeypatch.setattr(torch.Tensor, "numpy", refuse)
+    monkeypatch.setattr(torch.Tensor, "cpu", refuse)
+    for _ in range(12):  # two automatic resets of every row
+        td.set("action", torch.zeros(3, 3))
+        _, td = env.step_and_maybe_reset(td)
 
 
 def test_nan_and_inf_actions_raise(make_base_env):

@@ -133,19 +133,31 @@ def test_training_batches_get_zero_hidden_at_episode_starts():
     torch.testing.assert_close(td["rnn_hidden"][~is_init.squeeze(-1)], before[~is_init.squeeze(-1)])
 
 
-def test_loss_runs_recurrent_over_env_time_batches():
+def test_advantages_are_algorithm_1s_k_step_returns_and_the_loss_backpropagates():
+    """lambda = 1: value_target = the k-step return of Algorithm 1, bootstrapped with V(next) at the rollout end
+    and at each truncation (max_steps=7 puts truncations inside the 20-step rollout), summed by hand here."""
+    from dobnet_trl.train import compute_advantages
+
     cfg, _, actor, critic = _setup("dobnet_n3", num_envs=2, max_steps=7, extra=("preset=a2c",))  # the A2CLoss
     env = make_method_env(cfg, actor=actor)
     loss = make_loss(cfg, actor, critic)
     collector = make_collector(cfg, env, actor, total_frames=40)
-    data = next(iter(collector))
+    data = next(iter(collector)).reshape(2, -1)
     collector.shutdown()
+    gamma = float(cfg.train.gamma)
     with torch.no_grad():
-        loss.value_estimator(data)
-    # lambda = 1: advantage + V = k-step return, zero bootstrap never used here (no terminations).
+        compute_advantages(data, critic, gamma, 1.0)
+    reward, done = data["next", "reward"], data["next", "done"]
+    assert done.any() and not data["next", "terminated"].any()
+    next_value = data["next", "state_value"]
+    expected = torch.zeros_like(reward)
+    for t in reversed(range(reward.shape[1])):
+        tail = next_value[:, t] if t == reward.shape[1] - 1 else torch.where(done[:, t], next_value[:, t], expected[:, t + 1])
+        expected[:, t] = reward[:, t] + gamma * tail
+    torch.testing.assert_close(data["value_target"], expected, rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(data["advantage"], expected - data["state_value"], rtol=1e-5, atol=1e-4)
     out = loss(data)
     total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-    assert torch.isfinite(total)
     total.backward()
     grads = [p.grad for p in actor.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
