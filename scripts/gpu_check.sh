@@ -11,10 +11,10 @@ import torch
 assert torch.cuda.is_available(), "no CUDA device visible"
 print("device:", torch.cuda.get_device_name(0), "torch", torch.__version__)
 from torchrl.envs.utils import check_env_specs
-from dobnet_trl import train as T
+from dobnet_trl.checkpoints import make_method_env
 from dobnet_trl.config import compose
 cfg = compose(["+method=dobnet_n64", "env.num_envs=64", "env.device=cuda", "logger=none"])
-env = T.make_env(cfg)
+env = make_method_env(cfg)
 check_env_specs(env)
 td = env.rollout(210, break_when_any_done=False)
 assert td.device.type == "cuda" and torch.isfinite(td["next", "reward"]).all()
@@ -22,5 +22,5 @@ print("env on cuda: specs ok, 210-step rollout ok")
 PY
 python -m dobnet_trl.train +method=dobnet_n64 env.device=cuda env.num_envs=1024 train.total_frames=400000 \
     logger=csv train.progress_bar=false train.run_dir="$out/train-cuda" train.overwrite=true | tee "$out/train.log"
-python -m dobnet_trl.bench train --device cuda --methods dobnet_n64 --num-envs 4096 16384 --seconds 4 \
+python -m benchmarks.bench train --device cuda --methods dobnet_n64 --num-envs 4096 16384 --seconds 4 \
     --no-latency --json "$out/bench_train_cuda.json" | tee "$out/bench_train_cuda.md"

@@ -299,25 +299,6 @@ def test_lean_transformed_env_matches_torchrl_path(make_cfg):
     check_env_specs(scaled)
 
 
-def test_plain_loop_in_the_benchmark_is_the_same_dynamics(make_cfg):
-    # bench.PlainAUV must compute exactly what AUVEnv computes, or the benchmark's ratio means nothing.
-    from dobnet_trl.bench import PlainAUV, bench_env
-
-    cfg = make_cfg()
-    env = AUVEnv(cfg.env, cfg.disturbance, num_envs=5, seed=3)
-    plain = PlainAUV(AUVEnv(cfg.env, cfg.disturbance, num_envs=5, seed=3), seed=3, history=10)
-    td = env.reset()
-    for a in _actions(230, 5, seed=9):
-        td.set("action", a)
-        step, td = env.step_and_maybe_reset(td)
-        state, reward, done = plain.step(a)
-        assert torch.equal(step["next", "observation"], state)
-        assert torch.equal(step["next", "reward"], reward)
-        assert torch.equal(step["next", "done"], done)
-    rows = bench_env(cfg, [2], steps=3, repeats=1, warmup=1, log=lambda s: None)
-    assert rows[0]["num_envs"] == 2 and rows[0]["torchrl_steps_per_s"] > 0
-
-
 def test_reset_output_is_a_fresh_tensordict(make_base_env):
     env = make_base_env(2)
     td = env.reset()

@@ -1,4 +1,8 @@
-"""Benchmarks: `python -m dobnet_trl.bench SUBCOMMAND [options]`.
+"""Benchmarks: `python -m benchmarks.bench SUBCOMMAND [options]` (from the repository root).
+
+Not part of the installed package: the yardsticks below (`PlainAUV`, `PlainA2C`) re-implement the environment
+and the A2C update in plain PyTorch only to measure what TorchRL's machinery costs; benchmarks/test_bench.py
+checks that they compute what the project computes.
 
 Subcommands are registered in `SUBCOMMANDS` (name -> function adding its argparse sub-parser, which sets
 `func`): add one by writing `add_NAME_parser(subparsers)` and listing it there.
@@ -17,18 +21,18 @@ All are measured in the same run, interleaved, best of `--repeats`; the ratio co
 the plain loop is (1.00x = no TorchRL overhead). `--clock process` times this process's CPU time instead of the
 elapsed time: steadier when other jobs share the machine.
 
-    python -m dobnet_trl.bench env                          # num_envs 1 16 256 4096, 400 steps, best of 3
-    python -m dobnet_trl.bench env --num-envs 256 --steps 1000 --repeats 5 --clock process env.substeps=2
+    python -m benchmarks.bench env                          # num_envs 1 16 256 4096, 400 steps, best of 3
+    python -m benchmarks.bench env --num-envs 256 --steps 1000 --repeats 5 --clock process env.substeps=2
 
 `train`: frames/s of one A2C update (collect + GAE + loss + optimizer step), the project's (train.py's builders and
-  its loop body `train.a2c_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (tests/test_bench.py:
+  its loop body `train.a2c_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (benchmarks/test_bench.py:
   same returns, advantages, losses, gradients, and the same weights after whole updates), and the ratio; then the
   `latency` table for DOB-Net (skip it with --no-latency).
 `latency`: one control step of a learned controller at batch 1 (default DOB-Net n64): the TorchRL policy, the plain
   module of dobnet_trl.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
 
-    python -m dobnet_trl.bench train [--quick] [--methods ...] [--num-envs ...] [--device cuda]
-    python -m dobnet_trl.bench latency [--method dobnet_n64] [--no-compile] [--no-aoti]
+    python -m benchmarks.bench train [--quick] [--methods ...] [--num-envs ...] [--device cuda]
+    python -m benchmarks.bench latency [--method dobnet_n64] [--no-compile] [--no-aoti]
 """
 
 from __future__ import annotations
@@ -41,6 +45,17 @@ import time
 from typing import Any, Callable
 
 import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from dobnet_trl import train as T  # the training loop's pieces: make_loss, make_optimizer, make_collector, a2c_update
+from dobnet_trl.checkpoints import make_method_env, make_models
+from dobnet_trl.config import compose
+from dobnet_trl.envs import AUVEnv, make_env_from_config
+from dobnet_trl.export import controller_from_actor, export_onnx, export_program, onnx_session
+from dobnet_trl.models import hidden_keys, needs_history
+from dobnet_trl.plain_actor import PlainActor
 
 # ------------------------------------------------------------------------------------------------ plain loop
 
@@ -146,10 +161,8 @@ def _time_loop(step_fn: Callable[[int], None], steps: int, clock: Callable[[], f
 
 def _env_variants(cfg: Any, num_envs: int, steps: int, warmup: int, seed: int, history: bool, plain_history: bool):
     """name -> (prepare() -> step_fn) for one num_envs; every variant sees the same action sequence."""
-    from dobnet_trl.envs import AUVEnv, make_env_from_config
-
     gen = torch.Generator().manual_seed(seed + 1)
-    u_max = float(max(cfg.env.u_max)) if hasattr(cfg.env.u_max, "__len__") else float(cfg.env.u_max)
+    u_max = float(max(cfg.env.u_max))  # env.u_max: per-axis limits
     device = torch.device(cfg.env.get("device", "cpu"))
     # A fixed random-action policy: +-1.25 u_max, so the environment's clipping is exercised.
     actions = ((2 * torch.rand(steps + warmup, num_envs, 3, generator=gen) - 1) * 1.25 * u_max).to(device)
@@ -230,8 +243,6 @@ def _format_row(row: dict, plain_history: bool) -> str:
 
 
 def _cmd_env(args: argparse.Namespace) -> int:
-    from dobnet_trl.config import compose
-
     torch.set_num_threads(args.threads)
     overrides = [f"disturbance={args.disturbance}", f"env.device={args.device}"] + list(args.overrides)
     cfg = compose(overrides)
@@ -277,10 +288,10 @@ def add_env_parser(subparsers: argparse._SubParsersAction) -> None:
 
 # ------------------------------------------------------------------------------------------------ train: yardstick
 #
-# The plain-PyTorch A2C update: PlainAUV + the project's networks evaluated as plain modules (export.PlainActor,
+# The plain-PyTorch A2C update: PlainAUV + the project's networks evaluated as plain modules (plain_actor.PlainActor,
 # PlainCritic: the same nn.Modules, no tensordict) + hand-written sampling / log-probability / entropy of the action
 # distribution (PlainActor: Normal or TanhNormal), GAE with lambda (= 1: Algorithm 1's k-step returns), A2C loss,
-# RMSprop and gradient clipping. tests/test_bench.py checks
+# RMSprop and gradient clipping. benchmarks/test_bench.py checks
 # that on a batch collected by the project's collector it gives the same returns, advantages, losses and
 # gradients as the project's GAE + A2CLoss.
 
@@ -290,8 +301,6 @@ class PlainCritic(torch.nn.Module):
 
     def __init__(self, critic: Any, value_key: str = "state_value"):
         super().__init__()
-        from tensordict.nn import TensorDictModule, TensorDictSequential
-
         modules = list(critic.module) if isinstance(critic, TensorDictSequential) else [critic]
         self.blocks = torch.nn.ModuleList()
         self.block_in: list[list[str]] = []
@@ -410,14 +419,9 @@ class PlainA2C:
     by the project's builders (same shapes, same initial weights for the same seed) and used as plain modules."""
 
     def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
-        from dobnet_trl import train as T
-        from dobnet_trl.envs import AUVEnv
-        from dobnet_trl.export import PlainActor
-        from dobnet_trl.models import needs_history
-
         torch.manual_seed(seed)
-        spec_env = T.make_env(cfg, num_envs=num_envs, seed=seed)  # only for the networks' specs
-        actor, critic = T.make_models(cfg, spec_env)
+        spec_env = make_method_env(cfg, num_envs=num_envs, seed=seed)  # only for the networks' specs
+        actor, critic = make_models(cfg, spec_env)
         self.actor, self.critic = PlainActor(actor), PlainCritic(critic)
         device = spec_env.device
         self.actor.to(device)
@@ -517,14 +521,11 @@ class ProjectA2C:
     the episode-reward read the loop does."""
 
     def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
-        from dobnet_trl import train as T
-        from dobnet_trl.models import hidden_keys
-
         self.T = T
         self.cfg = cfg
         torch.manual_seed(seed)
-        self.env = T.make_env(cfg, num_envs=num_envs, seed=seed)
-        self.actor, self.critic = T.make_models(cfg, self.env)
+        self.env = make_method_env(cfg, num_envs=num_envs, seed=seed)
+        self.actor, self.critic = make_models(cfg, self.env)
         self.loss_module = T.make_loss(cfg, self.actor, self.critic)
         self.optimizer = T.make_optimizer(cfg, self.loss_module)
         self.num_envs = num_envs
@@ -599,8 +600,6 @@ def bench_train(make_cfg: Callable[[str, int], Any], methods, num_envs_list, sec
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from dobnet_trl.config import compose
-
     torch.set_num_threads(args.threads)
     if args.quick:
         args.seconds, args.repeats, args.warmup = min(args.seconds, 0.6), 1, 1
@@ -620,7 +619,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
                        repeats=args.repeats, seed=args.seed, clock=args.clock)
     if not args.no_latency:  # the issue's one run: training throughput, then the control-step latency
-        print("\n# (`python -m dobnet_trl.bench latency` for the latency's options)")
+        print("\n# (`python -m benchmarks.bench latency` for the latency's options)")
         latency = latency_table("dobnet_n64", calls=500 if args.quick else 2000, warmup=100, clock="thread",
                                 threads=args.threads)
         rows = rows + [{"latency": row} for row in latency]
@@ -652,13 +651,13 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
 _TRAIN_DOC = """`train`: frames/s of one A2C update (collect frames_per_env steps of num_envs vehicles + GAE + loss +
 optimizer step) of (a) the project's loop (train.py's builders and loop body: Collector, GAE, A2CLoss, RMSprop,
 clip) and (b) bench.PlainA2C, the same arithmetic in plain PyTorch (PlainAUV, the same networks as plain modules,
-hand-written action sampling, log-probability and entropy, GAE, A2C loss; tests/test_bench.py checks it gives the same
+hand-written action sampling, log-probability and entropy, GAE, A2C loss; benchmarks/test_bench.py checks it gives the same
 returns, advantages, losses and gradients as (a) on the same batch). TorchRL/plain = (a)/(b) frames/s.
 
-    python -m dobnet_trl.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell,
+    python -m benchmarks.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell,
                                                            # then the DOB-Net control-step latency (--no-latency)
-    python -m dobnet_trl.bench train --quick --num-envs 16 256
-    python -m dobnet_trl.bench train --methods dobnet_n64 --num-envs 4096 16384 --device cuda
+    python -m benchmarks.bench train --quick --num-envs 16 256
+    python -m benchmarks.bench train --methods dobnet_n64 --num-envs 4096 16384 --device cuda
 """
 
 
@@ -686,15 +685,9 @@ def latency_variants(cfg: Any, aoti: bool = True, compile_: bool = True, onnx: b
                      log: Callable[[str], None] = print) -> dict[str, Callable[[], Any]]:
     """name -> one control step at batch 1 (observation, previous action and hidden states in; action and next
     hidden states out; deterministic action), each variant feeding its own outputs back as the next state."""
-    from tensordict import TensorDict
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    from dobnet_trl import train as T
-    from dobnet_trl.export import controller_from_actor, export_onnx, export_program, onnx_session
-
     torch.manual_seed(0)
-    env = T.make_env(cfg, num_envs=1)
-    actor, _ = T.make_models(cfg, env)
+    env = make_method_env(cfg, num_envs=1)
+    actor, _ = make_models(cfg, env)
     actor.eval()
     step = controller_from_actor(actor, env)
     gen = torch.Generator().manual_seed(0)
@@ -809,8 +802,6 @@ def _cmd_latency(args: argparse.Namespace) -> int:
 def latency_table(method: str, calls: int, warmup: int, clock: str, threads: int, overrides=(), **variants) -> list:
     """Print the markdown latency table of `method`'s control step at batch 1 (header included); returns its rows.
     Shared by `bench latency` and the end of `bench train`."""
-    from dobnet_trl.config import compose
-
     cfg = compose([f"+method={method}", "env.num_envs=1", "logger=none"] + list(overrides))
     print(f"# {method} control-step latency at batch 1 (observer + controller, deterministic action, "
           f"recurrent state in/out), median of {calls} calls after {warmup}, threads={threads}, {clock} clock; "
@@ -826,8 +817,8 @@ def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
                     "inputs/outputs: the TorchRL policy on a tensordict; the plain module dobnet_trl.export "
                     "builds; torch.compile of it; the torch.export program; AOTInductor (the exported program "
                     "compiled to a .pt2 package); ONNX with onnxruntime.\n\n"
-                    "    python -m dobnet_trl.bench latency\n"
-                    "    python -m dobnet_trl.bench latency --method ra2c_xu --no-aoti --calls 5000",
+                    "    python -m benchmarks.bench latency\n"
+                    "    python -m benchmarks.bench latency --method ra2c_xu --no-aoti --calls 5000",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--method", default="dobnet_n64")
     p.add_argument("--calls", type=int, default=2000)
@@ -851,7 +842,7 @@ SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m dobnet_trl.bench", description="dobnet-trl benchmarks")
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench", description="dobnet-trl benchmarks")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="{" + ",".join(SUBCOMMANDS) + "}")
     for add in SUBCOMMANDS.values():
         add(subparsers)

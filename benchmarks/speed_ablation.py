@@ -1,6 +1,7 @@
 """Ablation of the speed changes of issue 6, interleaved in one process (process clock, 1 thread): each change
 switched off alone, all switched off (session 1), and the plain-PyTorch yardstick. Monkeypatches the project's
-classes, so run it on its own: `python scripts/speed_ablation.py 16 256` (num_envs list). Output: docs/speed-notes.md."""
+classes, so run it on its own, from the repository root: `python -m benchmarks.speed_ablation 16 256` (num_envs
+list). Output: docs/speed-notes.md."""
 import sys, time, torch
 torch.set_num_threads(1)
 from tensordict.nn import TensorDictModule
@@ -9,7 +10,7 @@ from torchrl.objectives import A2CLoss
 from dobnet_trl.config import compose
 from dobnet_trl import train as T, models as M
 from dobnet_trl.envs.transforms import LeanTransformedEnv
-from dobnet_trl.bench import ProjectA2C, PlainA2C
+from benchmarks.bench import ProjectA2C, PlainA2C
 
 FAST_WRITE = M.TDModule._write_to_tensordict
 LEAN_STEP = LeanTransformedEnv.step

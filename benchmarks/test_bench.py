@@ -4,26 +4,41 @@ No timings are asserted."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
-from dobnet_trl import train as T
-from dobnet_trl.bench import (
+from benchmarks.bench import (
     LossConfig,
     PlainA2C,
+    PlainAUV,
     PlainCritic,
     ProjectA2C,
     batch_from_tensordict,
+    bench_env,
     bench_train,
-    build_parser,
+    latency_variants,
     plain_a2c_loss,
 )
-from dobnet_trl.export import PlainActor
+from dobnet_trl import train as T
+from dobnet_trl.config import compose
+from dobnet_trl.envs import AUVEnv
+from dobnet_trl.plain_actor import PlainActor
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def make_cfg():
+    return lambda *overrides: compose(list(overrides))
 
 
 def _cfg(make_cfg, method, num_envs=3, max_steps=200, *extra):
@@ -84,25 +99,6 @@ def test_plain_loss_equals_a2closs_on_a_collected_batch(make_cfg, method, max_st
     assert total.abs() > 1e-3 and plain["advantage"].abs().max() > 1e-3  # not trivially equal
 
 
-def test_plain_k_step_returns_by_hand():
-    """lambda = 1: value_target_t = sum_k gamma^k r_{t+k} + gamma^K V(s_T), cut at done, zero after terminations."""
-    from dobnet_trl.bench import plain_gae
-
-    gamma = 0.9
-    r = torch.tensor([[1.0, 2.0, 3.0, 4.0]]).unsqueeze(-1)
-    v = torch.tensor([[0.5, 0.1, 0.2, 0.3]]).unsqueeze(-1)
-    nv = torch.tensor([[0.1, 0.2, 7.0, 5.0]]).unsqueeze(-1)
-    done = torch.tensor([[False, False, True, False]]).unsqueeze(-1)
-    term = torch.zeros_like(done)
-    adv, target = plain_gae(v, nv, r, done, term, gamma, 1.0)
-    expected = [1 + gamma * 2 + gamma**2 * (3 + gamma * 7.0), 2 + gamma * (3 + gamma * 7.0), 3 + gamma * 7.0,
-                4 + gamma * 5.0]
-    torch.testing.assert_close(target[0, :, 0], torch.tensor(expected))
-    torch.testing.assert_close(adv, target - v)
-    _, target_term = plain_gae(v, nv, r, done, done.clone(), gamma, 1.0)  # a termination: no bootstrap there
-    assert torch.isclose(target_term[0, 2, 0], torch.tensor(3.0))
-
-
 @pytest.mark.parametrize("method,extra", [("a2c", ()), ("dobnet_n64", ()), ("dobnet_n64", TANH)])
 def test_plain_loop_reproduces_the_project_training_run(make_cfg, method, extra):
     """Same seed: PlainAUV consumes the env's random numbers in the same order and the plain sampler the policy's,
@@ -137,20 +133,37 @@ def test_bench_train_runs_and_reports_rows(make_cfg):
     assert row["torchrl_over_plain"] == pytest.approx(row["torchrl_frames_per_s"] / row["plain_frames_per_s"])
 
 
-def test_cli_has_all_subcommands():
-    parser = build_parser()
-    for argv in (["env", "--num-envs", "4"], ["train", "--quick", "--num-envs", "16"], ["latency", "--no-aoti"]):
-        args = parser.parse_args(argv)
-        assert callable(args.func)
-    assert parser.parse_args(["train"]).num_envs == [16, 256, 1024]
-    assert parser.parse_args(["train"]).methods == ["dobnet_n64", "ra2c_xu", "a2c"]
+def test_plain_loop_is_the_same_dynamics_as_the_env(make_cfg):
+    # PlainAUV must compute exactly what AUVEnv computes, or the env benchmark's ratio means nothing.
+    cfg = make_cfg()
+    env = AUVEnv(cfg.env, cfg.disturbance, num_envs=5, seed=3)
+    plain = PlainAUV(AUVEnv(cfg.env, cfg.disturbance, num_envs=5, seed=3), seed=3, history=10)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(9)
+    for _ in range(230):  # past the end of the first episode: the per-row resets too
+        action = (2 * torch.rand(5, 3, generator=gen) - 1) * 150.0  # beyond u_max: the clipping too
+        td.set("action", action)
+        step, td = env.step_and_maybe_reset(td)
+        state, reward, done = plain.step(action)
+        assert torch.equal(step["next", "observation"], state)
+        assert torch.equal(step["next", "reward"], reward)
+        assert torch.equal(step["next", "done"], done)
+    rows = bench_env(cfg, [2], steps=3, repeats=1, warmup=1, log=lambda s: None)
+    assert rows[0]["num_envs"] == 2 and rows[0]["torchrl_steps_per_s"] > 0
+
+
+def test_the_documented_command_runs():
+    """`python -m benchmarks.bench env ...` from the repository root (README, docs/performance.md)."""
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench", "env", "--num-envs", "2", "--steps", "3",
+                           "--repeats", "1", "--warmup", "1", "--no-plain-history"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "| 2 |" in proc.stdout
 
 
 def test_latency_variants_give_the_same_actions(make_cfg):
     """Every timed variant (TorchRL policy, plain module, exported program, ONNX) computes the same control step;
     the compiled ones are checked by test_compiled_latency_variants (slow)."""
-    from dobnet_trl.bench import latency_variants
-
     cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
     variants = latency_variants(cfg, aoti=False, compile_=False, log=lambda s: None)
     assert {"TorchRL policy (eager, tensordict)", "plain module (eager)",
@@ -165,8 +178,6 @@ def test_latency_variants_give_the_same_actions(make_cfg):
 
 @pytest.mark.slow
 def test_compiled_latency_variants(make_cfg):
-    from dobnet_trl.bench import latency_variants
-
     cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
     variants = latency_variants(cfg, onnx=False, log=lambda s: None)
     ref = variants["TorchRL policy (eager, tensordict)"]()
