@@ -140,7 +140,7 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     frames_per_batch = num_envs * int(cfg.train.frames_per_env)
     if cfg.collector.name == "single":
         # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
-        # faster collection at 16 envs, 1.24x at 256: status in README); traj ids are never read by A2C.
+        # faster collection at 16 envs, 1.24x at 256: docs/speed-notes.md); traj ids are never read by A2C.
         return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
                          device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
@@ -903,7 +903,7 @@ def validate_config(cfg: DictConfig) -> None:
 # The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the
 # gradient's size, so lr >= 1 moves each weight by more than its whole initial scale at every step (train.lr=1e8
 # took the weights to 1e9): an error. Up to 1 a rate is only unusual: a warning outside [1e-6, 1e-2], where a run
-# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (the README's best is 2.1e-3).
+# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (a shipped model used 2.1e-3).
 LR_ERROR_ABOVE = 1.0
 LR_WARN_RANGE = (1e-6, 1e-2)
 

@@ -54,7 +54,7 @@ class PreviousAction(Transform):
 
 # Transforms whose step only reads the input tensordict and writes the "next" one, with no inverse (action-side)
 # part and no post-step-mdp hook: for chains made only of these, TransformedEnv's defensive work is not needed.
-# A project transform of the same kind says so with a class attribute `lean_safe = True` (train.ResetRNGRecorder).
+# A project transform of the same kind says so with a class attribute `lean_safe = True` (checkpoints.ResetRNGRecorder).
 _LEAN_TYPES = (InitTracker, StepCounter, RewardSum, CatFrames, TensorDictPrimer, PreviousAction)
 
 
@@ -76,6 +76,9 @@ class LeanTransformedEnv(TransformedEnv):
     other chain (e.g. after `append_transform(SomeActionTransform())`), a partial "_step" mask, or
     `run_type_checks=True`, takes TorchRL's own path unchanged. A "next" preset (a recurrent policy's
     ("next", hidden) outputs) is merged as TorchRL merges it: before the transforms, the env's entries first.
+
+    It overrides private TransformedEnv / EnvBase methods of torchrl 0.14.1: docs/speed-notes.md lists every such
+    override with its reason, its test and its upstream status (check there before upgrading torchrl).
     """
 
     def _lean(self) -> bool:
