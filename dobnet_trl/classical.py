@@ -257,21 +257,19 @@ class DOBCController(ClassicalController):
 
 
 def classical_from_method_cfg(method: Mapping[str, Any], params: VehicleParams, dt: float) -> ClassicalController:
-    """RISE or DOBC from its method config (conf/method/<name>.yaml)."""
+    """RISE or DOBC from its method config (conf/method/<name>.yaml: every key read as the file has it)."""
     name = method["name"]
     if name == "rise":
         return RISEController(params, dt, ks=method["ks"], alpha1=method["alpha1"], alpha2=method["alpha2"],
-                              beta=method["beta"], e2_init_offset=method.get("e2_init_offset", True),
-                              integral_limit=method.get("integral_limit", None))
+                              beta=method["beta"], e2_init_offset=method["e2_init_offset"],
+                              integral_limit=method["integral_limit"])
     if name == "dobc":
-        nominal = method.get("nominal", {}) or {}
-        rbf = method.get("rbf", {}) or {}
+        nominal, rbf = method["nominal"], method["rbf"]
         if isinstance(rbf, DictConfig):
             rbf = OmegaConf.to_container(rbf, resolve=True)
-        return DOBCController(params, dt, c=method["c"], wn=method["wn"], zeta=method.get("zeta", 1.0),
-                              observer_form=method.get("observer_form", "corrected"),
-                              mass_scale=nominal.get("mass_scale", 1.0), drag_scale=nominal.get("drag_scale", 1.0),
-                              rbf=rbf)
+        return DOBCController(params, dt, c=method["c"], wn=method["wn"], zeta=method["zeta"],
+                              observer_form=method["observer_form"], mass_scale=nominal["mass_scale"],
+                              drag_scale=nominal["drag_scale"], rbf=rbf)
     raise ValueError(f"no classical controller named {name!r} here (rise, dobc; dobnet_trl.controllers builds "
                      "the others)")
 

@@ -246,17 +246,15 @@ class PredictiveMPCController(ClassicalController):
 
 def predictive_from_method_cfg(method: Mapping[str, Any], params: VehicleParams, dt: float,
                                env_cfg: Mapping[str, Any]) -> PredictiveMPCController:
-    """Build the controller from conf/method/predictive_mpc.yaml and the env config (Q, R, substeps)."""
-    pred = method.get("predictor", {}) or {}
-    mpc = method.get("mpc", {}) or {}
+    """Build the controller from conf/method/predictive_mpc.yaml (every key read as the file has it, no second
+    set of defaults here) and the env config (Q, R, substeps)."""
+    pred, mpc = method["predictor"], method["mpc"]
     return PredictiveMPCController(
         params, dt, list(env_cfg["state_cost"]), list(env_cfg["action_cost"]),
-        horizon=int(method.get("horizon", 40)), replan_every=int(method.get("replan_every", 4)),
-        window=int(pred.get("window", 120)), order=int(pred.get("order", 6)), lag=int(pred.get("lag", 4)),
-        form=str(pred.get("form", "ar")), ridge=float(pred.get("ridge", 1e-6)),
-        warmup_steps=int(pred.get("warmup_steps", 10)), deconvolve=bool(pred.get("deconvolve", True)),
-        max_iter=int(mpc.get("max_iter", 20)), ftol=float(mpc.get("ftol", 1e-10)),
-        terminal_weight=float(mpc.get("terminal_weight", 1.0)),
-        prediction_bound=float(pred.get("bound", 3.0)), substeps=int(env_cfg.get("substeps", 1)),
-        observer={"c": method.get("c", 10.0), "observer_form": method.get("observer_form", "corrected")},
+        horizon=int(method["horizon"]), replan_every=int(method["replan_every"]),
+        window=int(pred["window"]), order=int(pred["order"]), lag=int(pred["lag"]), form=str(pred["form"]),
+        ridge=float(pred["ridge"]), warmup_steps=int(pred["warmup_steps"]), deconvolve=bool(pred["deconvolve"]),
+        max_iter=int(mpc["max_iter"]), ftol=float(mpc["ftol"]), terminal_weight=float(mpc["terminal_weight"]),
+        prediction_bound=float(pred["bound"]), substeps=int(env_cfg["substeps"]),
+        observer={"c": method["c"], "observer_form": method["observer_form"]},
     )

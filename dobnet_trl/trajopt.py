@@ -531,20 +531,17 @@ def solve_mpc(realisation: Mapping[str, torch.Tensor], env_cfg: Mapping[str, Any
 
 def plan(realisation: Mapping[str, torch.Tensor], env_cfg: Mapping[str, Any], method_cfg: Mapping[str, Any],
          device: torch.device | str | None = None) -> TrajOptResult:
-    """Dispatch on method.mode (full | mpc) with the gains of conf/method/trajopt.yaml."""
-    mode = method_cfg.get("mode", "full")
-    common = dict(warm_start=method_cfg.get("warm_start", "dobc"),
-                  round_controls=method_cfg.get("round_controls", True), device=device)
+    """Dispatch on method.mode (full | mpc) with the gains of conf/method/trajopt.yaml (read as the file has them)."""
+    mode = method_cfg["mode"]
+    common = dict(warm_start=method_cfg["warm_start"], round_controls=method_cfg["round_controls"], device=device)
     if mode == "full":
-        return solve_trajopt(realisation, env_cfg, solver=method_cfg.get("solver", "ilqr"),
-                             max_iter=int(method_cfg.get("max_iter", 200)), ftol=float(method_cfg.get("ftol", 1e-12)),
-                             polish_iter=int(method_cfg.get("polish_iter", 0)), **common)
+        return solve_trajopt(realisation, env_cfg, solver=method_cfg["solver"], max_iter=int(method_cfg["max_iter"]),
+                             ftol=float(method_cfg["ftol"]), polish_iter=int(method_cfg["polish_iter"]), **common)
     if mode == "mpc":
-        mpc = method_cfg.get("mpc", {}) or {}
-        return solve_mpc(realisation, env_cfg, horizon=int(method_cfg.get("horizon", 20)),
-                         replan_every=int(method_cfg.get("replan_every", 1)),
-                         max_iter=int(mpc.get("max_iter", 30)), ftol=float(mpc.get("ftol", 1e-10)),
-                         terminal_weight=float(mpc.get("terminal_weight", 1.0)), **common)
+        mpc = method_cfg["mpc"]
+        return solve_mpc(realisation, env_cfg, horizon=int(method_cfg["horizon"]),
+                         replan_every=int(method_cfg["replan_every"]), max_iter=int(mpc["max_iter"]),
+                         ftol=float(mpc["ftol"]), terminal_weight=float(mpc["terminal_weight"]), **common)
     raise ValueError(f"trajopt mode must be full or mpc, got {mode!r}")
 
 
