@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from dobnet_trl import convert as cv
+from dobnet_trl.records import user_record
 from dobnet_trl.envs import disturbances as dist
 from dobnet_trl.envs.disturbances import DisturbanceDataError, EpisodeGrid, RecordedDisturbance, read_force_csv
 
@@ -169,7 +170,7 @@ def test_convert_unwritable_out_folder_is_refused_before_converting(tmp_path, ca
 
     monkeypatch.setattr(tempfile, "NamedTemporaryFile", denied)  # what a read-only folder does (we run as root)
     read = []
-    monkeypatch.setattr(cv, "read_columns", lambda *a, **k: read.append(a))
+    monkeypatch.setattr(user_record, "read_columns", lambda *a, **k: read.append(a))  # where convert record reads
     assert cv.main(_record_args(tmp_path)) == 2
     assert "cannot write in folder" in capsys.readouterr().err and not read
 
