@@ -1,7 +1,11 @@
 # `python -m dobnet_trl.compare disturbance=large episodes=100 seed=1000 out_dir=results/large`
+# Every method through conf/evaluate.yaml; like it, this config does not inherit the training config.
 defaults:
-  - config
+  - env: auv
+  - disturbance: large
   - _self_
+
+threads: 1              # torch threads for every evaluation (as evaluate.yaml)
 
 methods: [rise, dobc, a2c, hwa2c_x, hwa2c_xu, ra2c_x, ra2c_xu, dobnet_n3, dobnet_n64, predictive_mpc, trajopt]
 episodes: 100

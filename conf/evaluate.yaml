@@ -1,8 +1,12 @@
 # `python -m dobnet_trl.evaluate +method=NAME disturbance=SCENARIO [checkpoint=PATH] episodes=E seed=S out=FILE.json`
+# Only what an evaluation reads: the vehicle (env), the disturbance and the method (+method=). It does not inherit
+# the training config: a learned method's network and training settings come from its checkpoint.
 defaults:
-  - config
+  - env: auv
+  - disturbance: large
   - _self_
 
+threads: 1           # torch threads (the published metrics were computed with 1; config.yaml says why)
 checkpoint: null     # learned methods: a .pt from train; default pretrained/{method}-{small|large}.pt
 episodes: 100        # one episode per environment, all in one seeded batch: identical across methods
 seed: 1000           # evaluation seed (training uses other seeds): fixes initial states and disturbances

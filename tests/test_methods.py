@@ -55,7 +55,7 @@ def test_a_method_file_with_a_wrong_name_or_kind_is_refused(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("command", ["dobnet_trl.train", "dobnet_trl.evaluate"])
 def test_every_command_refuses_an_unknown_method_listing_the_names(command, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", command, "+method=dobnet", "logger=none", f"hydra.run.dir={tmp_path}"],
+    proc = subprocess.run([sys.executable, "-m", command, "+method=dobnet", f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "dobnet" in proc.stderr and all(name in proc.stderr for name in METHODS)  # hydra's list, or ours
