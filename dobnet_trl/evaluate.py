@@ -27,7 +27,6 @@ from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
-from dobnet_trl.trajopt import OpenLoopPolicy, plan
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
 CONVERGED_WINDOW = 50  # converged region: max distance over the last 50 steps
@@ -88,23 +87,15 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     [episodes, max_steps] and extra information (realisation, solver report for the oracle)."""
     env = make_env_from_config(cfg, num_envs=episodes, seed=seed, history=True)
     base = env.base_env
-    kind = method_kind(cfg)
-    info: dict[str, Any] = {}
-    if kind == "oracle":
-        td0 = env.reset()
-        realisation = base.episode_realisation()
-        start = time.perf_counter()
-        result = plan(realisation, cfg.env, cfg.method, device=base.device)
-        info["solve_time_s"] = time.perf_counter() - start
-        info["solver"] = result.summary()
-        policy = OpenLoopPolicy(result.controls)
-    else:
-        policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
-        td0 = env.reset()
-        realisation = base.episode_realisation()
-    info["realisation"] = realisation
+    policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
+    td0 = env.reset()
+    info: dict[str, Any] = {"realisation": base.episode_realisation()}
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(base.max_steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
+    plans = getattr(policy, "results", None)  # the oracle's: one batched solve, at the episodes' start
+    if plans:
+        info["solve_time_s"] = sum(result.solve_time for result in plans)
+        info["solver"] = plans[0].summary()
     return rollout, info
 
 

@@ -33,20 +33,16 @@ def default_checkpoint(method: str, scenario: str) -> Path:
 
 
 def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None = None) -> TensorDictModuleBase:
-    """The method of cfg.method as a policy on env (a learned actor loads its weights from `checkpoint`, or the
-    shipped pretrained model). Appends the primers its recurrent/controller state needs to env. The oracle
-    (trajopt) needs the episode realisation and is built by `dobnet_trl.trajopt`, not here."""
-    kind = method_kind(cfg)
-    name = str(cfg.method.name)
-    if kind == "classical":
-        policy = make_controller(cfg, env)
-    elif kind == "learned":
+    """The method of cfg.method as a policy on env, whatever its kind: a learned actor loads its weights from
+    `checkpoint` (or the shipped pretrained model); classical controllers and the oracle are built from their
+    config (dobnet_trl.controllers; the oracle plans each episode when it starts, from the env's realisation, and
+    keeps its solver reports in `policy.results`). Appends the primers its recurrent/controller state needs to
+    env: reset the env after this call."""
+    if method_kind(cfg) == "learned":
         policy = load_learned_actor(cfg, env, checkpoint)
-    elif kind == "oracle":
-        raise ValueError(f"method {name!r} is the trajectory-optimisation oracle: build it with dobnet_trl.trajopt")
     else:
-        raise ValueError(f"method {name!r} has unknown kind {kind!r} (learned, classical or oracle)")
-    primers = get_primers_from_module(policy)
+        policy = make_controller(cfg, env)
+    primers = get_primers_from_module(policy, warn=False)  # None for stateless policies
     if primers is not None:
         env.append_transform(primers)
     return policy

@@ -59,3 +59,26 @@ def test_every_command_refuses_an_unknown_method_listing_the_names(command, tmp_
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "dobnet" in proc.stderr and all(name in proc.stderr for name in METHODS)  # hydra's list, or ours
+
+
+@pytest.mark.parametrize("method", ["rise", "predictive_mpc", "a2c", "trajopt"])
+def test_one_policy_factory_serves_every_kind(method):
+    """policies.make_policy builds any method (classical, learned from its shipped checkpoint, the oracle), as
+    evaluate uses it; the actions respect the thrust limits."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.envs import make_env_from_config
+    from dobnet_trl.policies import make_policy
+
+    cfg = compose([f"+method={method}", "disturbance=large", "env.max_steps=120"])
+    env = make_env_from_config(cfg, num_envs=2, seed=4)
+    policy = make_policy(cfg, env)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.rollout(120, policy, break_when_any_done=False)
+    u_max = torch.tensor(list(cfg.env.u_max))
+    assert td["action"].shape == (2, 120, 3) and (td["action"].abs() <= u_max + 1e-4).all()
+    assert torch.isfinite(td["next", "observation"]).all()
+    if method == "trajopt":
+        assert len(policy.results) == 1  # one batched plan when the episodes start
