@@ -69,7 +69,8 @@ class ResetRNGRecorder(Transform):
         return tensordict
 
 
-def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
+def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,
+                    actor=None) -> TransformedEnv:
     """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
     env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
                                preview_steps=critic_preview_steps(cfg))
