@@ -63,6 +63,8 @@ train:
   warm_start_teacher_fraction_decay: 0.5   # ... times this per round (the student drives the rest)
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
   warm_start_critic_updates: 50 # first RL updates after a warm start: critic only (the actor keeps the clone)
+  warm_start_from: null         # or a checkpoint: RL starts from its actor (e.g. a warm start's frames-0 clone)
+  actor_lr_scale: 1.0           # the actor's learning rate = train.lr x this (the critic's: train.lr)
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   resume: null                  # a checkpoint .pt or a run folder (its final.pt / latest checkpoint)
   run_dir: null                 # null: hydra's run folder

@@ -185,8 +185,20 @@ def learning_rate(cfg: DictConfig, frames: int) -> float:
 
 
 def make_optimizer(cfg: DictConfig, loss: A2CLoss) -> torch.optim.Optimizer:
+    """RMSprop or Adam over the loss's parameters. train.actor_lr_scale != 1: two groups, the actor's at
+    train.lr x actor_lr_scale (each group's "lr_scale"; the schedule keeps the ratio): a slow actor next to a
+    fast critic, for fine-tuning a warm-started actor."""
     t = cfg.train
-    params = list(loss.parameters())
+    scale = float(t.get("actor_lr_scale", 1.0))
+    if not scale > 0:
+        raise ValueError(f"train.actor_lr_scale must be > 0, got {scale}")
+    if scale != 1.0:
+        actor_params = list(loss.actor_network.parameters())
+        ids = {id(p) for p in actor_params}
+        params = [{"params": actor_params, "lr": float(t.lr) * scale, "lr_scale": scale},
+                  {"params": [p for p in loss.parameters() if id(p) not in ids], "lr_scale": 1.0}]
+    else:
+        params = list(loss.parameters())
     if t.optimizer == "rmsprop":
         return torch.optim.RMSprop(params, lr=float(t.lr), alpha=float(t.rmsprop_alpha), eps=float(t.rmsprop_eps))
     if t.optimizer == "adam":
@@ -452,7 +464,19 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             _say(f"note: resuming from a checkpoint taken mid-episode ({frames} frames): "
                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
     warm = resume.get("warm_start") if resume is not None else None
-    if resume is None and t.get("warm_start"):
+    if resume is None and t.get("warm_start_from"):
+        # RL from an earlier run's actor (e.g. a warm start's frames-0 clone): a fine-tuning recipe can then be
+        # compared on one and the same clone. Its warm-start record comes along (the frames it cost).
+        source = load_checkpoint(t.warm_start_from)
+        if source["cfg"]["method"]["name"] != cfg.method.name:
+            raise TrainingError(f"train.warm_start_from={t.warm_start_from} holds method "
+                                f"{source['cfg']['method']['name']!r}, not {cfg.method.name!r}")
+        actor.load_state_dict(source["actor"])
+        warm = {**(source.get("warm_start") or {}), "from": str(t.warm_start_from),
+                "from_frames": int(source["frames"])}
+        _say(f"warm start from {t.warm_start_from} ({int(source['frames']):,} RL frames, "
+             f"{int(warm.get('frames', 0)):,} warm-start frames)")
+    elif resume is None and t.get("warm_start"):
         # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
@@ -522,7 +546,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         for data in collector or ():
             if schedule_lr:
                 for group in optimizer.param_groups:
-                    group["lr"] = learning_rate(cfg, frames)
+                    group["lr"] = learning_rate(cfg, frames) * group.get("lr_scale", 1.0)
             frames += data.numel()
             updates += 1
             try:
@@ -1034,6 +1058,9 @@ def validate_config(cfg: DictConfig) -> None:
     if teacher is not None:
         from dobnet_trl.warm_start import TEACHERS
 
+        if cfg.train.get("warm_start_from"):
+            raise TrainingError("train.warm_start and train.warm_start_from are exclusive: a teacher to clone, or a "
+                                "checkpoint whose actor to start from")
         if str(teacher) not in TEACHERS:
             raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
                                 f"controller to clone), got {teacher!r}")

@@ -59,7 +59,14 @@ ARMS: dict[str, dict[str, str]] = {
                                        "train.warm_start_teacher_fraction_decay": "0.5",
                                        "train.warm_start_log_std": "-2.0", "train.warm_start_critic_updates": "50",
                                        "train.checkpoint_every_frames": "500000"},
+    # fine-tuning the same clone (the frames-0 checkpoint of the arm above, same seed) gently: a 10x slower actor
+    # than critic, no entropy bonus, 200 critic-only updates first ({clone}: that checkpoint, per seed)
+    "warm_mpc_finetune": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
+                          "train.warm_start_from": "{clone}", "train.actor_lr_scale": "0.1",
+                          "train.entropy_coeff": "0", "train.warm_start_critic_updates": "200",
+                          "train.checkpoint_every_frames": "500000"},
 }
+CLONE_ARM = "ppo_privileged_stable_warm_mpc"
 
 
 NUM_ENVS = 64  # set by --envs: every arm of a stage trains with the same environment count
@@ -76,7 +83,9 @@ def run_dir(arm: str, seed: int, frames: int) -> Path:
 
 def train_command(arm: str, seed: int, frames: int, extra: list[str]) -> list[str]:
     folder = run_dir(arm, seed, frames)
-    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *[f"{k}={v}" for k, v in ARMS[arm].items()], *extra, f"disturbance={SCENARIO}",
+    clone = run_dir(CLONE_ARM, seed, frames) / "checkpoint_000000000000.pt"
+    overrides = [f"{k}={v.format(clone=clone)}" for k, v in ARMS[arm].items()]
+    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *overrides, *extra, f"disturbance={SCENARIO}",
            f"env.num_envs={NUM_ENVS}", f"seed={seed}",
            f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
     if any(folder.glob("checkpoint_*.pt")) or (folder / "final.pt").is_file():

@@ -148,3 +148,34 @@ def test_unknown_teacher_is_refused_before_anything_is_written(tmp_path, teacher
     with pytest.raises(TrainingError, match="train.warm_start must be null or one of"):
         train(compose(["+method=dobnet_n64", *TINY, f"train.warm_start={teacher}", f"train.run_dir={run_dir}"]))
     assert not run_dir.exists()
+
+
+def test_warm_start_from_a_clone_loads_its_actor_and_record(tmp_path):
+    first = tmp_path / "first"
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=80", f"train.run_dir={first}"]))
+    clone = first / "checkpoint_000000000000.pt"
+    second = tmp_path / "second"
+    train(compose(["+method=dobnet_n64", *TINY, f"train.warm_start_from={clone}", "train.total_frames=160",
+                   "train.warm_start_critic_updates=1", "train.actor_lr_scale=0.1", f"train.run_dir={second}"]))
+    state = load_checkpoint(second / "final.pt")
+    assert state["warm_start"]["from"] == str(clone) and state["warm_start"]["teacher"] == "dobc"
+    assert state["warm_start"]["frames"] == 2 * 4 * 20
+    # one critic-only update, then one update of both: the actor moved, from the clone's weights
+    source = load_checkpoint(clone)["actor"]
+    moved = [k for k in source if not torch.equal(source[k], state["actor"][k])]
+    assert moved
+
+
+def test_warm_start_and_warm_start_from_are_exclusive(tmp_path):
+    with pytest.raises(TrainingError, match="exclusive"):
+        train(compose(["+method=dobnet_n64", *TINY, *WARM, f"train.warm_start_from={tmp_path / 'x.pt'}",
+                       f"train.run_dir={tmp_path / 'run'}"]))
+
+
+def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
+    cfg, env, actor, critic = _setup(["train.actor_lr_scale=0.1", "train.lr=1e-3"])
+    optimizer = make_optimizer(cfg, make_loss(cfg, actor, critic))
+    groups = optimizer.param_groups
+    assert [g["lr"] for g in groups] == pytest.approx([1e-4, 1e-3])
+    assert {id(p) for p in groups[0]["params"]} == {id(p) for p in actor.parameters()}
+    assert {id(p) for p in groups[1]["params"]} == {id(p) for p in critic.parameters()}
