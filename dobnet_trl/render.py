@@ -43,25 +43,21 @@ class EpisodeArtist:
     frame repeats the last step's forces)."""
 
     def __init__(self, positions: np.ndarray, disturbance: np.ndarray, thrust: np.ndarray, u_max: Sequence[float],
-                 dt: float, title: str = "", size: tuple[float, float] = (9.0, 4.5), dpi: int = 80) -> None:
-        self.positions = np.asarray(positions, dtype=float)
-        self.disturbance = np.asarray(disturbance, dtype=float)
-        self.thrust = np.asarray(thrust, dtype=float)
-        if self.positions.ndim != 2 or self.positions.shape[1] != 3 or len(self.positions) < 1:
-            raise ValueError(f"positions must be [T+1, 3], got shape {self.positions.shape}")
-        steps = len(self.positions) - 1
-        for name, arr in (("disturbance", self.disturbance), ("thrust", self.thrust)):
-            if arr.shape != (steps, 3):
-                raise ValueError(f"{name} must be [T, 3] = [{steps}, 3] for {steps + 1} positions, got {arr.shape}")
+                 dt: float, title: str = "", size: tuple[float, float] = (9.0, 4.5), dpi: int = 80,
+                 limit: float | None = None, duration: float | None = None) -> None:
+        """`limit` (m, half-width of the 3-D view) and `duration` (s, the time axis): fixed axes for an episode
+        still running (the gymnasium env); by default both fit the whole episode given."""
+        self.dt = float(dt)
+        self._live = duration is not None  # an episode still running: the distance axis only grows
+        self._ylim_set = False
+        self.set_episode(positions, disturbance, thrust)
         self.scale = ARROW_AT_UMAX / np.asarray(u_max, dtype=float).mean()
-        self.distance = np.linalg.norm(self.positions, axis=-1)
-        self.time = np.arange(steps + 1) * float(dt)
 
         self.fig = plt.figure(figsize=size, dpi=dpi)
         grid = self.fig.add_gridspec(1, 2, width_ratios=(1.15, 1.0))
         ax = self.ax3d = self.fig.add_subplot(grid[0], projection="3d")
         # One limit for every axis (a sphere stays a sphere), wide enough for the path and the vehicle.
-        lim = max(1.0, float(np.nanmax(np.abs(self.positions))) + 0.5)
+        lim = float(limit) if limit else max(1.0, float(np.nanmax(np.abs(self.positions))) + 0.5)
         ax.set_xlim(-lim, lim), ax.set_ylim(-lim, lim), ax.set_zlim(-lim, lim)
         ax.set_xlabel("x - x* [m]", fontsize=8), ax.set_ylabel("y - y* [m]", fontsize=8)
         ax.set_zlabel("z - z* [m]", fontsize=8)
@@ -74,8 +70,8 @@ class EpisodeArtist:
         ax.legend(loc="upper left", fontsize=6, framealpha=0.6)
 
         ax2 = self.ax_dist = self.fig.add_subplot(grid[1])
-        ax2.set_xlim(0, max(self.time[-1], float(dt)))
-        ax2.set_ylim(0, max(0.1, 1.1 * float(np.nanmax(self.distance))))
+        ax2.set_xlim(0, float(duration) if duration else max(self.time[-1], self.dt))
+        self._fit_distance_axis()
         ax2.set_xlabel("time [s]")
         ax2.set_ylabel("distance to target [m]")
         ax2.grid(alpha=0.3)
@@ -85,6 +81,33 @@ class EpisodeArtist:
         if title:
             self.fig.suptitle(title, fontsize=9)
         self.fig.tight_layout()
+
+    def set_episode(self, positions: np.ndarray, disturbance: np.ndarray, thrust: np.ndarray) -> None:
+        """Replace the episode drawn (same figure): positions [T+1, 3], disturbance and thrust [T, 3]."""
+        positions = np.asarray(positions, dtype=float)
+        disturbance, thrust = np.asarray(disturbance, dtype=float), np.asarray(thrust, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 1:
+            raise ValueError(f"positions must be [T+1, 3], got shape {positions.shape}")
+        steps = len(positions) - 1
+        if steps == 0:  # the start alone (an episode just reset): no force yet
+            disturbance, thrust = disturbance.reshape(0, 3), thrust.reshape(0, 3)
+        for name, arr in (("disturbance", disturbance), ("thrust", thrust)):
+            if arr.shape != (steps, 3):
+                raise ValueError(f"{name} must be [T, 3] = [{steps}, 3] for {steps + 1} positions, got {arr.shape}")
+        if len(positions) < len(getattr(self, "positions", ())):
+            self._ylim_set = False  # a new episode: its own distance scale
+        self.positions, self.disturbance, self.thrust = positions, disturbance, thrust
+        self.distance = np.linalg.norm(positions, axis=-1)
+        self.time = np.arange(steps + 1) * self.dt
+        if hasattr(self, "ax_dist"):
+            self._fit_distance_axis()
+
+    def _fit_distance_axis(self) -> None:
+        top = max(0.1, 1.1 * float(np.nanmax(self.distance)))
+        if self._live:
+            top = max(top, self.ax_dist.get_ylim()[1] if self._ylim_set else 0.0)
+        self.ax_dist.set_ylim(0, top)
+        self._ylim_set = True
 
     @property
     def frames(self) -> int:

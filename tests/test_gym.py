@@ -99,5 +99,34 @@ def test_bad_actions_and_arguments():
         env.step(np.array([np.nan, 0.0, 0.0], dtype=np.float32))
     with pytest.raises(TypeError, match="one vehicle"):
         gymnasium.make(GYM_ID, num_envs=4)
-    with pytest.raises(ValueError, match="render"):
-        gymnasium.make(GYM_ID, render_mode="human")
+    with pytest.raises(ValueError, match="render_mode must be None or one of"):
+        gymnasium.make(GYM_ID, render_mode="ansi")  # ("human" is gymnasium's HumanRendering over rgb_array)
+
+
+def test_spec_max_episode_steps_is_the_env_episode_length():
+    env = gymnasium.make(GYM_ID)
+    assert env.spec.max_episode_steps == 200 == int(env.unwrapped.cfg.env.max_steps)
+    short = gymnasium.make(GYM_ID, max_steps=5)  # a shorter episode: the env truncates itself first
+    short.reset(seed=0)
+    flags = [short.step(np.zeros(3, dtype=np.float32))[3] for _ in range(5)]
+    assert flags == [False] * 4 + [True]
+
+
+def test_rgb_array_render():
+    env = gymnasium.make(GYM_ID, render_mode="rgb_array", disturbance="small")
+    assert env.metadata["render_fps"] == round(1 / float(env.unwrapped.cfg.env.dt))
+    env.reset(seed=1)
+    first = env.render()
+    assert isinstance(first, np.ndarray) and first.dtype == np.uint8 and first.shape == (360, 720, 3)
+    assert first.std() > 0
+    for _ in range(10):
+        env.step(np.full(3, 120.0, dtype=np.float32))
+    later = env.render()
+    assert later.shape == first.shape and not np.array_equal(first, later)  # the vehicle moved, the curve grew
+    env.reset(seed=1)
+    assert np.array_equal(env.render(), first)  # a new episode starts from a clean picture
+    env.close()
+    with pytest.raises(RuntimeError, match="reset"):
+        gymnasium.make(GYM_ID, render_mode="rgb_array").unwrapped.render()
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert gymnasium.make(GYM_ID).unwrapped.render() is None

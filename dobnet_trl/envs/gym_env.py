@@ -9,7 +9,12 @@ libraries. It runs the same AUVEnv (batch of one) so that the physics, disturban
 The action is the thrust force in newtons (Box +-u_max; out-of-range values are clipped by the environment,
 `info["applied_action"]` is the force applied), or in [-1, 1] x u_max with `normalized_actions=True` (what
 libraries such as Stable-Baselines3 prefer). `info["disturbance"]` is the disturbance force of the step (N);
-it is for analysis, not for the policy. Episodes truncate after env.max_steps (200) steps.
+it is for analysis, not for the policy. Episodes truncate after env.max_steps (200) steps; the registered id's
+`spec.max_episode_steps` is that default (a `max_steps=` keyword shortens the episode, the env truncates itself).
+
+`render_mode="rgb_array"`: `render()` returns the current state as an [H, W, 3] uint8 picture (matplotlib Agg:
+the vehicle and its path relative to the target, the disturbance and thrust vectors of the last step, the
+distance so far; dobnet_trl.render). Drawing costs ~0.1 s a frame, so render only the frames you keep.
 
 Seeding follows gymnasium: `reset(seed=s)` makes the episode sequence reproducible; a first `reset()` without a
 seed draws one from `self.np_random` (fresh entropy), so unseeded copies (e.g. in a vector env) differ, unless
@@ -26,7 +31,7 @@ import torch
 
 
 class AUVStationKeepingEnv(gymnasium.Env):
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}  # 20: 1 / dt of conf/env/auv.yaml
 
     def __init__(
         self,
@@ -39,9 +44,10 @@ class AUVStationKeepingEnv(gymnasium.Env):
         from dobnet_trl.config import compose, group_choices, kwargs_to_overrides
         from dobnet_trl.envs.auv import AUVEnv
 
-        if render_mode is not None:
-            raise ValueError(f"AUVStationKeepingEnv has no render modes (got render_mode={render_mode!r})")
-        self.render_mode = None
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"AUVStationKeepingEnv: render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
         for key in ("num_envs", "device"):
             if key in kwargs:
                 raise TypeError(f"the gymnasium environment is one vehicle on the CPU: {key}= is not accepted "
@@ -60,6 +66,8 @@ class AUVStationKeepingEnv(gymnasium.Env):
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32)
         self._td = None
         self._episode_over = False
+        self._trace: dict[str, list[np.ndarray]] = {"position": [], "disturbance": [], "thrust": []}
+        self._artist = None
 
     @property
     def auv(self):
@@ -76,7 +84,10 @@ class AUVStationKeepingEnv(gymnasium.Env):
             self._seeded = True
         self._td = self._env.reset()
         self._episode_over = False
-        return self._td["observation"][0].numpy().copy(), self._info(self._td)
+        obs = self._td["observation"][0].numpy().copy()
+        if self.render_mode is not None:  # the episode so far, for render()
+            self._trace = {"position": [obs[:3]], "disturbance": [], "thrust": []}
+        return obs, self._info(self._td)
 
     def step(self, action):
         if self._td is None:
@@ -92,7 +103,41 @@ class AUVStationKeepingEnv(gymnasium.Env):
         obs = out["observation"][0].numpy().copy()
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
         self._episode_over = terminated or truncated
-        return obs, float(out["reward"]), terminated, truncated, self._info(out)
+        info = self._info(out)
+        if self.render_mode is not None:
+            self._trace["position"].append(obs[:3])
+            self._trace["disturbance"].append(info["disturbance"])
+            self._trace["thrust"].append(info["applied_action"])
+        return obs, float(out["reward"]), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """render_mode="rgb_array": the current state as [H, W, 3] uint8; None without a render mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("AUVStationKeepingEnv.render() without a render_mode: make the env with "
+                                  "render_mode='rgb_array'")
+            return None
+        if self._td is None:
+            raise RuntimeError("AUVStationKeepingEnv: call reset() before render()")
+        from dobnet_trl.render import EpisodeArtist
+
+        trace = {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in self._trace.items()}
+        if self._artist is None:
+            dt, steps = float(self.cfg.env.dt), int(self.cfg.env.max_steps)
+            # fixed axes: the start box (+-init_position_range) and the vehicle's half-size beside it
+            limit = float(self.cfg.env.init_position_range) + 0.5
+            self._artist = EpisodeArtist(trace["position"], trace["disturbance"], trace["thrust"], self.u_max, dt,
+                                         title=f"dobnet_trl/AUVStationKeeping-v0, disturbance "
+                                               f"'{self.cfg.disturbance.name}'", limit=limit, duration=dt * steps)
+        else:
+            self._artist.set_episode(trace["position"], trace["disturbance"], trace["thrust"])
+        self._artist.draw(self._artist.frames - 1)
+        return self._artist.rgb()
+
+    def close(self) -> None:
+        if self._artist is not None:
+            self._artist.close()
+            self._artist = None
+        super().close()
 
     @staticmethod
     def _info(td) -> dict[str, Any]:
