@@ -175,22 +175,108 @@ def results_folder_table(folder: Path) -> str:
     return results_table({m: load_metrics(found[m]) for m in LABELS if m in found})
 
 
+def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = None) -> Path:
+    """Learning curves of one's own runs (dobnet_trl.runs.RunRecord): one panel per disturbance, one line per
+    method; several seeds of a method draw their median with the seeds' min-max as a band. `fmt`: the file
+    format where the name does not say it (a staging file)."""
+    from dobnet_trl.runs import group_runs, seed_band, smooth
+
+    groups = {k: [r for r in rs if len(r.curve[0])] for k, rs in group_runs(list(runs)).items()}
+    groups = {k: rs for k, rs in groups.items() if rs}
+    if not groups:
+        raise ValueError("none of these runs recorded a training curve (no checkpoint with a reward, no csv log): "
+                         "classical methods have nothing to train")
+    scenarios = sorted({d for _, d in groups})
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(6.5 * len(scenarios), 4.2), squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios):
+        for (method, disturbance), rs in groups.items():
+            if disturbance != scenario:
+                continue
+            sparse = all(r.curve_source == "checkpoints" for r in rs)
+            marker, where = ("o", ", checkpoints") if sparse else (None, "")
+            if len(rs) == 1:
+                frames, reward = rs[0].curve
+                v = smooth(reward)
+                ax.plot(frames[len(frames) - len(v):], v, marker=marker, label=f"{_label(method)} (seed {rs[0].seed}{where})")
+                continue
+            grid, med, low, high = seed_band([r.curve for r in rs])
+            (line,) = ax.plot(grid, med, label=f"{_label(method)} (median of {len(rs)} seeds{where})")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.set_xlabel("frames (environment steps)")
+        ax.set_ylabel("episode reward (training, stochastic policy)")
+        ax.set_title(f"disturbance '{scenario}'")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    note = "band: min-max over seeds; smoothed; training returns sample the stochastic policy (evaluate: its mean)"
+    fig.suptitle(title or "Training curves", fontsize=11)
+    fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=7, color="0.35")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=120, format=fmt)
+    plt.close(fig)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
     import sys
 
     parser = argparse.ArgumentParser(
         prog="python -m dobnet_trl.plotting",
-        description="The figures of section V are drawn by `python -m dobnet_trl.compare` (see its --help) from "
-        "the metrics JSON and .npz files it writes. This command prints the results table of such a folder "
-        "(markdown, the README's format) without writing anything.")
-    parser.add_argument("folder", type=Path, help="a results folder, e.g. results/large")
+        description="Tables and figures from folders, writing nothing unless asked. FOLDER: prints the results "
+        "table of a results folder written by `python -m dobnet_trl.compare` (markdown, the README's format; "
+        "compare draws the figures of section V, see its --help). --runs: your own training runs.",
+        epilog="examples:\n"
+        "  python -m dobnet_trl.plotting results/large\n"
+        "  python -m dobnet_trl.plotting --runs outputs/2026-12-15/10-00-00 --out curves.png\n"
+        "  python -m dobnet_trl.plotting --runs multirun/learned_methods/2026-12-15_10-00-00 --out sweep.png "
+        "--table-out sweep.md\n"
+        "Curves come from logger=csv's episode-reward log where a run has one, else from its checkpoints "
+        "(one point per train.checkpoint_every_frames).",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("folder", type=Path, nargs="?", help="a results folder, e.g. results/large")
+    parser.add_argument("--runs", type=Path, nargs="+", metavar="DIR",
+                        help="run folders or sweep folders (every run folder under them): prints the aggregated "
+                        "table (one row per method and disturbance, median over seeds with min to max)")
+    parser.add_argument("--out", type=Path, metavar="FILE.png", help="with --runs: draw the learning curves here")
+    parser.add_argument("--table-out", type=Path, metavar="FILE.md", help="with --runs: also write the table here")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out / --table-out")
     args = parser.parse_args(argv)
+    if (args.folder is None) == (args.runs is None):
+        parser.error("give either a results FOLDER or --runs DIR [DIR ...]")
+    if args.runs is None and (args.out or args.table_out):
+        parser.error("--out and --table-out go with --runs")
     try:
-        print(results_folder_table(args.folder))
+        if args.runs is None:
+            print(results_folder_table(args.folder))
+            return 0
+        return _runs_command(args)
     except (OSError, ValueError, KeyError) as err:
         print(f"dobnet_trl.plotting: error: {err}", file=sys.stderr)
         return 2
+
+
+def _runs_command(args) -> int:
+    from dobnet_trl import files
+    from dobnet_trl.runs import read_runs, runs_table
+
+    outputs = [p for p in (args.out, args.table_out) if p is not None]
+    if args.out is not None and args.out.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise ValueError(f"--out {args.out}: a .png, .pdf or .svg file")
+    for p in outputs:  # before reading anything: a refusal after minutes of loading helps nobody
+        if p.exists() and not args.force:
+            raise FileExistsError(f"{p} exists: choose another name, or add --force to replace it")
+        files.check_writable_folder(p.parent, str(p))
+    runs = read_runs(list(args.runs))
+    table = runs_table(runs)
+    print(f"{len(runs)} run(s) under {', '.join(map(str, args.runs))}:\n{table}")
+    if args.table_out is not None:
+        files.write_atomic(args.table_out, files.text_writer(table + "\n"))
+        print(f"table -> {args.table_out}")
+    if args.out is not None:
+        sources = sorted({r.curve_source for r in runs if r.kind == "learned"})
+        fmt = args.out.suffix.lower().lstrip(".")  # the staging name NAME.tmpPID has no suffix to go by
+        files.write_atomic(args.out, lambda tmp: run_curves(runs, tmp, fmt=fmt))
+        print(f"curves ({', '.join(sources) or 'none'}) -> {args.out}")
     return 0
 
 
