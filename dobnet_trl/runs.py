@@ -4,11 +4,11 @@ A run folder (`python -m dobnet_trl.train`, or one job of a sweep) holds its che
 `final.pt`: each stores the config that ran, the frames so far and the mean of the last 20 training episode
 rewards), `.hydra/config.yaml` (the same config, from the command line), `train.log` (its `[train]` lines,
 timestamped) and, with `logger=csv`, `<name>/scalars/train/episode_reward.csv` (one row per batch with finished
-episodes). A classical method's job holds `evaluation.json` instead of checkpoints. A sweep folder holds many run
+episodes; `logger=tensorboard`: `<name>/events.out.tfevents.*`). A classical method's job holds `evaluation.json` instead of checkpoints. A sweep folder holds many run
 folders (any depth).
 
-The learning curve of a run is its logger's episode-reward series where one was written (csv), else the
-checkpoints' (frames, mean reward) points, which are sparse (one per `train.checkpoint_every_frames`).
+The learning curve of a run is its logger's episode-reward series where one was written (csv; tensorboard, when
+that package is installed), else the checkpoints' (frames, mean reward) points, which are sparse (one per `train.checkpoint_every_frames`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class RunRecord:
     frames: int | None = None               # frames of the latest checkpoint
     final_reward: float | None = None       # its mean of the last training episode rewards
     curve: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros(0), np.zeros(0)))
-    curve_source: str = "none"               # "csv", "checkpoints" or "none"
+    curve_source: str = "none"               # "csv", "tensorboard", "checkpoints" or "none"
     wall_s: float | None = None             # first to last train.log line
     evaluation: dict[str, Any] | None = None  # evaluation.json (classical / oracle jobs)
 
@@ -92,6 +92,27 @@ def _csv_curve(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
     return data[:, 0], data[:, 1]
 
 
+def _tensorboard_curve(run: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """logger=tensorboard's episode rewards, where the tensorboard package (an optional extra) is installed."""
+    events = sorted(run.glob("*/events.out.tfevents.*"))
+    if not events:
+        return None
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:
+        return None
+    rows: list[tuple[float, float]] = []
+    for path in events:  # a resumed run appends a new event file
+        acc = EventAccumulator(str(path), size_guidance={"scalars": 0})  # 0: keep every point
+        acc.Reload()
+        if "train/episode_reward" in acc.Tags().get("scalars", []):
+            rows += [(float(e.step), float(e.value)) for e in acc.Scalars("train/episode_reward")]
+    if not rows:
+        return None
+    data = np.array(sorted(rows))
+    return data[:, 0], data[:, 1]
+
+
 def _wall_seconds(run: Path) -> float | None:
     log = run / "train.log"
     if not log.is_file():
@@ -131,9 +152,11 @@ def read_run(run: Path) -> RunRecord:
     if states:
         last = states[-1].get("reward_mean")
         rec.frames, rec.final_reward = int(states[-1]["frames"]), (float(last) if last is not None else None)
-    dense = _csv_curve(run)
+    dense, source = _csv_curve(run), "csv"
+    if dense is None:
+        dense, source = _tensorboard_curve(run), "tensorboard"
     if dense is not None:
-        rec.curve, rec.curve_source = dense, "csv"
+        rec.curve, rec.curve_source = dense, source
     elif points:
         data = np.array(sorted(set(points)))
         rec.curve, rec.curve_source = (data[:, 0], data[:, 1]), "checkpoints"

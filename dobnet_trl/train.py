@@ -3,8 +3,8 @@
 Pieces, in the order the loop uses them: make_env (batched AUV env + primers of the recurrent policy),
 make_models (dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
 make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
-make_logger (wandb offline / csv / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written
-atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt file or a run folder).
+make_logger (wandb offline / csv / tensorboard / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are
+written atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt file or a run folder).
 """
 
 from __future__ import annotations
@@ -331,7 +331,31 @@ def make_logger(cfg: DictConfig, run_dir: Path):
         logger = get_logger("csv", logger_name=str(run_dir), experiment_name=name)
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
         return logger
-    raise ValueError(f"logger.backend must be one of wandb, csv, none; got {backend!r}")
+    if backend == "tensorboard":
+        check_logger(cfg)
+        logger = get_logger("tensorboard", logger_name=str(run_dir), experiment_name=name)
+        # add_hparams takes scalars only: the nested config as dotted keys, lists as text
+        flat = {k: v if isinstance(v, (int, float, str, bool)) else str(v)
+                for k, v in _flatten(OmegaConf.to_container(cfg, resolve=True)).items()}
+        logger.log_hparams(flat)
+        return logger
+    raise ValueError(f"logger.backend must be one of {', '.join(LOGGER_BACKENDS)}; got {backend!r}")
+
+
+LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
+
+
+def check_logger(cfg: DictConfig) -> None:
+    """Before the run folder exists: a known backend, and its package installed (tensorboard is an extra)."""
+    backend = OmegaConf.select(cfg, "logger.backend")
+    if backend not in LOGGER_BACKENDS:
+        raise TrainingError(f"logger.backend must be one of {', '.join(LOGGER_BACKENDS)}; got {backend!r}")
+    if backend == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            raise TrainingError('logger=tensorboard needs the tensorboard package: pip install -e ".[tensorboard]" '
+                                "(or logger=csv / logger=wandb)")
 
 
 # ---------------------------------------------------------------------------------------------------- checkpoints
@@ -997,6 +1021,8 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(f"method {name}: kind must be learned, classical or oracle, got {cfg.method.get('kind')!r}")
     if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
         raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
+    if cfg.method.get("kind") == "learned":  # the others run an evaluation and log nothing
+        check_logger(cfg)
     try:
         resolve_threads(cfg)
     except ValueError as err:
