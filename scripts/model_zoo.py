@@ -1,0 +1,218 @@
+"""The model-zoo table (docs/model-zoo.md): every shipped checkpoint under pretrained/, described from the config
+stored in it, with its evaluated score where a results JSON belongs to it and the command that trains it today.
+
+    python scripts/model_zoo.py                         # print the page
+    python scripts/model_zoo.py --out docs/model-zoo.md --force   # regenerate it
+    python scripts/model_zoo.py --check docs/model-zoo.md          # exit 1 if the page is stale
+
+The command is derived, not recorded: the stored config is compared with today's defaults for the method, with
+and without each preset, and the closest base plus the keys that differ make the command. Which results JSON
+scores a checkpoint, in this order: one whose `checkpoint_sha256` is the file's; for pretrained/{method}-{scenario}.pt
+a results/<scenario>/{method}.json (and results/collected/ for the large models) that records no checkpoint,
+which compare wrote from that default path; for pretrained/seeds/ the study's evaluation of the same seed, arm and
+frames (results/study/evals/); for pretrained/budget-8M/, results/large-8M/ (compare with that checkpoint_dir).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import hashlib
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+# Keys that say where and how a run was watched, not what it trained.
+NOT_TRAINING = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
+                "train.checkpoint_every_frames", "logger", "threads")
+PRESETS = (None, "a2c", "paper")
+STUDY_ARM = "ppo_privileged_stable"  # the study's arm that the default recipe is (README, docs/training-recipe.md)
+_NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<seed>\d+))?(?:-\w+)?\.pt")
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _literal(value: Any) -> str:
+    """A value as a hydra override writes it."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_literal(v) for v in value) + "]"
+    return str(value)
+
+
+def _training(key: str) -> bool:
+    return not any(key == k or key.startswith(k + ".") for k in NOT_TRAINING)
+
+
+@functools.lru_cache(maxsize=None)
+def _base(method: str, scenario: str, preset: str | None) -> dict[str, Any]:
+    from omegaconf import OmegaConf
+
+    from dobnet_trl.config import compose
+
+    cfg = compose([f"+method={method}", f"disturbance={scenario}"] + ([f"preset={preset}"] if preset else []))
+    return {k: v for k, v in _flatten(OmegaConf.to_container(cfg, resolve=True)).items() if _training(k)}
+
+
+def derive_command(stored: dict) -> tuple[str, str | None, list[str]]:
+    """(command, preset, keys the checkpoint predates): the closest of today's bases plus the differing keys."""
+    method, scenario = stored["method"]["name"], stored["disturbance"]["name"]
+    flat = {k: v for k, v in _flatten(stored).items() if _training(k)}
+    best = None
+    for preset in PRESETS:
+        base = _base(method, scenario, preset)
+        diff = {k: v for k, v in flat.items() if k in base and base[k] != v and k != "seed"}
+        if best is None or len(diff) < len(best[1]):
+            best = (preset, diff, sorted(k for k in base if k not in flat), base)
+    preset, diff, predates, base = best
+    parts = [f"+method={method}", f"disturbance={scenario}"] + ([f"preset={preset}"] if preset else [])
+    parts += [f"{k}={_literal(v)}" for k, v in sorted(diff.items())] + [f"seed={stored.get('seed', 0)}"]
+    return "python -m dobnet_trl.train " + " ".join(parts), preset, predates
+
+
+def _load_results(results: Path) -> dict[Path, dict]:
+    found = {}
+    for path in sorted(results.rglob("*.json")):
+        try:
+            content = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(content, dict):
+            found[path] = content
+    return found
+
+
+def _score(content: dict) -> float | None:
+    try:
+        return float(content["distance"]["steps_101_200"]["median"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def scores(ckpt: Path, state: dict, sha: str, results: dict[Path, dict], root: Path) -> list[tuple[str, float, str, str]]:
+    """(scenario, median distance 101-200, results file, how it was matched) for this checkpoint."""
+    rel = ckpt.relative_to(root / "pretrained")
+    method = state["cfg"]["method"]["name"]
+    out = []
+    for path, content in results.items():
+        if content.get("checkpoint_sha256") == sha and _score(content) is not None:
+            out.append((content.get("disturbance", "?"), _score(content), path, "sha256"))
+    if out:
+        return [(s, v, str(p.relative_to(root)), how) for s, v, p, how in out]
+    match = _NAME.fullmatch(rel.name)
+    if match and len(rel.parts) == 1:  # pretrained/{method}-{scenario}.pt: compare's default checkpoint
+        scenario = match["scenario"]
+        for folder in [scenario] + (["collected"] if scenario == "large" else []):
+            path = root / "results" / folder / f"{method}.json"
+            content = results.get(path)
+            if content and content.get("method") == method and "checkpoint" not in content and _score(content):
+                out.append((folder, _score(content), path, "default path"))
+    elif match and rel.parts[0] == "seeds" and match["seed"] is not None:
+        for path in sorted((root / "results" / "study" / "evals").glob(f"{match['scenario']}-*/{STUDY_ARM}-s{match['seed']}.json")):
+            final = results.get(path, {}).get("final.pt", {})
+            if final.get("frames") == state["frames"] and "median_distance_101_200" in final:
+                out.append((match["scenario"], float(final["median_distance_101_200"]), path,
+                            "study: same seed and frames; median of per-episode medians"))
+    elif match and rel.parts[0] == "budget-8M":
+        path = root / "results" / "large-8M" / f"{method}.json"
+        content = results.get(path)
+        if content and content.get("method") == method and "checkpoint" not in content and _score(content):
+            out.append(("large", _score(content), path, "budget-8M -> results/large-8M"))
+    return [(s, v, str(p.relative_to(root)), how) for s, v, p, how in out]
+
+
+def build(root: Path = REPO) -> str:
+    from dobnet_trl.train import load_checkpoint  # the one checkpoint helper this script uses
+
+    results = _load_results(root / "results")
+    rows, predated = [], set()
+    for ckpt in sorted((root / "pretrained").rglob("*.pt")):
+        state = load_checkpoint(ckpt)
+        cfg = state["cfg"]
+        sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
+        command, preset, predates = derive_command(cfg)
+        predated.update(predates)
+        algorithm = cfg["train"].get("algorithm")
+        if algorithm is None:  # trained before PPO existed: A2C was the only algorithm
+            algorithm = "a2c*"
+        trained_on = cfg["disturbance"]["name"]
+        found = sorted(scores(ckpt, state, sha, results, root), key=lambda f: (f[0] != trained_on, f[2]))
+        score = "; ".join(f"{s} {v:.3f} m ([{p}](../{p}), {how})" for s, v, p, how in found) or "-"
+        rows.append("| " + " | ".join([
+            f"`{ckpt.relative_to(root).as_posix()}`", cfg["method"]["name"], cfg["disturbance"]["name"],
+            f"{int(state['frames']):,}", str(cfg["env"]["num_envs"]), str(cfg.get("seed", 0)), algorithm, score,
+            f"`{command}`"]) + " |")
+    head = [
+        "# Model zoo",
+        "",
+        "Every checkpoint shipped in `pretrained/`, generated by `python scripts/model_zoo.py --out "
+        "docs/model-zoo.md --force` from the config each checkpoint stores (do not edit by hand; "
+        "`tests/test_model_zoo.py` fails when this page is stale).",
+        "",
+        "- **score**: the median distance to the target over steps 101-200 (100 episodes, `seed=1000`, "
+        "deterministic policy), from the results file named; how the file was matched to the checkpoint: `sha256` "
+        "(the JSON records this file's hash), `default path` (compare's default checkpoint for that results "
+        "folder; the JSON predates hash recording), `study` (`scripts/study.py`'s evaluation of this seed on the same "
+        "episodes; its statistic is the median over episodes of each episode's median, close to the pooled one), "
+        "`budget-8M -> results/large-8M` (the README's pairing). `-`: no shipped results file can be tied to this "
+        "file (`python -m dobnet_trl.evaluate +method=M checkpoint=FILE episodes=100 seed=1000 out=x.json` "
+        "scores it; the README quotes its own runs for some).",
+        "- **command**: today's `train` command that reproduces the stored config: the closest base (defaults, "
+        "or a preset) plus the keys that differ. Keys introduced after a checkpoint was trained take the base's "
+        "value, so retraining gives a close, not an identical, model.",
+        "- **algorithm** `a2c*`: trained before `train.algorithm` existed (A2C was the only algorithm).",
+        "- Watch one: `python -m dobnet_trl.replay +method=M checkpoint=FILE disturbance=S out=x.gif`; load one in "
+        "Python: [python-api.md](python-api.md).",
+        "",
+        "| checkpoint | method | scenario | frames | envs | seed | algorithm | score: median d 101-200 | command |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    foot = ["", f"Keys some checkpoints predate (they take the base's value in the command): "
+                f"{', '.join(f'`{k}`' for k in sorted(predated)) or 'none'}."]
+    return "\n".join(head + rows + foot) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python scripts/model_zoo.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, help="write the page here (e.g. docs/model-zoo.md)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
+    parser.add_argument("--check", type=Path, metavar="PAGE", help="exit 1 if PAGE differs from what would be written")
+    args = parser.parse_args(argv)
+    text = build()
+    if args.check is not None:
+        if not args.check.is_file() or args.check.read_text() != text:
+            print(f"{args.check} is stale: python scripts/model_zoo.py --out {args.check} --force", file=sys.stderr)
+            return 1
+        print(f"{args.check} is up to date")
+        return 0
+    if args.out is None:
+        print(text, end="")
+        return 0
+    if args.out.exists() and not args.force:
+        print(f"{args.out} exists: add --force to replace it", file=sys.stderr)
+        return 2
+    from dobnet_trl import files
+
+    files.write_atomic(args.out, files.text_writer(text))
+    print(f"model zoo -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
