@@ -79,7 +79,8 @@ def derive_command(stored: dict) -> tuple[str, str | None, list[str]]:
         base = _base(method, scenario, preset)
         diff = {k: v for k, v in flat.items() if k in base and base[k] != v and k != "seed"}
         if best is None or len(diff) < len(best[1]):
-            best = (preset, diff, sorted(k for k in base if k not in flat), base)
+            # a key the checkpoint predates whose value today is null is an option left off: not worth a note
+            best = (preset, diff, sorted(k for k in base if k not in flat and base[k] is not None), base)
     preset, diff, predates, base = best
     parts = [f"+method={method}", f"disturbance={scenario}"] + ([f"preset={preset}"] if preset else [])
     parts += [f"{k}={_literal(v)}" for k, v in sorted(diff.items())] + [f"seed={stored.get('seed', 0)}"]
