@@ -10,6 +10,7 @@ out_dir: results/${disturbance.name}
 checkpoint_dir: null    # default: pretrained/
 overwrite: false        # reuse existing per-method JSONs unless true
 example_episode: 0      # the episode drawn in the 3-D and observer figures
+boxplot_log: false      # a log distance axis in distance_boxplot.png (on small the distances span decades)
 extra_overrides: []     # passed to every evaluate call
 
 hydra:
@@ -31,6 +32,7 @@ hydra:
                              if its method, disturbance, episodes, seed and realisation hash (and checkpoint
                              hash, when recorded) match; any other existing result is refused before anything runs
         example_episode=K    the episode drawn in the 3-D and observer figures (default 0)
+        boxplot_log=true     a log distance axis in the box plot (useful on small)
         extra_overrides=[..] passed to every evaluate call
     footer: |-
       One method: python -m dobnet_trl.evaluate --help

@@ -201,7 +201,8 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
     figures = []
     if arrays:
         figures.append(plotting.distance_boxplot(arrays, f"Distance to target, disturbance={scenario}",
-                                                 out_dir / "distance_boxplot.png"))
+                                                 out_dir / "distance_boxplot.png",
+                                                 log_scale=bool(cfg.get("boxplot_log", False))))
         figures.append(plotting.trajectories_3d(arrays, int(cfg.example_episode), f"3-D trajectories, {scenario}",
                                                 out_dir / "trajectories_3d.png"))
         any_arr = next(iter(arrays.values()))
@@ -221,21 +222,34 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
             estimate, r2 = plotting.linear_probe(arrays[dob]["dhat_embedding"], arrays[dob]["disturbance"])
         dhat = arrays["dobc"].get("dhat") if "dobc" in arrays else None
         figures.append(plotting.observer_comparison(true_d, estimate, dhat, float(cfg.env.dt), int(cfg.example_episode),
-                                                    r2, out_dir / "observer_estimate.png"))
+                                                    r2, out_dir / "observer_estimate.png",
+                                                    f"Disturbance and its estimates, {scenario}, episode "
+                                                    f"{int(cfg.example_episode)}"))
     return figures
 
 
 def load_training_curves(ckpt_dir: Path, scenario: str, methods: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Episode-reward curves (frames, reward) written beside the checkpoints: curves/{method}-{scenario}.csv, the
-    csv logger's `frames,value` rows (scripts/train_pretrained.sh copies them there)."""
-    curves = {}
+    csv logger's `frames,value` rows (scripts/train_pretrained.sh copies them there); where seeds' curves
+    ({method}-{scenario}-s<seed>.csv) are there too, the list of them (drawn as median and band)."""
+    curves: dict[str, Any] = {}
     for m in methods:
-        path = ckpt_dir / "curves" / f"{m}-{scenario}.csv"
-        if path.is_file():
-            data = np.loadtxt(path, delimiter=",", ndmin=2)
-            if data.size:
-                curves[m] = (data[:, 0], data[:, 1])
+        seeds = [_read_curve(p) for p in sorted((ckpt_dir / "curves").glob(f"{m}-{scenario}-s*.csv"))]
+        seeds = [c for c in seeds if c is not None]
+        if len(seeds) > 1:
+            curves[m] = seeds
+            continue
+        one = _read_curve(ckpt_dir / "curves" / f"{m}-{scenario}.csv")
+        if one is not None:
+            curves[m] = one
     return curves
+
+
+def _read_curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    if not path.is_file():
+        return None
+    data = np.loadtxt(path, delimiter=",", ndmin=2)
+    return (data[:, 0], data[:, 1]) if data.size else None
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="compare", version_base=None)

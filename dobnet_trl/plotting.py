@@ -19,14 +19,17 @@ LABELS = {
     "trajopt": "Traj. opt.", "predictive_mpc": "Predictive MPC",
 }
 HALF = 100
+CONVERGED_STEPS = 50  # the converged region: max distance over the last 50 steps (evaluate.CONVERGED_WINDOW)
 
 
 def _label(method: str) -> str:
     return LABELS.get(method, method)
 
 
-def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str, path: Path) -> Path:
-    """Box plots of ||q - q_target|| over steps 1-100 and 101-200 per method (Fig. 4, 5, 7)."""
+def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str, path: Path,
+                     log_scale: bool = False) -> Path:
+    """Box plots of ||q - q_target|| over steps 1-100 and 101-200 per method (Fig. 4, 5, 7). `log_scale`: a log
+    distance axis (on `small` the converged distances span three decades)."""
     methods = list(arrays)
     fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.1 * len(methods) * 2), 4.2), sharey=True)
     for ax, (name, sl) in zip(axes, (("steps 1-100", slice(0, HALF)), ("steps 101-200", slice(HALF, None)))):
@@ -34,10 +37,14 @@ def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str,
         ax.boxplot(data, showfliers=False, whis=(5, 95))
         ax.set_xticks(range(1, len(methods) + 1), [_label(m) for m in methods], rotation=45, ha="right")
         ax.set_title(name)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("distance to target [m]")
+        ax.grid(axis="y", alpha=0.3, which="both" if log_scale else "major")
+        if log_scale:
+            ax.set_yscale("log")
+    axes[0].set_ylabel("distance to target [m]" + (" (log scale)" if log_scale else ""))
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.text(0.5, 0.005, "box: quartiles and median over all (episode, step) pairs; whiskers: 5th and 95th "
+             "percentiles; points beyond them not drawn", ha="center", va="bottom", fontsize=7, color="0.35")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -45,26 +52,40 @@ def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str,
 
 def trajectories_3d(arrays: Mapping[str, Mapping[str, np.ndarray]], episode: int, title: str, path: Path) -> Path:
     """One episode's 3-D path per method with the converged-region sphere (radius R = max distance over the last
-    50 steps), as in Fig. 6 and 8."""
+    50 steps), as in Fig. 6 and 8. Every panel has the same limits, so the spheres compare by eye."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     methods = list(arrays)
     cols = min(5, len(methods))
     rows = int(np.ceil(len(methods) / cols))
-    fig = plt.figure(figsize=(3.4 * cols, 3.4 * rows))
+    fig = plt.figure(figsize=(3.4 * cols, 3.4 * rows + 0.5))
     u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
+    paths = {m: np.concatenate([arrays[m]["initial_position"][episode][None], arrays[m]["position"][episode]], 0)
+             for m in methods}
+    lim = max([1.0] + [float(np.abs(p).max()) for p in paths.values()])
     for i, m in enumerate(methods):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        pos = np.concatenate([arrays[m]["initial_position"][episode][None], arrays[m]["position"][episode]], 0)
-        radius = float(np.linalg.norm(pos[-50:], axis=-1).max())
+        pos = paths[m]
+        radius = float(np.linalg.norm(pos[-CONVERGED_STEPS:], axis=-1).max())
         ax.plot(pos[:, 0], pos[:, 1], pos[:, 2], lw=1.0, color="tab:blue")
         ax.scatter(*pos[0], color="k", s=10)
+        ax.scatter([0], [0], [0], color="tab:red", marker="x", s=25)
         ax.plot_surface(radius * np.cos(u) * np.sin(v), radius * np.sin(u) * np.sin(v), radius * np.cos(v),
                         color="tab:red", alpha=0.25, linewidth=0)
-        lim = max(1.0, float(np.abs(pos).max()))
         ax.set_xlim(-lim, lim), ax.set_ylim(-lim, lim), ax.set_zlim(-lim, lim)
+        ax.set_xlabel("x - x* [m]", fontsize=6, labelpad=-8), ax.set_ylabel("y - y* [m]", fontsize=6, labelpad=-8)
+        ax.set_zlabel("z - z* [m]", fontsize=6, labelpad=-8)
         ax.set_title(f"{_label(m)}\nR = {radius:.3f} m", fontsize=9)
-        ax.tick_params(labelsize=6)
+        ax.tick_params(labelsize=5, pad=-3)
+    handles = [Line2D([], [], color="tab:blue", lw=1, label=f"path (episode {episode})"),
+               Line2D([], [], color="k", marker="o", ls="", ms=4, label="start"),
+               Line2D([], [], color="tab:red", marker="x", ls="", ms=6, label="target"),
+               Patch(color="tab:red", alpha=0.25, label=f"converged region: radius R = max distance over the last "
+                                                      f"{CONVERGED_STEPS} steps")]
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 0.94))  # room for the suptitle above the panel titles
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -76,12 +97,12 @@ def example_disturbances(tables: Mapping[str, np.ndarray], dt: float, u_max: flo
     for ax, (name, d) in zip(axes[:, 0], tables.items()):
         t = np.arange(d.shape[0]) * dt
         for k, axis in enumerate("xyz"):
-            ax.plot(t, d[:, k], lw=1, label=axis)
-        ax.axhline(u_max, color="k", ls="--", lw=0.8)
+            ax.plot(t, d[:, k], lw=1, label=f"d_{axis}")
+        ax.axhline(u_max, color="k", ls="--", lw=0.8, label=f"\u00b1u_max = \u00b1{u_max:g} N (thrust limit)")
         ax.axhline(-u_max, color="k", ls="--", lw=0.8)
         ax.set_ylabel("force [N]")
         ax.set_title(name)
-        ax.legend(loc="upper right", ncol=3, fontsize=8)
+        ax.legend(loc="upper right", ncol=4, fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -89,21 +110,34 @@ def example_disturbances(tables: Mapping[str, np.ndarray], dt: float, u_max: flo
     return path
 
 
-def training_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str, path: Path) -> Path:
-    """Mean episode reward against frames per method (Fig. 3)."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for m, (frames, reward) in curves.items():
-        if len(frames) == 0:
+def training_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray] | Sequence[tuple[np.ndarray, np.ndarray]]],
+                    title: str, path: Path) -> Path:
+    """Mean episode reward against frames per method (Fig. 3). A method's value is one (frames, reward) curve, or
+    a list of them (seeds): their median, with the seeds' min-max as a band."""
+    from dobnet_trl.runs import seed_band, smooth
+
+    fig, ax = plt.subplots(figsize=(7, 4.4))
+    for m, curve in curves.items():
+        seeds = list(curve) if isinstance(curve, list) else [curve]
+        seeds = [c for c in seeds if len(c[0])]
+        if not seeds:
             continue
-        k = max(1, len(reward) // 50)
-        smooth = np.convolve(reward, np.ones(k) / k, mode="valid")
-        ax.plot(frames[k - 1 :], smooth, label=_label(m))
-    ax.set_xlabel("frames")
-    ax.set_ylabel("episode reward")
+        if len(seeds) == 1:
+            frames, reward = seeds[0]
+            v = smooth(reward)
+            ax.plot(frames[len(frames) - len(v):], v, label=_label(m))
+        else:
+            grid, med, low, high = seed_band(seeds)
+            (line,) = ax.plot(grid, med, label=f"{_label(m)} (median of {len(seeds)} seeds)")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel("frames (environment steps)")
+    ax.set_ylabel("episode reward (training, stochastic policy)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.text(0.5, 0.005, "training returns sample the stochastic policy (evaluation uses its mean action); "
+             "smoothed; band: min-max over seeds", ha="center", va="bottom", fontsize=7, color="0.35")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -124,7 +158,7 @@ def linear_probe(features: np.ndarray, target: np.ndarray, train_fraction: float
 
 
 def observer_comparison(true_d: np.ndarray, dobnet_estimate: np.ndarray | None, dobc_dhat: np.ndarray | None,
-                        dt: float, episode: int, r2: float | None, path: Path) -> Path:
+                        dt: float, episode: int, r2: float | None, path: Path, title: str = "") -> Path:
     """The DOB-Net observer's (linearly probed) estimate and DOBC's dhat against the true d(t), one episode."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
     t = np.arange(true_d.shape[1]) * dt
@@ -139,6 +173,7 @@ def observer_comparison(true_d: np.ndarray, dobnet_estimate: np.ndarray | None, 
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time [s]")
+    fig.suptitle(title or f"Disturbance and its estimates, episode {episode}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
