@@ -257,16 +257,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(
         prog="python -m dobnet_trl.plotting",
-        description="Tables and figures from folders, writing nothing unless asked. FOLDER: prints the results "
-        "table of a results folder written by `python -m dobnet_trl.compare` (markdown, the README's format; "
-        "compare draws the figures of section V, see its --help). --runs: your own training runs.",
+        description="Tables and figures from folders, writing nothing unless asked.\n"
+        "  FOLDER  prints the results table of a results folder written by `python -m dobnet_trl.compare`\n"
+        "          (markdown, the README's format; compare draws the figures of section V, see its --help)\n"
+        "  --runs  your own training runs: the aggregated table, and with --out their learning curves",
         epilog="examples:\n"
         "  python -m dobnet_trl.plotting results/large\n"
         "  python -m dobnet_trl.plotting --runs outputs/2026-12-15/10-00-00 --out curves.png\n"
         "  python -m dobnet_trl.plotting --runs multirun/learned_methods/2026-12-15_10-00-00 --out sweep.png "
         "--table-out sweep.md\n"
-        "Curves come from logger=csv's episode-reward log where a run has one, else from its checkpoints "
-        "(one point per train.checkpoint_every_frames).",
+        "Curves come from the episode rewards that logger=csv (or logger=tensorboard) logs where a run has\n"
+        "them, else from its checkpoints (one point per train.checkpoint_every_frames).",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", type=Path, nargs="?", help="a results folder, e.g. results/large")
     parser.add_argument("--runs", type=Path, nargs="+", metavar="DIR",
