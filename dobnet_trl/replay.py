@@ -156,7 +156,11 @@ def write_animation(ep: dict[str, Any], out: Path, fps: float | None = None, str
                 add(artist.rgb())
             files.write_atomic(out, write)
         else:
+            import logging
+
             from matplotlib.animation import FFMpegWriter
+
+            logging.getLogger("matplotlib.animation").setLevel(logging.WARNING)  # not the ffmpeg command line
 
             # -f mp4: the staging name has no suffix for ffmpeg to go by; even sizes: yuv420p needs them
             writer = FFMpegWriter(fps=fps, extra_args=["-vf", "scale=trunc(iw/2)*2:trunc(ih/2)*2", "-f", "mp4"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -91,6 +92,11 @@ def test_mp4_with_ffmpeg(tmp_path):
     out = tmp_path / "x.mp4"
     replay.run_replay(_cfg("+method=dobc", f"out={out}"), quiet=True)
     assert out.stat().st_size > 1000 and [p.name for p in tmp_path.iterdir()] == ["x.mp4"]
+    if shutil.which("ffprobe"):
+        probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-count_frames", "-show_entries",
+                                "stream=nb_read_frames,width,height", "-of", "csv=p=0", str(out)],
+                               capture_output=True, text=True, check=True)
+        assert probe.stdout.strip() == "720,360,9"
 
 
 def test_command_line_help_and_errors(tmp_path):
