@@ -142,13 +142,12 @@ def build(root: Path = REPO) -> str:
     from dobnet_trl.train import load_checkpoint  # the one checkpoint helper this script uses
 
     results = _load_results(root / "results")
-    rows, predated = [], set()
+    rows = []
     for ckpt in sorted((root / "pretrained").rglob("*.pt")):
         state = load_checkpoint(ckpt)
         cfg = state["cfg"]
         sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
-        command, preset, predates = derive_command(cfg)
-        predated.update(predates)
+        command, _, _ = derive_command(cfg)
         algorithm = cfg["train"].get("algorithm")
         if algorithm is None:  # trained before PPO existed: A2C was the only algorithm
             algorithm = "a2c*"
@@ -184,9 +183,9 @@ def build(root: Path = REPO) -> str:
         "| checkpoint | method | scenario | frames | envs | seed | algorithm | score: median d 101-200 | command |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    foot = ["", f"Keys some checkpoints predate (they take the base's value in the command): "
-                f"{', '.join(f'`{k}`' for k in sorted(predated)) or 'none'}."]
-    return "\n".join(head + rows + foot) + "\n"
+    # No list of the keys checkpoints predate: every new config key would change this page (it is in the
+    # derive_command result for a script that wants it).
+    return "\n".join(head + rows) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
