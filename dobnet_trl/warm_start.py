@@ -28,14 +28,16 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import torch
-from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDict, TensorDictBase
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.config import CONF_DIR
+from dobnet_trl.config import method_config
+from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
+from dobnet_trl.plain_actor import FastPolicy
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_loss",
            "warm_start"]
@@ -56,11 +58,9 @@ class WarmStartResult:
 
 def make_teacher(name: str, cfg: DictConfig, env) -> TensorDictModuleBase:
     """The classical controller `conf/method/<name>.yaml` for env's vehicle model (its shipped settings)."""
-    from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
-
     if name not in TEACHERS:
         raise ValueError(f"train.warm_start must be null or one of {', '.join(TEACHERS)}, got {name!r}")
-    method = OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml")
+    method = method_config(name)
     params, dt, device = _params_and_dt(cfg, env)
     return controller_from_method_cfg(method, params, dt, cfg.env).to(device)
 
@@ -126,8 +126,6 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     `make_env(num_envs=..., seed=...)` builds the method's training env; the warm start uses its own env (seed
     cfg.seed + 1_000_003), so the RL phase after it draws the same episodes as a run without a warm start.
     `stop()` is polled between rounds (a signal): the rounds done so far are kept."""
-    from dobnet_trl.export import FastPolicy
-
     t = cfg.train
     rounds = int(t.warm_start_rounds)
     epochs = int(t.warm_start_epochs)

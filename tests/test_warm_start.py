@@ -8,7 +8,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
-from dobnet_trl.export import FastPolicy
+from dobnet_trl.plain_actor import FastPolicy
 from dobnet_trl.train import TrainingError, a2c_update, load_checkpoint, make_env, make_loss, make_models, \
     make_optimizer, train
 from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
