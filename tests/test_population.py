@@ -1,0 +1,111 @@
+"""The population (dobnet_trl/population.py): K learners stacked into one network equal the K ordinary networks
+they were built from, step by step, over sequences with episode starts inside them, and in their gradients."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
+
+from dobnet_trl import train as T
+from dobnet_trl.models import make_actor_critic
+from dobnet_trl.population import PopulationPolicy, _actor_blocks, learner_rows, make_population, population_net, unstack
+
+K, N = 3, 2
+ATOL = 1e-5
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def _setup(make_cfg, method: str = "dobnet_n64", max_steps: int = 200):
+    cfg = make_cfg(f"+method={method}", f"env.num_envs={N}", f"env.max_steps={max_steps}", "logger=none")
+    env = T.make_env(cfg, num_envs=K * N)
+    singles = []
+    for k in range(K):
+        torch.manual_seed(100 + k)
+        singles.append(T.make_models(cfg, env))
+    actor, critic = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)
+    return cfg, env, singles, actor, critic
+
+
+def _rollout(env, actor, steps: int):
+    """Random-exploration rollout of the population policy (max_steps short: episode starts inside it)."""
+    torch.manual_seed(7)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        return env.rollout(steps, PopulationPolicy(actor), break_when_any_done=False)
+
+
+@pytest.mark.parametrize("method", ["dobnet_n64", "ra2c_xu", "a2c"])
+def test_population_step_equals_each_learner(make_cfg, method):
+    cfg, env, singles, actor, critic = _setup(make_cfg, method, max_steps=4)
+    td = _rollout(env, actor, 9)
+    assert td["is_init"][:, 4].all()  # a reset inside the rollout: the hidden state restarts there
+    policy = PopulationPolicy(actor)
+    for t in range(td.shape[1]):
+        step = td[:, t].exclude("next", "action", "loc", "scale", "force_loc", "force_scale")
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = policy(step.clone())
+            for k, (a, c) in enumerate(singles):
+                rows = learner_rows(k, N)
+                ref = a(step[rows].clone())
+                for key in ["force_loc", "force_scale", "action"] + [("next", h) for h in T.hidden_keys(cfg.method)]:
+                    torch.testing.assert_close(out[key][rows], ref[key], atol=ATOL, rtol=1e-5)
+                # the critic, as compute_advantages calls it
+                v = critic(step.select(*critic.in_keys).clone())["state_value"][rows]
+                torch.testing.assert_close(v, c(step[rows].select(*c.in_keys).clone())["state_value"],
+                                           atol=ATOL * 10, rtol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["dobnet_n64", "ra2c_xu"])
+def test_population_sequence_and_gradients_equal_each_learner(make_cfg, method):
+    """Recurrent mode over [K * N, T] with episode starts mid-sequence (what the losses see): the same
+    distribution parameters as TorchRL's GRUModules of each learner, and learner k's gradients are the single
+    model's gradients of the same loss."""
+    cfg, env, singles, actor, critic = _setup(make_cfg, method, max_steps=5)
+    td = _rollout(env, actor, 12)
+    h_keys = T.hidden_keys(cfg.method)
+    T.zero_hidden_at_episode_starts(td, h_keys)
+    assert td["is_init"][:, 5].all() and td["is_init"][:, 10].all()
+    with set_recurrent_mode(True):
+        pop_dist = actor.get_dist(td.select(*actor.in_keys).clone())
+    action = td["action"]
+    # per-learner mean: what the population loss sums over learners
+    pop_loss = -pop_dist.log_prob(action).reshape(K, -1).mean(1).sum()
+    pop_loss.backward()
+    net = population_net(actor)
+    pop_grads = {n: p.grad for n, p in net.blocks.named_parameters()}
+    assert all(g is not None and g.abs().sum() > 0 for g in pop_grads.values())
+    for k, (a, _) in enumerate(singles):
+        rows = learner_rows(k, N)
+        with set_recurrent_mode(True):
+            dist = a.get_dist(td[rows].select(*a.in_keys).clone())
+        torch.testing.assert_close(pop_dist.base_dist.loc[rows], dist.base_dist.loc, atol=ATOL, rtol=1e-5)
+        torch.testing.assert_close(pop_dist.base_dist.scale[rows], dist.base_dist.scale, atol=ATOL, rtol=1e-5)
+        (-dist.log_prob(action[rows]).mean()).backward()
+        for name, p in _actor_blocks(a).named_parameters():
+            torch.testing.assert_close(pop_grads[name][k], p.grad, atol=1e-4, rtol=1e-4)
+
+
+def test_unstack_gives_back_each_learner(make_cfg):
+    cfg, env, singles, actor, critic = _setup(make_cfg)
+    with torch.no_grad():  # move the population's weights so that the copy is visible
+        for p in list(actor.parameters()) + list(critic.parameters()):
+            p.add_(torch.randn_like(p))
+    for k in range(K):
+        a, c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
+                                 value_scale=float(cfg.train.value_scale),
+                                 critic_preview_steps=T.critic_preview_steps(cfg))
+        unstack(actor, critic, k, a, c)
+        td = _rollout(env, actor, 3)[:, -1].exclude("next")
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            ref = PopulationPolicy(actor)(td.clone())[learner_rows(k, N)]
+            got = a(td[learner_rows(k, N)].clone())
+            torch.testing.assert_close(got["force_loc"], ref["force_loc"], atol=ATOL, rtol=1e-5)
+            v = critic(td.select(*critic.in_keys).clone())["state_value"][learner_rows(k, N)]
+            torch.testing.assert_close(c(td[learner_rows(k, N)].clone())["state_value"], v, atol=1e-4, rtol=1e-5)
+        # an ordinary state dict: what per-learner checkpoints store and evaluate loads
+        assert set(a.state_dict()) == set(singles[k][0].state_dict())
