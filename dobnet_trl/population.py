@@ -28,12 +28,13 @@ from tensordict.nn import AddStateIndependentNormalScale, InteractionType, Tenso
 from tensordict.nn.probabilistic import interaction_type
 from torch import nn
 from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
-from torchrl.modules.tensordict_module.rnn import recurrent_mode
+from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
 from dobnet_trl.export import PlainActor, split_actor
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy",
-           "make_population", "population_net", "unstack", "stack_module", "learner_rows"]
+           "make_population", "population_net", "unstack", "make_population_loss", "population_update",
+           "clip_learner_gradients", "learner_means", "stack_module", "learner_rows"]
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
@@ -310,3 +311,117 @@ def unstack(pop_actor: ProbabilisticActor, pop_critic: PopulationNet, k: int, ac
         for name, p in stacked.named_parameters():
             single.get_parameter(name).copy_(p[k])
     return actor, critic
+
+
+# ---------------------------------------------------------------------------------------------------- update
+def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):
+    """train.make_loss over the population networks (ClipPPOLoss or A2CLoss as configured), unreduced: the
+    update averages each learner's own terms (`learner_means`), so that the summed loss's gradient for learner
+    k is exactly its ordinary run's (one mean over all K learners would be the same only up to a factor K, and
+    not at all with unequal minibatches)."""
+    from dobnet_trl.train import make_loss
+
+    loss = make_loss(cfg, actor, critic)
+    loss.reduction = "none"
+    return loss
+
+
+def learner_means(loss_td: TensorDictBase, num_learners: int, terms: Sequence[str]) -> dict[str, torch.Tensor]:
+    """{term: [K]} each learner's mean of the unreduced loss terms (rows [K * n, ...], learner-major)."""
+    return {key: loss_td[key].reshape(num_learners, -1).mean(1) for key in terms if key in loss_td.keys()}
+
+
+def learner_grad_norms(params: Sequence[nn.Parameter], num_learners: int) -> torch.Tensor:
+    """[K] the gradient norm of each learner over stacked `params` (their slices k)."""
+    squares = [p.grad.reshape(num_learners, -1).square().sum(1) for p in params if p.grad is not None]
+    return torch.stack(squares).sum(0).sqrt()
+
+
+def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tensor:
+    """train.clip_gradients per learner: each learner's slices are clipped by its own norm (joint: over actor
+    and critic; separate: each network on its own), with clip_grad_norm_'s arithmetic. Returns the [K] total
+    norms (for separate, the norm of the two networks' norms, as the single-learner function)."""
+    max_norm = float(cfg.train.max_grad_norm)
+
+    def clip(params: list[nn.Parameter]) -> torch.Tensor:
+        norm = learner_grad_norms(params, num_learners)
+        coef = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+        for p in params:
+            if p.grad is not None:
+                p.grad.mul_(coef.view(-1, *[1] * (p.grad.ndim - 1)))
+        return norm
+
+    actor_params, critic_params = list(actor.parameters()), list(critic.parameters())
+    if cfg.train.clip_grad == "joint":
+        return clip(actor_params + critic_params)
+    if cfg.train.clip_grad == "separate":
+        return torch.stack([clip(actor_params), clip(critic_params)]).norm(dim=0)
+    raise ValueError(f"train.clip_grad must be joint or separate, got {cfg.train.clip_grad!r}")
+
+
+def _gradient_step(cfg, loss_td: TensorDictBase, optimizer: torch.optim.Optimizer, actor, critic, num_learners: int,
+                   critic_only: bool) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    from dobnet_trl.train import NonFiniteError
+
+    terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy")
+    means = learner_means(loss_td, num_learners, terms)
+    per_learner = torch.stack(list(means.values())).sum(0)
+    if not torch.isfinite(per_learner).all():
+        bad = torch.nonzero(~torch.isfinite(per_learner)).flatten().tolist()
+        raise NonFiniteError(f"non-finite loss of learner(s) {bad}")
+    optimizer.zero_grad(set_to_none=True)
+    per_learner.sum().backward()  # learner k's parameters see only their own mean loss
+    norms = clip_learner_gradients(cfg, actor, critic, num_learners)
+    if not torch.isfinite(norms).all():
+        bad = torch.nonzero(~torch.isfinite(norms)).flatten().tolist()
+        raise NonFiniteError(f"non-finite gradient norm of learner(s) {bad}")
+    optimizer.step()  # Adam / RMSprop are elementwise: one over stacked parameters is K independent ones
+    return means, norms
+
+
+def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.optim.Optimizer,
+                      actor: ProbabilisticActor, critic: PopulationNet, h_keys: list[str], num_learners: int,
+                      num_envs: int, generators: Sequence[torch.Generator], critic_only: bool = False
+                      ) -> tuple[TensorDictBase, dict[str, torch.Tensor], torch.Tensor]:
+    """train.a2c_update for K learners at once, each as its own ordinary run: data [K * num_envs, T]; the
+    advantages normalised per learner; PPO minibatches drawn per learner from its own `generators[k]` (the same
+    permutations as an ordinary run whose global RNG has that state), num_envs / M of each learner's envs per
+    minibatch; per-learner losses and gradient clipping. Returns (data, {term: [K] loss of the last step},
+    [K] gradient norm, the mean over the steps)."""
+    from dobnet_trl.train import compute_advantages, zero_hidden_at_episode_starts
+
+    t = cfg.train
+    k_count = num_learners
+    data = data.reshape(k_count * num_envs, -1)
+    zero_hidden_at_episode_starts(data, h_keys)
+    reward_scale = float(t.reward_scale)
+    if reward_scale != 1.0:
+        data.set(("next", "reward"), data["next", "reward"] * reward_scale)
+    with torch.no_grad():
+        compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
+        if bool(t.normalize_advantage):  # per learner: each run standardises its own batch
+            adv = data["advantage"]
+            flat = adv.reshape(k_count, -1)
+            mean, std = flat.mean(1), flat.std(1).clamp_min(1e-8)
+            shape = (k_count, -1) + (1,) * (adv.ndim - 1)
+            data.set("advantage", ((adv.reshape(k_count, num_envs, *adv.shape[1:]) - mean.view(shape))
+                                   / std.view(shape)).reshape(adv.shape))
+    from torchrl.objectives import ClipPPOLoss
+
+    if not isinstance(loss_module, ClipPPOLoss):
+        means, norms = _gradient_step(cfg, loss_module(data), optimizer, actor, critic, k_count, critic_only)
+        return data, means, norms
+    with torch.no_grad(), set_recurrent_mode(True):
+        dist = actor.get_dist(data.select(*actor.in_keys, strict=False).copy())
+        data.set("action_log_prob", dist.log_prob(data["action"]))
+    minibatches = max(1, min(int(t.ppo_minibatches), num_envs))
+    offsets = (torch.arange(k_count) * num_envs).unsqueeze(1)
+    norms = []
+    for _ in range(int(t.ppo_epochs)):
+        # K small randperms (one per learner's generator): index bookkeeping, not network work
+        perms = torch.stack([torch.randperm(num_envs, generator=g) for g in generators]) + offsets
+        for idx in perms.tensor_split(minibatches, dim=1):
+            means, step_norms = _gradient_step(cfg, loss_module(data[idx.reshape(-1)]), optimizer, actor, critic,
+                                               k_count, critic_only)
+            norms.append(step_norms)
+    return data, means, torch.stack(norms).mean(0)

@@ -10,10 +10,12 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
 from dobnet_trl.models import make_actor_critic
-from dobnet_trl.population import PopulationPolicy, _actor_blocks, learner_rows, make_population, population_net, unstack
+from dobnet_trl.population import (PopulationPolicy, _actor_blocks, learner_rows, make_population, make_population_loss,
+                                  population_net, population_update, unstack)
 
 K, N = 3, 2
 ATOL = 1e-5
+WEIGHT_ATOL = 1e-5
 
 
 @pytest.fixture(autouse=True)
@@ -109,3 +111,51 @@ def test_unstack_gives_back_each_learner(make_cfg):
             torch.testing.assert_close(c(td[learner_rows(k, N)].clone())["state_value"], v, atol=1e-4, rtol=1e-5)
         # an ordinary state dict: what per-learner checkpoints store and evaluate loads
         assert set(a.state_dict()) == set(singles[k][0].state_dict())
+
+
+@pytest.mark.parametrize("overrides", [
+    (),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
+    ("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
+     "train.max_grad_norm=1e3"),
+])
+def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
+    """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the
+    batch from the same weights and seed. Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever
+    its gradient, so float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
+    n = 4
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=4", "logger=none",
+                   "train.ppo_minibatches=2", "train.ppo_epochs=2", *overrides)
+    env = T.make_env(cfg, num_envs=K * n)
+    singles = []
+    for k in range(K):
+        torch.manual_seed(100 + k)
+        singles.append(T.make_models(cfg, env))
+    actor, critic = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)
+    data = _rollout(env, actor, 6)
+    assert data["is_init"][:, 4].all()
+    loss = make_population_loss(cfg, actor, critic)
+    optimizer = T.make_optimizer(cfg, loss)
+    h_keys = T.hidden_keys(cfg.method)
+    gens = [torch.Generator().manual_seed(1000 + k) for k in range(K)]
+    _, means, norms = population_update(cfg, data.clone(), loss, optimizer, actor, critic, h_keys, K, n, gens)
+    for k, (a, c) in enumerate(singles):
+        single_loss = T.make_loss(cfg, a, c)
+        single_opt = T.make_optimizer(cfg, single_loss)
+        before = {name: p.detach().clone() for name, p in a.named_parameters()}
+        torch.manual_seed(1000 + k)  # the ordinary run draws its minibatches from the global RNG
+        _, loss_td, norm = T.a2c_update(cfg, data[learner_rows(k, n)].clone(), single_loss, single_opt, a, c,
+                                        h_keys, n)
+        for key, value in means.items():
+            torch.testing.assert_close(value[k], loss_td[key], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(norms[k], norm, atol=1e-3, rtol=1e-4)
+        fresh_a, fresh_c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
+                                             value_scale=float(cfg.train.value_scale),
+                                             critic_preview_steps=T.critic_preview_steps(cfg))
+        unstack(actor, critic, k, fresh_a, fresh_c)
+        moved = 0.0
+        for (name, p), (_, q) in zip(a.named_parameters(), fresh_a.named_parameters()):
+            torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+            moved = max(moved, float((p.detach() - before[name]).abs().max()))
+        assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
+        for p, q in zip(c.parameters(), fresh_c.parameters()):
+            torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
