@@ -34,7 +34,7 @@ from dobnet_trl.export import PlainActor, split_actor
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy",
            "make_population", "population_net", "unstack", "make_population_loss", "population_update",
-           "clip_learner_gradients", "learner_means", "stack_module", "learner_rows"]
+           "clip_learner_gradients", "learner_means", "Population", "stack_module", "learner_rows"]
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
@@ -94,14 +94,65 @@ class StackedGRU(nn.Module):
         collected (read at t = 0 and where `starts` [K, B, T] is set); returns the outputs [K, B, T, H]."""
         k, b, t_len, _ = x.shape
         gi = self.input_gates(x.reshape(k, b * t_len, -1)).view(k, b, t_len, -1)
+        resets = starts.any(1).any(0).tolist()  # the steps where some episode starts (the rest skip the where)
+        return _GRURecurrence.apply(gi, stored.detach(), starts, resets, self.weight_hh_l0, self.bias_hh_l0)
+
+
+class _GRURecurrence(torch.autograd.Function):
+    """The recurrent part of a stacked GRU over T steps, with its backward (BPTT) written out.
+
+    Why: through autograd each step is ~12 small nodes, and at K = 8 learners x 4 envs per minibatch the
+    update was bound by their overhead (and by the zero-filled gradients of T slices of the input gates); here
+    the backward is a handful of fused elementwise ops and one batched matmul per step, and the weight gradient
+    one matmul over all steps. Inputs: gi [K, B, T, 3H] = W_i x + b_i (autograd takes care of it), stored
+    [K, B, T, H] (data: the hidden restarts there where `starts`), w_hh [K, 3H, H], b_hh [K, 3H]."""
+
+    @staticmethod
+    def forward(ctx, gi, stored, starts, resets, w_hh, b_hh):
+        hs = gi.shape[-1] // 3
+        w_t, bias = w_hh.transpose(1, 2), b_hh.unsqueeze(1)
         h = stored[:, :, 0]
-        ys = []
-        for t in range(t_len):  # a loop over time steps only; all learners and envs in each step
-            if t:
+        h_in, rzs, ns, h_ns, ys = [], [], [], [], []
+        for t, g in enumerate(gi.unbind(2)):
+            if t and resets[t]:
                 h = torch.where(starts[:, :, t, None], stored[:, :, t], h)
-            h = self.cell(gi[:, :, t], h)
-            ys.append(h)
-        return torch.stack(ys, 2)
+            gh = torch.baddbmm(bias, h, w_t)
+            rz = torch.sigmoid(g[..., : 2 * hs] + gh[..., : 2 * hs])
+            h_n = gh[..., 2 * hs :]
+            n = torch.tanh(g[..., 2 * hs :] + rz[..., :hs] * h_n)
+            h_in.append(h)
+            h = n + rz[..., hs:] * (h - n)
+            rzs.append(rz), ns.append(n), h_ns.append(h_n), ys.append(h)
+        y = torch.stack(ys, 2)
+        ctx.save_for_backward(starts, w_hh, *(torch.stack(v, 2) for v in (h_in, rzs, ns, h_ns)))
+        ctx.resets = resets
+        return y
+
+    @staticmethod
+    def backward(ctx, dy):
+        starts, w_hh, h_in, rz, n, h_n = ctx.saved_tensors
+        k, b, t_len, hs = h_in.shape
+        # everything that does not depend on the incoming gradient, for all steps at once
+        r, z = rz[..., :hs], rz[..., hs:]
+        a_n = (1 - z) * (1 - n * n)  # d h' / d a_n through h' = n + z (h - n), n = tanh(a_n)
+        d_sig = rz * (1 - rz)
+        q = h_in - n  # d h' / d z
+        dh = dy.new_zeros(k, b, hs)
+        d_ghs, d_ans = [None] * t_len, [None] * t_len
+        for t in reversed(range(t_len)):
+            dh = dh + dy[:, :, t]
+            d_an = dh * a_n[:, :, t]
+            d_rz = torch.cat([d_an * h_n[:, :, t], dh * q[:, :, t]], -1) * d_sig[:, :, t]
+            d_gh = torch.cat([d_rz, d_an * r[:, :, t]], -1)
+            d_ghs[t], d_ans[t] = d_gh, d_an
+            dh = dh * z[:, :, t] + torch.bmm(d_gh, w_hh)
+            if t and ctx.resets[t]:  # a restart: the step read the stored hidden, not the carried one
+                dh = torch.where(starts[:, :, t, None], 0.0, dh)
+        d_gh = torch.stack(d_ghs, 2)
+        d_gi = torch.cat([d_gh[..., : 2 * hs], torch.stack(d_ans, 2)], -1)
+        flat = d_gh.view(k, b * t_len, 3 * hs)
+        d_w = torch.bmm(flat.transpose(1, 2), h_in.reshape(k, b * t_len, hs))
+        return d_gi, None, None, None, d_w, flat.sum(1)
 
 
 class StackedNormalScale(nn.Module):
@@ -425,3 +476,58 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
                                                k_count, critic_only)
             norms.append(step_norms)
     return data, means, torch.stack(norms).mean(0)
+
+
+# ---------------------------------------------------------------------------------------------------- builder
+class Population:
+    """K learners of cfg.method in one process: one env of K x num_envs vehicles, the K ordinary (actor, critic)
+    pairs they started from (kept as templates for `unstack` into per-learner checkpoints), the population
+    networks, loss, optimizer and per-learner minibatch generators.
+
+    Learner k's initial weights are those of an ordinary run with `seed=seeds[k]`: the same torch.manual_seed
+    and the same construction order as train._train (make_env builds one actor for its primers, then
+    make_models)."""
+
+    def __init__(self, cfg, num_learners: int, seeds: Sequence[int], num_envs: int | None = None,
+                 env_seed: int | None = None):
+        from dobnet_trl.models import hidden_keys, make_actor_critic
+        from dobnet_trl.train import make_env, make_models, make_optimizer
+
+        if len(seeds) != num_learners:
+            raise ValueError(f"{num_learners} learners need {num_learners} seeds, got {list(seeds)}")
+        self.cfg = cfg
+        self.num_learners = int(num_learners)
+        self.num_envs = int(num_envs if num_envs is not None else cfg.env.num_envs)
+        self.seeds = [int(s) for s in seeds]
+        self.env = make_env(cfg, num_envs=self.num_learners * self.num_envs,
+                            seed=int(cfg.seed) if env_seed is None else int(env_seed))
+        self.singles = []
+        for s in self.seeds:
+            torch.manual_seed(s)
+            make_actor_critic(cfg.method, self.env, obs_scale=cfg.train.obs_scale)  # make_env's primer actor
+            self.singles.append(make_models(cfg, self.env))
+        self.actor, self.critic = make_population([a for a, _ in self.singles], [c for _, c in self.singles],
+                                                  self.env.action_spec)
+        self.loss = make_population_loss(cfg, self.actor, self.critic)
+        self.optimizer = make_optimizer(cfg, self.loss)
+        self.h_keys = hidden_keys(cfg.method)
+        self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
+
+    @property
+    def frames_per_batch(self) -> int:
+        return self.num_learners * self.num_envs * int(self.cfg.train.frames_per_env)
+
+    def collector(self, total_frames: int):
+        """One TorchRL Collector over the whole population env (K x num_envs vehicles)."""
+        from torchrl.collectors import Collector
+
+        return Collector(self.env, PopulationPolicy(self.actor), frames_per_batch=self.frames_per_batch,
+                         total_frames=total_frames, device=self.env.device, track_traj_ids=False)
+
+    def update(self, data: TensorDictBase, critic_only: bool = False):
+        return population_update(self.cfg, data, self.loss, self.optimizer, self.actor, self.critic, self.h_keys,
+                                 self.num_learners, self.num_envs, self.generators, critic_only=critic_only)
+
+    def learner(self, k: int) -> tuple:
+        """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
+        return unstack(self.actor, self.critic, k, *self.singles[k])
