@@ -110,48 +110,51 @@ class _GRURecurrence(torch.autograd.Function):
     @staticmethod
     def forward(ctx, gi, stored, starts, resets, w_hh, b_hh):
         hs = gi.shape[-1] // 3
-        w_t, bias = w_hh.transpose(1, 2), b_hh.unsqueeze(1)
+        # contiguous once per sequence: bmm with a transposed view was 2x slower at a few rows per learner
+        w_t, bias = w_hh.transpose(1, 2).contiguous(), b_hh.unsqueeze(1)
         h = stored[:, :, 0]
         h_in, rzs, ns, h_ns, ys = [], [], [], [], []
         for t, g in enumerate(gi.unbind(2)):
             if t and resets[t]:
                 h = torch.where(starts[:, :, t, None], stored[:, :, t], h)
             gh = torch.baddbmm(bias, h, w_t)
-            rz = torch.sigmoid(g[..., : 2 * hs] + gh[..., : 2 * hs])
             h_n = gh[..., 2 * hs :]
-            n = torch.tanh(g[..., 2 * hs :] + rz[..., :hs] * h_n)
+            rz = torch.add(g[..., : 2 * hs], gh[..., : 2 * hs]).sigmoid_()
+            n = torch.addcmul(g[..., 2 * hs :], rz[..., :hs], h_n).tanh_()
             h_in.append(h)
-            h = n + rz[..., hs:] * (h - n)
+            h = torch.lerp(n, h, rz[..., hs:])  # (1 - z) n + z h
             rzs.append(rz), ns.append(n), h_ns.append(h_n), ys.append(h)
-        y = torch.stack(ys, 2)
-        ctx.save_for_backward(starts, w_hh, *(torch.stack(v, 2) for v in (h_in, rzs, ns, h_ns)))
+        # saved time-major ([T, K, B, ...]): the backward reads one contiguous step at a time
+        ctx.save_for_backward(starts, w_hh, *(torch.stack(v) for v in (h_in, rzs, ns, h_ns)))
         ctx.resets = resets
-        return y
+        return torch.stack(ys, 2)
 
     @staticmethod
     def backward(ctx, dy):
         starts, w_hh, h_in, rz, n, h_n = ctx.saved_tensors
-        k, b, t_len, hs = h_in.shape
+        t_len, k, b, hs = h_in.shape
         # everything that does not depend on the incoming gradient, for all steps at once
-        r, z = rz[..., :hs], rz[..., hs:]
+        r, z = rz[..., :hs], rz[..., hs:].contiguous()
         a_n = (1 - z) * (1 - n * n)  # d h' / d a_n through h' = n + z (h - n), n = tanh(a_n)
-        d_sig = rz * (1 - rz)
-        q = h_in - n  # d h' / d z
+        c_r = h_n * r * (1 - r)  # d a_n / d a_r (per unit of d a_n), a_r the pre-sigmoid r
+        c_z = (h_in - n) * z * (1 - z)  # d h' / d a_z
+        d_an = dy.new_empty(t_len, k, b, hs)
+        d_gh = dy.new_empty(t_len, k, b, 3 * hs)  # d(W_h h + b_h): r, z gates equal d(W_i x + b_i)'s
+        dys = dy.unbind(2)
         dh = dy.new_zeros(k, b, hs)
-        d_ghs, d_ans = [None] * t_len, [None] * t_len
         for t in reversed(range(t_len)):
-            dh = dh + dy[:, :, t]
-            d_an = dh * a_n[:, :, t]
-            d_rz = torch.cat([d_an * h_n[:, :, t], dh * q[:, :, t]], -1) * d_sig[:, :, t]
-            d_gh = torch.cat([d_rz, d_an * r[:, :, t]], -1)
-            d_ghs[t], d_ans[t] = d_gh, d_an
-            dh = dh * z[:, :, t] + torch.bmm(d_gh, w_hh)
+            dh = dh + dys[t]
+            g = d_gh[t]
+            torch.mul(dh, a_n[t], out=d_an[t])
+            torch.mul(d_an[t], c_r[t], out=g[..., :hs])
+            torch.mul(dh, c_z[t], out=g[..., hs : 2 * hs])
+            torch.mul(d_an[t], r[t], out=g[..., 2 * hs :])
+            dh = torch.baddbmm(dh * z[t], g, w_hh)
             if t and ctx.resets[t]:  # a restart: the step read the stored hidden, not the carried one
                 dh = torch.where(starts[:, :, t, None], 0.0, dh)
-        d_gh = torch.stack(d_ghs, 2)
-        d_gi = torch.cat([d_gh[..., : 2 * hs], torch.stack(d_ans, 2)], -1)
-        flat = d_gh.view(k, b * t_len, 3 * hs)
-        d_w = torch.bmm(flat.transpose(1, 2), h_in.reshape(k, b * t_len, hs))
+        d_gi = torch.cat([d_gh[..., : 2 * hs], d_an], -1).permute(1, 2, 0, 3)
+        flat = d_gh.permute(1, 0, 2, 3).reshape(k, t_len * b, 3 * hs)
+        d_w = torch.bmm(flat.transpose(1, 2), h_in.permute(1, 0, 2, 3).reshape(k, t_len * b, hs))
         return d_gi, None, None, None, d_w, flat.sum(1)
 
 
@@ -479,6 +482,19 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
 
 
 # ---------------------------------------------------------------------------------------------------- builder
+def _fast_optimizer(optimizer: torch.optim.Optimizer) -> torch.optim.Optimizer:
+    """The same optimizer and hyperparameters with the multi-tensor kernels: fused Adam (measured 3.7x faster
+    than the per-tensor loop over K = 16 stacked DOB-Nets), foreach otherwise. Same arithmetic, float rounding
+    aside (tests/test_population.py compares it with the ordinary optimizer)."""
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    defaults = dict(optimizer.defaults)
+    if isinstance(optimizer, torch.optim.Adam):
+        defaults.update(fused=True, foreach=None)
+    elif "foreach" in defaults:
+        defaults["foreach"] = True
+    return type(optimizer)(params, **defaults)
+
+
 class Population:
     """K learners of cfg.method in one process: one env of K x num_envs vehicles, the K ordinary (actor, critic)
     pairs they started from (kept as templates for `unstack` into per-learner checkpoints), the population
@@ -509,7 +525,7 @@ class Population:
         self.actor, self.critic = make_population([a for a, _ in self.singles], [c for _, c in self.singles],
                                                   self.env.action_spec)
         self.loss = make_population_loss(cfg, self.actor, self.critic)
-        self.optimizer = make_optimizer(cfg, self.loss)
+        self.optimizer = _fast_optimizer(make_optimizer(cfg, self.loss))
         self.h_keys = hidden_keys(cfg.method)
         self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
 

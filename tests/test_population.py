@@ -3,6 +3,8 @@ they were built from, step by step, over sequences with episode starts inside th
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -10,7 +12,7 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
 from dobnet_trl.models import make_actor_critic
-from dobnet_trl.population import (PopulationPolicy, _actor_blocks, learner_rows, make_population, make_population_loss,
+from dobnet_trl.population import (Population, PopulationPolicy, _actor_blocks, learner_rows, make_population, make_population_loss,
                                   population_net, population_update, unstack)
 
 K, N = 3, 2
@@ -125,19 +127,13 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
     n = 4
     cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=4", "logger=none",
                    "train.ppo_minibatches=2", "train.ppo_epochs=2", *overrides)
-    env = T.make_env(cfg, num_envs=K * n)
-    singles = []
-    for k in range(K):
-        torch.manual_seed(100 + k)
-        singles.append(T.make_models(cfg, env))
-    actor, critic = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)
-    data = _rollout(env, actor, 6)
+    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n)
+    singles = copy.deepcopy(pop.singles)  # the starting weights (pop.learner(k) overwrites its templates)
+    data = _rollout(pop.env, pop.actor, 6)
     assert data["is_init"][:, 4].all()
-    loss = make_population_loss(cfg, actor, critic)
-    optimizer = T.make_optimizer(cfg, loss)
+    pop.generators = [torch.Generator().manual_seed(1000 + k) for k in range(K)]
+    _, means, norms = pop.update(data.clone())
     h_keys = T.hidden_keys(cfg.method)
-    gens = [torch.Generator().manual_seed(1000 + k) for k in range(K)]
-    _, means, norms = population_update(cfg, data.clone(), loss, optimizer, actor, critic, h_keys, K, n, gens)
     for k, (a, c) in enumerate(singles):
         single_loss = T.make_loss(cfg, a, c)
         single_opt = T.make_optimizer(cfg, single_loss)
@@ -148,10 +144,7 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
         for key, value in means.items():
             torch.testing.assert_close(value[k], loss_td[key], atol=1e-5, rtol=1e-4)
         torch.testing.assert_close(norms[k], norm, atol=1e-3, rtol=1e-4)
-        fresh_a, fresh_c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
-                                             value_scale=float(cfg.train.value_scale),
-                                             critic_preview_steps=T.critic_preview_steps(cfg))
-        unstack(actor, critic, k, fresh_a, fresh_c)
+        fresh_a, fresh_c = pop.learner(k)
         moved = 0.0
         for (name, p), (_, q) in zip(a.named_parameters(), fresh_a.named_parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
@@ -159,3 +152,45 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
         assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
         for p, q in zip(c.parameters(), fresh_c.parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+
+
+def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
+    """Learner k's initial weights are those train._train builds for seed=seeds[k] (manual_seed, make_env, models)."""
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
+    pop = Population(cfg, 2, [5, 9], num_envs=N)
+    for k, seed in enumerate([5, 9]):
+        torch.manual_seed(seed)
+        env = T.make_env(cfg)
+        actor, critic = T.make_models(cfg, env)
+        a, c = pop.learner(k)
+        for ref, got in ((actor, a), (critic, c)):
+            for (name, p), (_, q) in zip(ref.state_dict().items(), got.state_dict().items()):
+                assert torch.equal(p, q), name
+
+
+def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
+    """The written-out BPTT of _GRURecurrence against autograd through the plain step loop, in float64, with
+    episode starts in some envs only (the training batches' resets are all at once; a resumed run's are not)."""
+    from dobnet_trl.population import StackedGRU
+
+    torch.manual_seed(0)
+    k, b, t_len, h = 3, 5, 7, 4
+    gru = StackedGRU([torch.nn.GRU(2, h, batch_first=True) for _ in range(k)]).double()
+    x = torch.randn(k, b, t_len, 2, dtype=torch.float64, requires_grad=True)
+    stored = torch.randn(k, b, t_len, h, dtype=torch.float64)
+    starts = torch.rand(k, b, t_len) < 0.3
+    y = gru.sequence(x, stored, starts)
+    weight = torch.randn_like(y)
+    grads = torch.autograd.grad((y * weight).sum(), [x, *gru.parameters()])
+    # reference: autograd through the cell, step by step
+    ref_h, ys = stored[:, :, 0], []
+    for t in range(t_len):
+        if t:
+            ref_h = torch.where(starts[:, :, t, None], stored[:, :, t], ref_h)
+        ref_h = gru(x[:, :, t], ref_h)
+        ys.append(ref_h)
+    ref_y = torch.stack(ys, 2)
+    ref_grads = torch.autograd.grad((ref_y * weight).sum(), [x, *gru.parameters()])
+    torch.testing.assert_close(y, ref_y)
+    for got, ref in zip(grads, ref_grads):
+        torch.testing.assert_close(got, ref)
