@@ -93,9 +93,13 @@ class StackedGRU(nn.Module):
         """[K, B, T] pass as TorchRL's recurrent mode: x [K, B, T, in]; stored [K, B, T, H] the hidden inputs as
         collected (read at t = 0 and where `starts` [K, B, T] is set); returns the outputs [K, B, T, H]."""
         k, b, t_len, _ = x.shape
-        gi = self.input_gates(x.reshape(k, b * t_len, -1)).view(k, b, t_len, -1)
+        # time-major inside ([K, T, B, ...]): each step's gates and gradients are one contiguous block per learner,
+        # and only x and y (9 and 64 wide) change layout, not the 3H-wide gates and their gradients
+        gi = self.input_gates(x.transpose(1, 2).reshape(k, t_len * b, -1)).view(k, t_len, b, -1)
         resets = starts.any(1).any(0).tolist()  # the steps where some episode starts (the rest skip the where)
-        return _GRURecurrence.apply(gi, stored.detach(), starts, resets, self.weight_hh_l0, self.bias_hh_l0)
+        y = _GRURecurrence.apply(gi, stored.detach().transpose(1, 2), starts.transpose(1, 2), resets,
+                                 self.weight_hh_l0, self.bias_hh_l0)
+        return y.transpose(1, 2)
 
 
 class _GRURecurrence(torch.autograd.Function):
@@ -103,20 +107,21 @@ class _GRURecurrence(torch.autograd.Function):
 
     Why: through autograd each step is ~12 small nodes, and at K = 8 learners x 4 envs per minibatch the
     update was bound by their overhead (and by the zero-filled gradients of T slices of the input gates); here
-    the backward is a handful of fused elementwise ops and one batched matmul per step, and the weight gradient
-    one matmul over all steps. Inputs: gi [K, B, T, 3H] = W_i x + b_i (autograd takes care of it), stored
-    [K, B, T, H] (data: the hidden restarts there where `starts`), w_hh [K, 3H, H], b_hh [K, 3H]."""
+    the backward is a few elementwise ops written in place and one batched matmul per step, and the weight
+    gradient one matmul over all steps. Time-major: gi [K, T, B, 3H] = W_i x + b_i (autograd differentiates
+    it), stored [K, T, B, H] (data: the hidden restarts from it where `starts` [K, T, B]), w_hh [K, 3H, H],
+    b_hh [K, 3H]; returns y [K, T, B, H]."""
 
     @staticmethod
     def forward(ctx, gi, stored, starts, resets, w_hh, b_hh):
         hs = gi.shape[-1] // 3
         # contiguous once per sequence: bmm with a transposed view was 2x slower at a few rows per learner
         w_t, bias = w_hh.transpose(1, 2).contiguous(), b_hh.unsqueeze(1)
-        h = stored[:, :, 0]
+        h = stored[:, 0]
         h_in, rzs, ns, h_ns, ys = [], [], [], [], []
-        for t, g in enumerate(gi.unbind(2)):
+        for t, g in enumerate(gi.unbind(1)):
             if t and resets[t]:
-                h = torch.where(starts[:, :, t, None], stored[:, :, t], h)
+                h = torch.where(starts[:, t, :, None], stored[:, t], h)
             gh = torch.baddbmm(bias, h, w_t)
             h_n = gh[..., 2 * hs :]
             rz = torch.add(g[..., : 2 * hs], gh[..., : 2 * hs]).sigmoid_()
@@ -124,37 +129,35 @@ class _GRURecurrence(torch.autograd.Function):
             h_in.append(h)
             h = torch.lerp(n, h, rz[..., hs:])  # (1 - z) n + z h
             rzs.append(rz), ns.append(n), h_ns.append(h_n), ys.append(h)
-        # saved time-major ([T, K, B, ...]): the backward reads one contiguous step at a time
-        ctx.save_for_backward(starts, w_hh, *(torch.stack(v) for v in (h_in, rzs, ns, h_ns)))
+        ctx.save_for_backward(starts, w_hh, *(torch.stack(v, 1) for v in (h_in, rzs, ns, h_ns)))
         ctx.resets = resets
-        return torch.stack(ys, 2)
+        return torch.stack(ys, 1)
 
     @staticmethod
     def backward(ctx, dy):
         starts, w_hh, h_in, rz, n, h_n = ctx.saved_tensors
-        t_len, k, b, hs = h_in.shape
+        k, t_len, b, hs = h_in.shape
         # everything that does not depend on the incoming gradient, for all steps at once
         r, z = rz[..., :hs], rz[..., hs:].contiguous()
         a_n = (1 - z) * (1 - n * n)  # d h' / d a_n through h' = n + z (h - n), n = tanh(a_n)
         c_r = h_n * r * (1 - r)  # d a_n / d a_r (per unit of d a_n), a_r the pre-sigmoid r
         c_z = (h_in - n) * z * (1 - z)  # d h' / d a_z
-        d_an = dy.new_empty(t_len, k, b, hs)
-        d_gh = dy.new_empty(t_len, k, b, 3 * hs)  # d(W_h h + b_h): r, z gates equal d(W_i x + b_i)'s
-        dys = dy.unbind(2)
+        d_an = dy.new_empty(k, t_len, b, hs)
+        d_gh = dy.new_empty(k, t_len, b, 3 * hs)  # d(W_h h + b_h); its r, z parts equal d(W_i x + b_i)'s
         dh = dy.new_zeros(k, b, hs)
         for t in reversed(range(t_len)):
-            dh = dh + dys[t]
-            g = d_gh[t]
-            torch.mul(dh, a_n[t], out=d_an[t])
-            torch.mul(d_an[t], c_r[t], out=g[..., :hs])
-            torch.mul(dh, c_z[t], out=g[..., hs : 2 * hs])
-            torch.mul(d_an[t], r[t], out=g[..., 2 * hs :])
-            dh = torch.baddbmm(dh * z[t], g, w_hh)
+            dh = dh + dy[:, t]
+            g, d_an_t = d_gh[:, t], d_an[:, t]
+            torch.mul(dh, a_n[:, t], out=d_an_t)
+            torch.mul(d_an_t, c_r[:, t], out=g[..., :hs])
+            torch.mul(dh, c_z[:, t], out=g[..., hs : 2 * hs])
+            torch.mul(d_an_t, r[:, t], out=g[..., 2 * hs :])
+            dh = torch.baddbmm(dh * z[:, t], g, w_hh)
             if t and ctx.resets[t]:  # a restart: the step read the stored hidden, not the carried one
-                dh = torch.where(starts[:, :, t, None], 0.0, dh)
-        d_gi = torch.cat([d_gh[..., : 2 * hs], d_an], -1).permute(1, 2, 0, 3)
-        flat = d_gh.permute(1, 0, 2, 3).reshape(k, t_len * b, 3 * hs)
-        d_w = torch.bmm(flat.transpose(1, 2), h_in.permute(1, 0, 2, 3).reshape(k, t_len * b, hs))
+                dh = torch.where(starts[:, t, :, None], 0.0, dh)
+        d_gi = torch.cat([d_gh[..., : 2 * hs], d_an], -1)
+        flat = d_gh.view(k, t_len * b, 3 * hs)
+        d_w = torch.bmm(flat.transpose(1, 2), h_in.view(k, t_len * b, hs))
         return d_gi, None, None, None, d_w, flat.sum(1)
 
 
@@ -254,7 +257,7 @@ class PopulationNet(TensorDictModuleBase):
                 if sequence:
                     b, t_len = batch[0] // k, batch[1]
                     y = block.sequence(x.view(k, b, t_len, -1), stored.view(k, b, t_len, -1),
-                                       is_init.view(k, b, t_len)).view(k, b * t_len, -1)
+                                       is_init.view(k, b, t_len)).reshape(k, b * t_len, -1)
                 else:
                     y = block(x, torch.where(is_init, 0.0, stored))
                     next_hiddens.append(y.unsqueeze(-2))
@@ -386,9 +389,10 @@ def learner_means(loss_td: TensorDictBase, num_learners: int, terms: Sequence[st
 
 
 def learner_grad_norms(params: Sequence[nn.Parameter], num_learners: int) -> torch.Tensor:
-    """[K] the gradient norm of each learner over stacked `params` (their slices k)."""
-    squares = [p.grad.reshape(num_learners, -1).square().sum(1) for p in params if p.grad is not None]
-    return torch.stack(squares).sum(0).sqrt()
+    """[K] the gradient norm of each learner over stacked `params` (their slices k): the norm of the per-tensor
+    norms, as clip_grad_norm_ computes it."""
+    norms = [torch.linalg.vector_norm(p.grad.reshape(num_learners, -1), dim=1) for p in params if p.grad is not None]
+    return torch.linalg.vector_norm(torch.stack(norms, 1), dim=1)
 
 
 def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tensor:
