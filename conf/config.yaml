@@ -64,6 +64,12 @@ train:
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
   warm_start_critic_updates: 50 # first RL updates after a warm start: critic only (the actor keeps the clone)
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
+  # Population (dobnet_trl/population.py): K independent learners of the method in one process, each an ordinary
+  # run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage
+  # normalisation and gradient clipping), evaluated in one call: one env of K x env.num_envs vehicles. Checkpoints
+  # in <run dir>/learner_k/ (ordinary checkpoints: evaluate and export read them). scripts/bench_population.py.
+  learners: 1
+  learners_seeds: null          # null: seed, seed + 1, ..., seed + K - 1; or a list of K seeds
   resume: null                  # a checkpoint .pt or a run folder (its final.pt / latest checkpoint)
   run_dir: null                 # null: hydra's run folder
   overwrite: false              # allow writing into a run folder that already holds checkpoints

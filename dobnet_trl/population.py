@@ -20,6 +20,10 @@ and at every "is_init" step), outside it (collection) one step per element with 
 
 from __future__ import annotations
 
+import signal
+import sys
+import time
+from pathlib import Path
 from typing import Sequence
 
 import torch
@@ -31,10 +35,17 @@ from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
 from dobnet_trl.export import PlainActor, split_actor
+# Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
+# helper moves, only this import changes).
+from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
+                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, make_env,
+                              make_logger, make_loss, make_models, make_optimizer, save_checkpoint, start_run,
+                              zero_hidden_at_episode_starts)
 
-__all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy",
-           "make_population", "population_net", "unstack", "make_population_loss", "population_update",
-           "clip_learner_gradients", "learner_means", "Population", "stack_module", "learner_rows"]
+__all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
+           "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
+           "population_update", "clip_learner_gradients", "learner_means", "learner_rows", "train_population",
+           "learner_seeds", "learner_config"]
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
@@ -358,15 +369,23 @@ def _actor_blocks(actor) -> nn.ModuleList:
     return nn.ModuleList([m.gru if isinstance(m, GRUModule) else m.module for m in body.module])
 
 
+def parameter_pairs(pop_actor: ProbabilisticActor, pop_critic: PopulationNet, actor, critic
+                    ) -> list[tuple[nn.Parameter, nn.Parameter]]:
+    """(stacked parameter [K, ...], the ordinary actor's / critic's parameter it stacks) for every parameter: the
+    stacked blocks keep the single modules' parameter names."""
+    pairs = []
+    for stacked, single in ((population_net(pop_actor).blocks, _actor_blocks(actor)),
+                            (pop_critic.blocks, nn.ModuleList([m.module for m in critic.module]))):
+        pairs += [(p, single.get_parameter(name)) for name, p in stacked.named_parameters()]
+    return pairs
+
+
 @torch.no_grad()
 def unstack(pop_actor: ProbabilisticActor, pop_critic: PopulationNet, k: int, actor, critic) -> tuple:
     """Copy learner k's weights from the population into the ordinary `actor` and `critic` (made by
     make_actor_critic with the same method config); returns them."""
-    net = population_net(pop_actor)
-    for stacked, single in ((net.blocks, _actor_blocks(actor)),
-                            (pop_critic.blocks, nn.ModuleList([m.module for m in critic.module]))):
-        for name, p in stacked.named_parameters():
-            single.get_parameter(name).copy_(p[k])
+    for stacked, single in parameter_pairs(pop_actor, pop_critic, actor, critic):
+        single.copy_(stacked[k])
     return actor, critic
 
 
@@ -376,8 +395,6 @@ def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):
     update averages each learner's own terms (`learner_means`), so that the summed loss's gradient for learner
     k is exactly its ordinary run's (one mean over all K learners would be the same only up to a factor K, and
     not at all with unequal minibatches)."""
-    from dobnet_trl.train import make_loss
-
     loss = make_loss(cfg, actor, critic)
     loss.reduction = "none"
     return loss
@@ -419,8 +436,6 @@ def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tenso
 
 def _gradient_step(cfg, loss_td: TensorDictBase, optimizer: torch.optim.Optimizer, actor, critic, num_learners: int,
                    critic_only: bool) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    from dobnet_trl.train import NonFiniteError
-
     terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy")
     means = learner_means(loss_td, num_learners, terms)
     per_learner = torch.stack(list(means.values())).sum(0)
@@ -446,8 +461,6 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
     permutations as an ordinary run whose global RNG has that state), num_envs / M of each learner's envs per
     minibatch; per-learner losses and gradient clipping. Returns (data, {term: [K] loss of the last step},
     [K] gradient norm, the mean over the steps)."""
-    from dobnet_trl.train import compute_advantages, zero_hidden_at_episode_starts
-
     t = cfg.train
     k_count = num_learners
     data = data.reshape(k_count * num_envs, -1)
@@ -511,7 +524,6 @@ class Population:
     def __init__(self, cfg, num_learners: int, seeds: Sequence[int], num_envs: int | None = None,
                  env_seed: int | None = None):
         from dobnet_trl.models import hidden_keys, make_actor_critic
-        from dobnet_trl.train import make_env, make_models, make_optimizer
 
         if len(seeds) != num_learners:
             raise ValueError(f"{num_learners} learners need {num_learners} seeds, got {list(seeds)}")
@@ -551,3 +563,179 @@ class Population:
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
         return unstack(self.actor, self.critic, k, *self.singles[k])
+
+    def learner_optimizer_state(self, k: int) -> dict:
+        """Learner k's slice of the optimizer state as the state_dict of train.make_optimizer over its ordinary
+        loss (the layout an ordinary checkpoint stores; Adam / RMSprop state is elementwise, so the slice is
+        exactly that learner's state)."""
+        actor, critic = self.singles[k]
+        single = make_optimizer(self.cfg, make_loss(self.cfg, actor, critic))
+        index = {id(p): i for i, p in enumerate(p for g in single.param_groups for p in g["params"])}
+        state = {}
+        for stacked, param in parameter_pairs(self.actor, self.critic, actor, critic):
+            entry = self.optimizer.state.get(stacked)
+            if entry:
+                state[index[id(param)]] = {key: (v[k].clone() if torch.is_tensor(v) and v.shape == stacked.shape
+                                                 else v.clone() if torch.is_tensor(v) else v)
+                                           for key, v in entry.items()}
+        out = single.state_dict()
+        out["state"] = state
+        for group, pop_group in zip(out["param_groups"], self.optimizer.param_groups):
+            group["lr"] = pop_group["lr"]  # the schedule's current rate
+        return out
+
+
+# ---------------------------------------------------------------------------------------------------- training
+LEARNER_DIR = "learner_{}"
+
+
+def learner_seeds(cfg) -> list[int]:
+    """train.learners_seeds, or seed, seed + 1, ... (K = train.learners)."""
+    k = int(cfg.train.get("learners", 1))
+    seeds = cfg.train.get("learners_seeds")
+    seeds = [int(cfg.seed) + i for i in range(k)] if seeds is None else [int(s) for s in seeds]
+    if len(seeds) != k:
+        raise TrainingError(f"train.learners_seeds has {len(seeds)} seeds for train.learners={k}")
+    if len(set(seeds)) != k:
+        raise TrainingError(f"train.learners_seeds must be distinct (the learners would be copies): {seeds}")
+    return seeds
+
+
+def learner_config(cfg, seed: int) -> dict:
+    """The config of the ordinary run a learner is the equal of (what its checkpoints store)."""
+    from omegaconf import OmegaConf
+
+    out = OmegaConf.to_container(cfg, resolve=True)
+    out["seed"] = int(seed)
+    out["train"].update(learners=1, learners_seeds=None)
+    return out
+
+
+def _check_population_config(cfg) -> None:
+    t = cfg.train
+    if int(t.learners) < 1:
+        raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
+    unsupported = {
+        "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
+        "train.warm_start": t.get("warm_start"),
+        "collector=multi": cfg.collector.name != "single",
+        "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
+    }
+    given = [name for name, value in unsupported.items() if value]
+    if given:
+        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
+                            "learners as separate runs (train.learners=1)")
+
+
+def train_population(cfg) -> float:
+    """`python -m dobnet_trl.train +method=NAME train.learners=K`: K learners of cfg.method in one process
+    (train.train dispatches here). Returns the learners' mean of their recent mean episode rewards."""
+    _check_population_config(cfg)
+    seeds = learner_seeds(cfg)
+    run = start_run(cfg)
+    try:
+        with _StopOnSignal() as stop:
+            return _train_population(run.cfg, run.run_dir, seeds, stop)
+    finally:
+        run.close()
+
+
+def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
+    t = cfg.train
+    k_count, num_envs = len(seeds), int(cfg.env.num_envs)
+    dirs = [Path(run_dir) / LEARNER_DIR.format(k) for k in range(k_count)]
+    taken = [d for d in dirs if any(d.glob("*.pt"))]
+    if taken and not bool(t.get("overwrite", False)):
+        raise TrainingError(f"{taken[0]} already holds checkpoints: choose another train.run_dir or pass "
+                            "train.overwrite=true")
+    for d in dirs:
+        d.mkdir(parents=True, exist_ok=True)
+    pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=int(cfg.seed))
+    total = int(t.total_frames)  # per learner, as in an ordinary run
+    per_batch = num_envs * int(t.frames_per_env)
+    batches = -(-total // per_batch)
+    torch.manual_seed(int(cfg.seed))  # the collection's draws (one global RNG for the whole population env)
+    collector = pop.collector(total_frames=batches * pop.frames_per_batch)
+    logger = make_logger(cfg, run_dir)
+    configs = [learner_config(cfg, s) for s in seeds]
+    every = checkpoint_interval(cfg, num_envs)
+    log_every = max(1, int(t.log_every_updates))
+    schedule_lr = str(t.get("lr_schedule", "constant")) != "constant"
+    recent: list[list[float]] = [[] for _ in range(k_count)]
+    frames, updates = 0, 0
+    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}) x "
+         f"{num_envs} envs x {t.frames_per_env} steps per update, {total:,} frames each, run dir {run_dir}")
+
+    def checkpoint(name: str, at_boundary: bool) -> list[Path]:
+        paths = []
+        for k in range(k_count):
+            actor, critic = pop.learner(k)
+            rewards = recent[k]
+            state = {
+                "cfg": configs[k], "method": cfg.method.name, "frames": frames, "updates": updates,
+                "actor": actor.state_dict(), "critic": critic.state_dict(),
+                "optimizer": pop.learner_optimizer_state(k),
+                # the population's env and RNG are shared: no state that would replay this learner's episodes
+                "env_rng": None, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
+                "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"),
+                "recent_rewards": list(rewards), "warm_start": None,
+                "population": {"learners": k_count, "learner": k, "seeds": seeds},
+            }
+            save_checkpoint(dirs[k] / name, state)
+            paths.append(dirs[k] / name)
+        return paths
+
+    start = time.perf_counter()
+    try:
+        for data in collector:
+            if schedule_lr:
+                for group in pop.optimizer.param_groups:
+                    group["lr"] = learning_rate(cfg, frames)
+            frames += per_batch
+            updates += 1
+            try:
+                data, means, norms = pop.update(data)
+            except NonFiniteError as err:
+                raise TrainingError(f"{err} at {frames:,} frames per learner (update {updates}); stopping. "
+                                    "Try a lower train.lr.") from None
+            done = data["next", "done"].reshape(k_count, -1)
+            if done.any():
+                # each learner's mean return of the episodes that ended in this batch, NaN where none ended
+                ended = done.sum(1)
+                returns = (data["next", "episode_reward"].reshape(k_count, -1) * done).sum(1) / ended.clamp_min(1)
+                for k, (n, r) in enumerate(zip(ended.tolist(), returns.tolist())):
+                    if n:
+                        recent[k] = (recent[k] + [r])[-20:]
+                        if logger is not None:
+                            logger.log_scalar(f"{LEARNER_DIR.format(k)}/train/episode_reward", r, step=frames)
+            if logger is not None and updates % log_every == 0:
+                values = {key: v.tolist() for key, v in means.items()}
+                values["grad_norm"] = norms.tolist()
+                for k in range(k_count):
+                    for key, v in values.items():
+                        logger.log_scalar(f"{LEARNER_DIR.format(k)}/train/{key}", v[k], step=frames)
+                logger.log_scalar("train/frames_per_s", k_count * frames / max(time.perf_counter() - start, 1e-9),
+                                  step=frames)
+            if frames % every == 0 and frames < total:
+                checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=True)
+            if stop.signum is not None and frames < total:
+                break
+        at_boundary = (frames // num_envs) % int(cfg.env.max_steps) == 0
+        if stop.signum is not None and frames < total:
+            paths = checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=at_boundary)
+            message = (f"interrupted by {signal.Signals(stop.signum).name} at {frames:,} frames per learner; "
+                       f"checkpoints {paths[0].parent.parent}/learner_*/{paths[0].name} (a population does not "
+                       "resume yet: each is an ordinary checkpoint that evaluate reads)")
+            _say(message)
+            raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=paths[0])
+        paths = checkpoint(FINAL_NAME, at_boundary=at_boundary)
+    finally:
+        collector.shutdown()
+        if logger is not None and cfg.logger.backend == "wandb":
+            _finish_wandb(logger, sys.exc_info()[1])
+    means = [sum(r) / len(r) for r in recent if r]
+    fps = k_count * frames / max(time.perf_counter() - start, 1e-9)
+    result = sum(means) / len(means) if means else float("nan")
+    _say(f"done: {k_count} learners x {frames:,} frames ({fps:,.0f} frames/s in all), mean episode reward "
+         f"{result:.2f}; checkpoints {paths[0].parent.parent}/learner_*/{FINAL_NAME}")
+    return result

@@ -422,6 +422,10 @@ def train(cfg: DictConfig) -> float:
     validate_config(cfg)
     if cfg.method.kind != "learned":
         return _run_evaluation_instead(cfg)
+    if int(cfg.train.get("learners", 1)) != 1:  # K learners in one process (issue 15)
+        from dobnet_trl.population import train_population
+
+        return train_population(cfg)
     run = start_run(cfg)
     try:
         with _StopOnSignal() as stop:

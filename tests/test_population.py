@@ -12,8 +12,8 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
 from dobnet_trl.models import make_actor_critic
-from dobnet_trl.population import (Population, PopulationPolicy, _actor_blocks, learner_rows, make_population, make_population_loss,
-                                  population_net, population_update, unstack)
+from dobnet_trl.population import (Population, PopulationPolicy, _actor_blocks, learner_rows, make_population,
+                                   population_net, unstack)
 
 K, N = 3, 2
 ATOL = 1e-5
@@ -194,3 +194,55 @@ def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
     torch.testing.assert_close(y, ref_y)
     for got, ref in zip(grads, ref_grads):
         torch.testing.assert_close(got, ref)
+
+
+def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path):
+    """`train.learners=2` end to end: one update per learner (total_frames = one batch), checkpoints in
+    learner_k/ that load as ordinary ones; learner k's weights after it are an ordinary learner's (seed
+    seeds[k]) after train.a2c_update on learner k's rows of the same first batch."""
+    seeds = [3, 11]
+    n, steps = 4, 20
+    overrides = ["+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=20", f"train.total_frames={n * steps}",
+                 "train.progress_bar=false", "logger=csv", "train.learners=2", f"train.learners_seeds={seeds}",
+                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"]
+    cfg = make_cfg(*overrides)
+    result = T.train(cfg)
+    assert result == result  # every learner's episodes end within the batch: a finite mean return
+    # the same first batch, rebuilt as train_population builds it
+    cfg = make_cfg(*overrides)
+    pop = Population(cfg, 2, seeds, num_envs=n, env_seed=int(cfg.seed))
+    singles = copy.deepcopy(pop.singles)
+    torch.manual_seed(int(cfg.seed))
+    collector = pop.collector(total_frames=pop.frames_per_batch)
+    data = next(iter(collector))
+    collector.shutdown()
+    for k, (actor, critic) in enumerate(singles):
+        state = T.load_checkpoint(tmp_path / f"learner_{k}")
+        assert state["frames"] == n * steps and state["cfg"]["seed"] == seeds[k]
+        assert state["cfg"]["train"]["learners"] == 1 and state["population"]["learner"] == k
+        loss = T.make_loss(cfg, actor, critic)
+        optimizer = T.make_optimizer(cfg, loss)
+        torch.manual_seed(seeds[k])  # the ordinary run's minibatch permutations
+        T.a2c_update(cfg, data[learner_rows(k, n)].clone(), loss, optimizer, actor, critic,
+                     T.hidden_keys(cfg.method), n)
+        for name, value in actor.state_dict().items():
+            torch.testing.assert_close(state["actor"][name], value, atol=WEIGHT_ATOL, rtol=1e-5)
+        for name, value in critic.state_dict().items():
+            torch.testing.assert_close(state["critic"][name], value, atol=WEIGHT_ATOL, rtol=1e-5)
+        # the learner's optimizer state is the ordinary optimizer's after the same update
+        ordinary = optimizer.state_dict()["state"]
+        assert state["optimizer"]["state"].keys() == ordinary.keys()
+        for i, entry in ordinary.items():
+            for key in ("exp_avg", "exp_avg_sq"):
+                torch.testing.assert_close(state["optimizer"]["state"][i][key], entry[key], atol=1e-6, rtol=1e-4)
+        loaded, _ = T.actor_from_checkpoint(state)  # what evaluate and export do with it
+        assert all(torch.equal(loaded.state_dict()[name], v) for name, v in state["actor"].items())
+    assert any((tmp_path).rglob("learner_1/train/episode_reward.csv"))
+
+
+def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
+    base = ["+method=dobnet_n64", "env.num_envs=2", "train.learners=2", "logger=none", f"train.run_dir={tmp_path}"]
+    with pytest.raises(T.TrainingError, match="train.resume"):
+        T.train(make_cfg(*base, f"train.resume={tmp_path}"))
+    with pytest.raises(T.TrainingError, match="learners_seeds"):
+        T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
