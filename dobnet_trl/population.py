@@ -55,23 +55,29 @@ def learner_rows(k: int, num_envs: int) -> slice:
 
 # ---------------------------------------------------------------------------------------------------- blocks
 class StackedLinear(nn.Module):
-    """K nn.Linear maps in one call: x [K, M, in] -> [K, M, out]. Parameters `weight` [K, out, in] and `bias`
-    [K, out]: the single Linear's names with a leading learner dim (unstack copies slice k back)."""
+    """K nn.Linear maps in one call: x [K, M, in] -> [K, M, out]. Parameters `bias` [K, out] (the single
+    Linear's name with a leading learner dim) and `weight_t` [K, in, out], the single `weight`s transposed:
+    a batched matmul with a transposed view was 10-20 % slower, forward and backward (measured at K = 16)."""
+
+    TRANSPOSED = {"weight_t": "weight"}  # stacked name -> the single module's name (slice k transposed)
 
     def __init__(self, linears: Sequence[nn.Linear]):
         super().__init__()
         if any(lin.bias is None for lin in linears):
             raise NotImplementedError("StackedLinear: Linear layers with biases only")
-        self.weight = nn.Parameter(torch.stack([lin.weight.detach() for lin in linears]).clone())
+        self.weight_t = nn.Parameter(torch.stack([lin.weight.detach().t() for lin in linears]).contiguous())
         self.bias = nn.Parameter(torch.stack([lin.bias.detach() for lin in linears]).clone())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias.unsqueeze(1), x, self.weight.transpose(1, 2))
+        return torch.baddbmm(self.bias.unsqueeze(1), x, self.weight_t)
 
 
 class StackedGRU(nn.Module):
     """K single-layer nn.GRUs written out with batched matmuls (PyTorch's gate order r, z, n; see
-    dobnet_trl.export.GRUStep). Parameters keep nn.GRU's names (`weight_ih_l0` [K, 3H, in], ...)."""
+    dobnet_trl.export.GRUStep). Parameters keep nn.GRU's names (`weight_hh_l0` [K, 3H, H], ...), except the
+    input weights, stored transposed as `weight_ih_t` [K, in, 3H] (see StackedLinear)."""
+
+    TRANSPOSED = {"weight_ih_t": "weight_ih_l0"}
 
     def __init__(self, grus: Sequence[nn.GRU]):
         super().__init__()
@@ -79,12 +85,13 @@ class StackedGRU(nn.Module):
         if g.num_layers != 1 or g.bidirectional or not g.bias or not g.batch_first:
             raise NotImplementedError("StackedGRU: single-layer, unidirectional, batch-first GRUs with biases only")
         self.hidden_size = g.hidden_size
-        for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
+        self.weight_ih_t = nn.Parameter(torch.stack([m.weight_ih_l0.detach().t() for m in grus]).contiguous())
+        for name in ("weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
             setattr(self, name, nn.Parameter(torch.stack([getattr(m, name).detach() for m in grus]).clone()))
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """W_i x + b_i for x [K, M, in] (all time steps of a sequence in one matmul)."""
-        return torch.baddbmm(self.bias_ih_l0.unsqueeze(1), x, self.weight_ih_l0.transpose(1, 2))
+        return torch.baddbmm(self.bias_ih_l0.unsqueeze(1), x, self.weight_ih_t)
 
     def cell(self, gi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """h' from the input gates gi [K, M, 3H] and h [K, M, H]."""
@@ -370,22 +377,32 @@ def _actor_blocks(actor) -> nn.ModuleList:
 
 
 def parameter_pairs(pop_actor: ProbabilisticActor, pop_critic: PopulationNet, actor, critic
-                    ) -> list[tuple[nn.Parameter, nn.Parameter]]:
-    """(stacked parameter [K, ...], the ordinary actor's / critic's parameter it stacks) for every parameter: the
-    stacked blocks keep the single modules' parameter names."""
-    pairs = []
+                    ) -> list[tuple[nn.Parameter, nn.Parameter, bool]]:
+    """(stacked parameter [K, ...], the ordinary actor's / critic's parameter it stacks, whether slice k is that
+    parameter transposed) for every parameter. The stacked blocks keep the single modules' parameter names except
+    those in their TRANSPOSED maps."""
+    triples = []
     for stacked, single in ((population_net(pop_actor).blocks, _actor_blocks(actor)),
                             (pop_critic.blocks, nn.ModuleList([m.module for m in critic.module]))):
-        pairs += [(p, single.get_parameter(name)) for name, p in stacked.named_parameters()]
-    return pairs
+        for name, p in stacked.named_parameters():
+            prefix, _, leaf = name.rpartition(".")
+            renamed = getattr(stacked.get_submodule(prefix) if prefix else stacked, "TRANSPOSED", {}).get(leaf)
+            single_name = f"{prefix}.{renamed}" if renamed and prefix else renamed or name
+            triples.append((p, single.get_parameter(single_name), renamed is not None))
+    return triples
+
+
+def learner_slice(stacked: torch.Tensor, k: int, transposed: bool) -> torch.Tensor:
+    """Learner k's tensor of a stacked parameter (or of its optimizer state) in the single module's layout."""
+    return stacked[k].t() if transposed else stacked[k]
 
 
 @torch.no_grad()
 def unstack(pop_actor: ProbabilisticActor, pop_critic: PopulationNet, k: int, actor, critic) -> tuple:
     """Copy learner k's weights from the population into the ordinary `actor` and `critic` (made by
     make_actor_critic with the same method config); returns them."""
-    for stacked, single in parameter_pairs(pop_actor, pop_critic, actor, critic):
-        single.copy_(stacked[k])
+    for stacked, single, transposed in parameter_pairs(pop_actor, pop_critic, actor, critic):
+        single.copy_(learner_slice(stacked, k, transposed))
     return actor, critic
 
 
@@ -572,12 +589,13 @@ class Population:
         single = make_optimizer(self.cfg, make_loss(self.cfg, actor, critic))
         index = {id(p): i for i, p in enumerate(p for g in single.param_groups for p in g["params"])}
         state = {}
-        for stacked, param in parameter_pairs(self.actor, self.critic, actor, critic):
+        for stacked, param, transposed in parameter_pairs(self.actor, self.critic, actor, critic):
             entry = self.optimizer.state.get(stacked)
             if entry:
-                state[index[id(param)]] = {key: (v[k].clone() if torch.is_tensor(v) and v.shape == stacked.shape
-                                                 else v.clone() if torch.is_tensor(v) else v)
-                                           for key, v in entry.items()}
+                state[index[id(param)]] = {
+                    key: (learner_slice(v, k, transposed).clone() if torch.is_tensor(v) and v.shape == stacked.shape
+                          else v.clone() if torch.is_tensor(v) else v)
+                    for key, v in entry.items()}
         out = single.state_dict()
         out["state"] = state
         for group, pop_group in zip(out["param_groups"], self.optimizer.param_groups):

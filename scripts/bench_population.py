@@ -1,8 +1,8 @@
 """Frames/s of K learners in one process (dobnet_trl/population.py) against one ordinary learner, side by side in
 one run (issue 15's targets): collection + update per batch, the default recipe (conf/config.yaml train:, PPO).
 
-    python scripts/bench_population.py                       # dobnet_n64: 1 x 16 vs K x 16 (K = 1, 4, 8, 16),
-                                                             # and 1 x 1024 vs 4 x 256
+    python scripts/bench_population.py                       # dobnet_n64: 1 x 16 vs K x 16 (K = 1, 4, 8, 16)
+                                                             # and 1 x 256; then 1 x 1024 vs 4 x 256
     python scripts/bench_population.py --ks 4 8 --large none --seconds 6
 
 Each group's variants run interleaved rounds of whole updates (`bench.ProjectA2C` for the ordinary learner: the
@@ -94,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--envs", type=int, default=16, help="envs per learner of the small-batch group")
     parser.add_argument("--ks", type=int, nargs="+", default=[1, 4, 8, 16], help="population sizes")
     parser.add_argument("--large", default="4x256", help="KxN against one K*N learner, or none")
+    parser.add_argument("--no-reference", dest="reference", action="store_false",
+                        help="leave out the ordinary learner with max(ks) x envs vehicles")
     parser.add_argument("--seconds", type=float, default=8.0, help="timed seconds per variant (all rounds)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--warmup", type=int, default=2)
@@ -115,7 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     print("| variant | vehicles | frames/s | vs first row | update x per round |")
     print("|---|---|---|---|---|")
     small = [(f"1 learner x {args.envs} (ordinary)", 0, args.envs)]
-    small += [(f"{k} learners x {args.envs}", k, args.envs) for k in args.ks]
+    small += [(f"{k} learner{'s' if k > 1 else ''} x {args.envs}", k, args.envs) for k in args.ks]
+    if args.reference and max(args.ks) > 1:
+        # the arithmetic's own scaling: one ordinary learner with as many vehicles as the largest population
+        vehicles = max(args.ks) * args.envs
+        small.append((f"1 learner x {vehicles} (ordinary, reference)", 0, vehicles))
     rows = run_group(cfg_for, small, args.seconds, args.repeats, args.warmup, CLOCKS[args.clock])
     if args.large != "none":
         k, n = (int(x) for x in args.large.split("x"))

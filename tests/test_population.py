@@ -12,8 +12,8 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
 from dobnet_trl.models import make_actor_critic
-from dobnet_trl.population import (Population, PopulationPolicy, _actor_blocks, learner_rows, make_population,
-                                   population_net, unstack)
+from dobnet_trl.population import (Population, PopulationPolicy, learner_rows, learner_slice, make_population,
+                                   parameter_pairs, population_net, unstack)
 
 K, N = 3, 2
 ATOL = 1e-5
@@ -80,25 +80,25 @@ def test_population_sequence_and_gradients_equal_each_learner(make_cfg, method):
     # per-learner mean: what the population loss sums over learners
     pop_loss = -pop_dist.log_prob(action).reshape(K, -1).mean(1).sum()
     pop_loss.backward()
-    net = population_net(actor)
-    pop_grads = {n: p.grad for n, p in net.blocks.named_parameters()}
-    assert all(g is not None and g.abs().sum() > 0 for g in pop_grads.values())
-    for k, (a, _) in enumerate(singles):
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in population_net(actor).parameters())
+    for k, (a, c) in enumerate(singles):
         rows = learner_rows(k, N)
         with set_recurrent_mode(True):
             dist = a.get_dist(td[rows].select(*a.in_keys).clone())
         torch.testing.assert_close(pop_dist.base_dist.loc[rows], dist.base_dist.loc, atol=ATOL, rtol=1e-5)
         torch.testing.assert_close(pop_dist.base_dist.scale[rows], dist.base_dist.scale, atol=ATOL, rtol=1e-5)
         (-dist.log_prob(action[rows]).mean()).backward()
-        for name, p in _actor_blocks(a).named_parameters():
-            torch.testing.assert_close(pop_grads[name][k], p.grad, atol=1e-4, rtol=1e-4)
+        pairs = [pair for pair in parameter_pairs(actor, critic, a, c) if pair[1].grad is not None]
+        assert len(pairs) == len(list(a.parameters()))  # every actor parameter, none of the critic's
+        for stacked, single, transposed in pairs:
+            torch.testing.assert_close(learner_slice(stacked.grad, k, transposed), single.grad, atol=1e-4, rtol=1e-4)
 
 
 def test_unstack_gives_back_each_learner(make_cfg):
     cfg, env, singles, actor, critic = _setup(make_cfg)
     with torch.no_grad():  # move the population's weights so that the copy is visible
         for p in list(actor.parameters()) + list(critic.parameters()):
-            p.add_(torch.randn_like(p))
+            p.add_(0.1 * torch.randn_like(p))
     for k in range(K):
         a, c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
                                  value_scale=float(cfg.train.value_scale),
