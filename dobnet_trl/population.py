@@ -718,14 +718,17 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
                                     "Try a lower train.lr.") from None
             done = data["next", "done"].reshape(k_count, -1)
             if done.any():
-                # each learner's mean return of the episodes that ended in this batch, NaN where none ended
+                # each learner's mean return and final distance over the episodes that ended in this batch
                 ended = done.sum(1)
                 returns = (data["next", "episode_reward"].reshape(k_count, -1) * done).sum(1) / ended.clamp_min(1)
-                for k, (n, r) in enumerate(zip(ended.tolist(), returns.tolist())):
+                distance = data["next", "observation"][..., :3].norm(dim=-1).reshape(k_count, -1)
+                distance = (distance * done).sum(1) / ended.clamp_min(1)
+                for k, (n, r, d) in enumerate(zip(ended.tolist(), returns.tolist(), distance.tolist())):
                     if n:
                         recent[k] = (recent[k] + [r])[-20:]
                         if logger is not None:
                             logger.log_scalar(f"{LEARNER_DIR.format(k)}/train/episode_reward", r, step=frames)
+                            logger.log_scalar(f"{LEARNER_DIR.format(k)}/train/final_distance", d, step=frames)
             if logger is not None and updates % log_every == 0:
                 values = {key: v.tolist() for key, v in means.items()}
                 values["grad_norm"] = norms.tolist()
