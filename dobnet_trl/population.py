@@ -34,7 +34,7 @@ from torch import nn
 from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
-from dobnet_trl.export import PlainActor, split_actor
+from dobnet_trl.export import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
 from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
@@ -230,8 +230,9 @@ class PopulationNet(TensorDictModuleBase):
     """A chain of stacked blocks over named tensordict keys, for K learners at once.
 
     `kinds[i]` is "gru" (a StackedGRU reading (value key, hidden key) and writing its output key, plus
-    ("next", hidden key) in step mode) or "fn" (a stacked module: out_keys = block(*in_keys)). Writes `out_keys`:
-    the keys the loss and the training loop read (not every intermediate)."""
+    ("next", hidden key) in step mode) or "fn" (a stacked module: out_keys = block(*in_keys)). Writes `write`
+    (the keys the loss and the training loop read, not every intermediate) and, in step mode, the next hidden
+    states; in recurrent mode (the losses) no next hidden state, which nothing downstream reads."""
 
     def __init__(self, num_learners: int, blocks: Sequence[nn.Module], kinds: Sequence[str],
                  block_in: Sequence[Sequence[str]], block_out: Sequence[Sequence[str]], write: Sequence[str],
@@ -303,15 +304,12 @@ def _actor_net(actors: Sequence) -> tuple[PopulationNet, PlainActor]:
         raise NotImplementedError("population: method.distribution=normal only")
     blocks = [StackedGRU([q.blocks[i] for q in plains]) if kind == "gru"
               else stack_module([q.blocks[i] for q in plains]) for i, kind in enumerate(p.kinds)]
-    # block_in of a GRU: (value key, hidden key), as PlainActor records it
     write = list(dict.fromkeys(["loc", "scale", p.loc_key, p.scale_key]))
     net = PopulationNet(len(actors), blocks, p.kinds, p.block_in, p.block_out, write, p.hidden_keys)
     return net, p
 
 
 def _critic_net(critics: Sequence) -> PopulationNet:
-    from dobnet_trl.export import _flat_key
-
     first = list(critics[0].module)
     blocks, ins, outs = [], [], []
     for i, m in enumerate(first):
