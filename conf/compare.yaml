@@ -1,7 +1,11 @@
 # `python -m dobnet_trl.compare disturbance=large episodes=100 seed=1000 out_dir=results/large`
+# Every method through conf/evaluate.yaml; like it, this config does not inherit the training config.
 defaults:
-  - config
+  - env: auv
+  - disturbance: large
   - _self_
+
+threads: 1              # torch threads for every evaluation (as evaluate.yaml)
 
 methods: [rise, dobc, a2c, hwa2c_x, hwa2c_xu, ra2c_x, ra2c_xu, dobnet_n3, dobnet_n64, predictive_mpc, trajopt]
 episodes: 100
@@ -10,6 +14,7 @@ out_dir: results/${disturbance.name}
 checkpoint_dir: null    # default: pretrained/
 overwrite: false        # reuse existing per-method JSONs unless true
 example_episode: 0      # the episode drawn in the 3-D and observer figures
+boxplot_log: false      # a log distance axis in distance_boxplot.png (on small the distances span decades)
 extra_overrides: []     # passed to every evaluate call
 
 hydra:
@@ -31,6 +36,7 @@ hydra:
                              if its method, disturbance, episodes, seed and realisation hash (and checkpoint
                              hash, when recorded) match; any other existing result is refused before anything runs
         example_episode=K    the episode drawn in the 3-D and observer figures (default 0)
+        boxplot_log=true     a log distance axis in the box plot (useful on small)
         extra_overrides=[..] passed to every evaluate call
     footer: |-
       One method: python -m dobnet_trl.evaluate --help

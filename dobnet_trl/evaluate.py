@@ -19,13 +19,14 @@ from typing import Any
 import hydra
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
 CONVERGED_WINDOW = 50  # converged region: max distance over the last 50 steps
@@ -86,27 +87,15 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     [episodes, max_steps] and extra information (realisation, solver report for the oracle)."""
     env = make_env_from_config(cfg, num_envs=episodes, seed=seed, history=True)
     base = env.base_env
-    kind = str(cfg.method.kind)
-    info: dict[str, Any] = {}
-    if kind == "oracle":
-        from dobnet_trl.trajopt import OpenLoopPolicy, plan
-
-        td0 = env.reset()
-        realisation = base.episode_realisation()
-        start = time.perf_counter()
-        result = plan(realisation, cfg.env, cfg.method, device=base.device)
-        info["solve_time_s"] = time.perf_counter() - start
-        info["solver"] = result.summary()
-        policy = OpenLoopPolicy(result.controls)
-    else:
-        from dobnet_trl.policies import make_policy
-
-        policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
-        td0 = env.reset()
-        realisation = base.episode_realisation()
-    info["realisation"] = realisation
+    policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
+    td0 = env.reset()
+    info: dict[str, Any] = {"realisation": base.episode_realisation()}
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(base.max_steps, policy, auto_reset=False, tensordict=td0, break_when_any_done=False)
+    plans = getattr(policy, "results", None)  # the oracle's: one batched solve, at the episodes' start
+    if plans:
+        info["solve_time_s"] = sum(result.solve_time for result in plans)
+        info["solver"] = plans[0].summary()
     return rollout, info
 
 
@@ -115,13 +104,11 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     episodes, seed = int(cfg.episodes), int(cfg.seed)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    kind, checkpoint = str(cfg.method.kind), cfg.get("checkpoint")
+    kind, checkpoint = method_kind(cfg), cfg.get("checkpoint")
     if checkpoint and kind != "learned":
         raise ValueError(f"method {cfg.method.name} is {kind}: it has no trained weights, so checkpoint={checkpoint} "
                          "would be ignored; remove checkpoint=")
     if kind == "learned":
-        from dobnet_trl.policies import resolve_checkpoint
-
         checkpoint = resolve_checkpoint(cfg, checkpoint)
     start = time.perf_counter()
     rollout, info = rollout_method(cfg, episodes, seed, checkpoint)
@@ -259,7 +246,7 @@ def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
     paths = output_paths(cfg)  # before the run: a refusal after minutes of rollouts helps nobody
     oracle = cfg.get("oracle")
     oracle_metrics = None
-    if oracle and str(cfg.method.kind) != "oracle":
+    if oracle and method_kind(cfg) != "oracle":
         if not Path(oracle).is_file():
             raise FileNotFoundError(f"oracle={oracle}: no such file (run +method=trajopt with the same "
                                     "disturbance, episodes and seed first, with out= that path)")

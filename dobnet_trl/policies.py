@@ -5,13 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import torch
 from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 from torchrl.modules.utils import get_primers_from_module
 
+from dobnet_trl.checkpoints import actor_from_checkpoint, latest_checkpoint, load_checkpoint
 from dobnet_trl.config import METHODS
+from dobnet_trl.config import method_kind as _kind_of
+from dobnet_trl.controllers import make_controller
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 # Models trained on the simulated scenarios; the measured ("collected") and recorded disturbances are test-only,
@@ -20,9 +22,10 @@ TRAINING_SCENARIO = {"small": "small", "large": "large"}
 
 
 def method_kind(cfg: DictConfig) -> str:
+    """The kind of cfg's method, from the method registry (dobnet_trl.config.method_kind)."""
     if "method" not in cfg or cfg.method is None:
         raise ValueError(f"no method selected: add +method=NAME with NAME one of {', '.join(METHODS)}")
-    return str(cfg.method.kind)
+    return _kind_of(str(cfg.method.name))
 
 
 def default_checkpoint(method: str, scenario: str) -> Path:
@@ -30,22 +33,16 @@ def default_checkpoint(method: str, scenario: str) -> Path:
 
 
 def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None = None) -> TensorDictModuleBase:
-    """The method of cfg.method as a policy on env (a learned actor loads its weights from `checkpoint`, or the
-    shipped pretrained model). Appends the primers its recurrent/controller state needs to env. The oracle
-    (trajopt) needs the episode realisation and is built by `dobnet_trl.trajopt`, not here."""
-    kind = method_kind(cfg)
-    name = str(cfg.method.name)
-    if kind == "classical":
-        from dobnet_trl.controllers import make_controller
-
-        policy = make_controller(cfg, env)
-    elif kind == "learned":
+    """The method of cfg.method as a policy on env, whatever its kind: a learned actor loads its weights from
+    `checkpoint` (or the shipped pretrained model); classical controllers and the oracle are built from their
+    config (dobnet_trl.controllers; the oracle plans each episode when it starts, from the env's realisation, and
+    keeps its solver reports in `policy.results`). Appends the primers its recurrent/controller state needs to
+    env: reset the env after this call."""
+    if method_kind(cfg) == "learned":
         policy = load_learned_actor(cfg, env, checkpoint)
-    elif kind == "oracle":
-        raise ValueError(f"method {name!r} is the trajectory-optimisation oracle: build it with dobnet_trl.trajopt")
     else:
-        raise ValueError(f"method {name!r} has unknown kind {kind!r} (learned, classical or oracle)")
-    primers = get_primers_from_module(policy)
+        policy = make_controller(cfg, env)
+    primers = get_primers_from_module(policy, warn=False)  # None for stateless policies
     if primers is not None:
         env.append_transform(primers)
     return policy
@@ -57,8 +54,6 @@ def resolve_checkpoint(cfg: DictConfig, checkpoint: str | Path | None) -> Path:
     name = str(cfg.method.name)
     path = Path(checkpoint) if checkpoint else default_checkpoint(name, str(cfg.disturbance.name))
     if path.is_dir():
-        from dobnet_trl.train import latest_checkpoint
-
         try:
             return latest_checkpoint(path)
         except FileNotFoundError as err:
@@ -74,8 +69,6 @@ def resolve_checkpoint(cfg: DictConfig, checkpoint: str | Path | None) -> Path:
 def load_learned_actor(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None) -> TensorDictModuleBase:
     """The trained actor of a checkpoint, built with the training config it stores (input scales, architecture),
     merged over today's defaults so that a checkpoint from before a new config key still loads."""
-    from dobnet_trl.train import actor_from_checkpoint, load_checkpoint
-
     name = str(cfg.method.name)
     path = resolve_checkpoint(cfg, checkpoint)
     state: dict[str, Any] = load_checkpoint(path)

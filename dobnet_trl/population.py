@@ -34,13 +34,13 @@ from torch import nn
 from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
-from dobnet_trl.export import PlainActor, _flat_key, split_actor
+from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
 from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
-                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, make_env,
-                              make_logger, make_loss, make_models, make_optimizer, save_checkpoint, start_run,
-                              zero_hidden_at_episode_starts)
+                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, load_checkpoint,
+                              make_env, make_logger, make_loss, make_models, make_optimizer, save_checkpoint,
+                              start_run, zero_hidden_at_episode_starts)
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
@@ -424,6 +424,8 @@ def learner_grad_norms(params: Sequence[nn.Parameter], num_learners: int) -> tor
     """[K] the gradient norm of each learner over stacked `params` (their slices k): the norm of the per-tensor
     norms, as clip_grad_norm_ computes it."""
     norms = [torch.linalg.vector_norm(p.grad.reshape(num_learners, -1), dim=1) for p in params if p.grad is not None]
+    if not norms:  # a network outside this step's loss (critic-only updates): norm 0, as clip_grad_norm_ says
+        return torch.zeros(num_learners)
     return torch.linalg.vector_norm(torch.stack(norms, 1), dim=1)
 
 
@@ -515,16 +517,17 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
 
 # ---------------------------------------------------------------------------------------------------- builder
 def _fast_optimizer(optimizer: torch.optim.Optimizer) -> torch.optim.Optimizer:
-    """The same optimizer and hyperparameters with the multi-tensor kernels: fused Adam (measured 3.7x faster
-    than the per-tensor loop over K = 16 stacked DOB-Nets), foreach otherwise. Same arithmetic, float rounding
-    aside (tests/test_population.py compares it with the ordinary optimizer)."""
-    params = [p for group in optimizer.param_groups for p in group["params"]]
+    """The same optimizer, parameter groups and hyperparameters with the multi-tensor kernels: fused Adam
+    (measured 3.7x faster than the per-tensor loop over K = 16 stacked DOB-Nets), foreach otherwise. Same
+    arithmetic, float rounding aside (tests/test_population.py compares it with the ordinary optimizer)."""
     defaults = dict(optimizer.defaults)
     if isinstance(optimizer, torch.optim.Adam):
         defaults.update(fused=True, foreach=None)
     elif "foreach" in defaults:
         defaults["foreach"] = True
-    return type(optimizer)(params, **defaults)
+    groups = [{key: value for key, value in group.items() if key not in ("fused", "foreach")}
+              for group in optimizer.param_groups]
+    return type(optimizer)(groups, **defaults)
 
 
 class Population:
@@ -578,6 +581,17 @@ class Population:
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
         return unstack(self.actor, self.critic, k, *self.singles[k])
+
+    @torch.no_grad()
+    def load_learner(self, k: int, actor_state: dict | None = None, critic_state: dict | None = None) -> None:
+        """Overwrite learner k's actor and/or critic weights with ordinary state dicts (the rest stays)."""
+        actor, critic = self.learner(k)  # the templates first take the learner's current weights
+        if actor_state is not None:
+            actor.load_state_dict(actor_state)
+        if critic_state is not None:
+            critic.load_state_dict(critic_state)
+        for stacked, single, transposed in parameter_pairs(self.actor, self.critic, actor, critic):
+            stacked[k].copy_(single.t() if transposed else single)
 
     def learner_optimizer_state(self, k: int) -> dict:
         """Learner k's slice of the optimizer state as the state_dict of train.make_optimizer over its ordinary
@@ -633,7 +647,7 @@ def _check_population_config(cfg) -> None:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
     unsupported = {
         "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
-        "train.warm_start": t.get("warm_start"),
+        "train.warm_start": t.get("warm_start"),  # (train.warm_start_from is supported: every learner loads it)
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
     }
@@ -667,6 +681,20 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
     for d in dirs:
         d.mkdir(parents=True, exist_ok=True)
     pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=int(cfg.seed))
+    warm = None
+    if t.get("warm_start_from"):
+        # RL from an earlier run's actor, as train._train does, for every learner: the seeds then differ in the
+        # critics, the minibatches and the episodes only (a fine-tuning recipe over seeds from one clone)
+        source = load_checkpoint(t.warm_start_from)
+        if source["cfg"]["method"]["name"] != cfg.method.name:
+            raise TrainingError(f"train.warm_start_from={t.warm_start_from} holds method "
+                                f"{source['cfg']['method']['name']!r}, not {cfg.method.name!r}")
+        for k in range(k_count):
+            pop.load_learner(k, actor_state=source["actor"])
+        warm = {**(source.get("warm_start") or {}), "from": str(t.warm_start_from),
+                "from_frames": int(source["frames"])}
+        _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({int(source['frames']):,} RL frames)")
+    critic_only_updates = int(t.get("warm_start_critic_updates", 0)) if warm is not None else 0
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
     batches = -(-total // per_batch)
@@ -694,7 +722,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
                 # the population's env and RNG are shared: no state that would replay this learner's episodes
                 "env_rng": None, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
                 "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"),
-                "recent_rewards": list(rewards), "warm_start": None,
+                "recent_rewards": list(rewards), "warm_start": warm,
                 "population": {"learners": k_count, "learner": k, "seeds": seeds},
             }
             save_checkpoint(dirs[k] / name, state)
@@ -705,12 +733,12 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
     try:
         for data in collector:
             if schedule_lr:
-                for group in pop.optimizer.param_groups:
-                    group["lr"] = learning_rate(cfg, frames)
+                for group in pop.optimizer.param_groups:  # lr_scale: train.actor_lr_scale's actor group
+                    group["lr"] = learning_rate(cfg, frames) * group.get("lr_scale", 1.0)
             frames += per_batch
             updates += 1
             try:
-                data, means, norms = pop.update(data)
+                data, means, norms = pop.update(data, critic_only=updates <= critic_only_updates)
             except NonFiniteError as err:
                 raise TrainingError(f"{err} at {frames:,} frames per learner (update {updates}); stopping. "
                                     "Try a lower train.lr.") from None

@@ -1,10 +1,12 @@
 """A2C training of the learned methods (paper Algorithm 1) with TorchRL: `python -m dobnet_trl.train +method=NAME`.
 
-Pieces, in the order the loop uses them: make_env (batched AUV env + primers of the recurrent policy),
-make_models (dobnet_trl.models), make_loss (A2CLoss + GAE with lambda = 1: the k-step returns of Algorithm 1),
-make_collector (TorchRL Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop),
-make_logger (wandb offline / csv / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written
-atomically into the run folder; `train.resume=PATH` continues a run (PATH: a .pt file or a run folder).
+Pieces, in the order the loop uses them: make_method_env and make_models (dobnet_trl.checkpoints: the batched
+AUV env with the primers of the recurrent policy, and the networks of dobnet_trl.models), make_loss (A2CLoss or
+ClipPPOLoss; compute_advantages: GAE with lambda = 1, the k-step returns of Algorithm 1), make_collector (TorchRL
+Collector, or MultiSyncCollector with worker processes), make_optimizer (RMSprop / Adam), make_logger (wandb
+offline / csv / tensorboard / none). Checkpoints (`checkpoint_<frames>.pt`, `final.pt`) are written atomically
+into the run folder (dobnet_trl.checkpoints reads them); `train.resume=PATH` continues a run (PATH: a .pt file or
+a run folder).
 """
 
 from __future__ import annotations
@@ -21,44 +23,34 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from torchrl.envs import Transform, TransformedEnv
-from torchrl.modules.utils import get_primers_from_module
+from torchrl.envs import TransformedEnv
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
-from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
+from torchrl.objectives import A2CLoss, ClipPPOLoss
 
+# The checkpoint and model-building names are re-exported here: this module used to define them.
+from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
+                                    TrainingError, actor_from_checkpoint, checkpoint_interval, critic_preview_steps,
+                                    latest_checkpoint, load_checkpoint, make_method_env, make_models, save_checkpoint)
+from dobnet_trl.config import (CONF_DIR, METHODS, compose, group_choices, method_kind, resolve_threads,
+                               unknown_method_message)
+from dobnet_trl.evaluate import run_evaluation
 from dobnet_trl.files import remove_stale_temporaries, write_atomic
-from dobnet_trl.config import CONF_DIR, METHODS, compose, group_choices, resolve_threads
-from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.models import hidden_keys, make_actor_critic, needs_history
+from dobnet_trl.models import hidden_keys
+from dobnet_trl.plain_actor import FastPolicy
 
-CHECKPOINT_GLOB = "checkpoint_*.pt"
-FINAL_NAME = "final.pt"
-# The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
-CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
-
-# Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete
-# but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a
-# child process to stop the writer at an exact point; a module attribute, unlike an environment variable, cannot
-# leak into a user's run.
-checkpoint_write_hook: Callable[[str, Path], None] | None = None
-
-
-class TrainingError(RuntimeError):
-    """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
+# The training loop's name for make_method_env (kept so that code written against train.make_env still runs).
+make_env = make_method_env
 
 
 class NonFiniteError(TrainingError):
     """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
-
-
-class CheckpointError(TrainingError):
-    """A checkpoint file that cannot be read (empty, truncated, not a checkpoint); the message names the file."""
 
 
 class TrainingInterrupted(TrainingError):
@@ -71,48 +63,6 @@ class TrainingInterrupted(TrainingError):
 
 
 # ---------------------------------------------------------------------------------------------------- env
-class ResetRNGRecorder(Transform):
-    """Remembers the base env's RNG state just before each reset.
-
-    A checkpoint taken at an episode boundary stores this state, so a resumed run's first (full) reset draws
-    exactly the episodes that the uninterrupted run drew there (the collector has already reset by then)."""
-
-    lean_safe = True  # a reset hook only: LeanTransformedEnv may keep its fast step path (envs/transforms.py)
-
-    def __init__(self, base_env):
-        super().__init__()
-        self._base = [base_env]  # a list: keep the env out of the transform's module tree
-        self.state_before_reset: torch.Tensor | None = None
-
-    def _reset_env_preprocess(self, tensordict):
-        self.state_before_reset = self._base[0].get_rng_state().clone()
-        return tensordict
-
-
-def make_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None, actor=None) -> TransformedEnv:
-    """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
-    env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
-                               preview_steps=critic_preview_steps(cfg))
-    if actor is None:
-        actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
-    primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
-    if primers is not None:
-        env.append_transform(primers)
-    env.append_transform(ResetRNGRecorder(env.base_env))
-    return env
-
-
-def critic_preview_steps(cfg: DictConfig) -> list[int]:
-    """train.critic_preview_steps (absent in checkpoints from before the option: no preview)."""
-    return [int(k) for k in cfg.train.get("critic_preview_steps") or []]
-
-
-def _has_recurrent(module) -> bool:
-    from torchrl.modules import GRUModule, LSTMModule
-
-    return any(isinstance(m, (GRUModule, LSTMModule)) for m in module.modules())
-
-
 def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
     # Module-level (picklable) factory for MultiSyncCollector workers.
     torch.set_num_threads(1)  # the workers share the cores: one thread each
@@ -120,14 +70,6 @@ def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
 
 
 # ---------------------------------------------------------------------------------------------------- models
-def make_models(cfg: DictConfig, env) -> tuple:
-    actor, critic = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
-                                      value_scale=float(cfg.train.value_scale),
-                                      critic_preview_steps=critic_preview_steps(cfg))
-    device = env.device
-    return actor.to(device), critic.to(device)
-
-
 def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
     """A2CLoss (train.algorithm=a2c, the paper's) or ClipPPOLoss (train.algorithm=ppo: several clipped epochs over
     each batch, the recurrent states as collected). Advantages always come from `compute_advantages`."""
@@ -137,13 +79,13 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         critic_coeff=float(t.critic_coeff),
         loss_critic_type=str(t.loss_critic_type),
         # TanhNormal has no closed-form entropy: the loss uses a Monte-Carlo estimate.
-        samples_mc_entropy=int(t.get("samples_mc_entropy", 1)),
+        samples_mc_entropy=int(t.samples_mc_entropy),
         # No target networks: call the actor and critic as they are instead of swapping their parameters in
         # functionally on every call (same parameters in the same order, bit-identical losses and gradients;
         # measured 2-3 % of the update at 256 envs).
         functional=False,
     )
-    algorithm = str(t.get("algorithm", "a2c"))
+    algorithm = str(t.algorithm)
     if algorithm == "a2c":
         loss = A2CLoss(actor_network=actor, critic_network=critic, **common)
     elif algorithm == "ppo":
@@ -152,11 +94,7 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         loss.set_keys(sample_log_prob="action_log_prob")
     else:
         raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
-    # GAE with lambda = 1 is exactly Algorithm 1's k-step returns (bootstrapped at the rollout end and at
-    # truncations, zero at terminations). deactivate_vmap: the vmap path breaks on recurrent critics.
-    loss.make_value_estimator(
-        ValueEstimators.GAE, gamma=float(t.gamma), lmbda=float(t.gae_lambda), deactivate_vmap=True
-    )
+    # No value estimator is set up: the losses read the "advantage" and "value_target" of compute_advantages.
     return loss
 
 
@@ -176,7 +114,7 @@ def clip_gradients(cfg: DictConfig, actor, critic, loss_module) -> torch.Tensor:
 def learning_rate(cfg: DictConfig, frames: int) -> float:
     """train.lr, or with train.lr_schedule=linear, train.lr decayed linearly to 0 at train.total_frames (the usual
     PPO annealing): a function of the frames seen, so a resumed run continues the same schedule."""
-    lr, schedule = float(cfg.train.lr), str(cfg.train.get("lr_schedule", "constant"))
+    lr, schedule = float(cfg.train.lr), str(cfg.train.lr_schedule)
     if schedule == "constant":
         return lr
     if schedule == "linear":
@@ -185,8 +123,20 @@ def learning_rate(cfg: DictConfig, frames: int) -> float:
 
 
 def make_optimizer(cfg: DictConfig, loss: A2CLoss) -> torch.optim.Optimizer:
+    """RMSprop or Adam over the loss's parameters. train.actor_lr_scale != 1: two groups, the actor's at
+    train.lr x actor_lr_scale (each group's "lr_scale"; the schedule keeps the ratio): a slow actor next to a
+    fast critic, for fine-tuning a warm-started actor."""
     t = cfg.train
-    params = list(loss.parameters())
+    scale = float(t.get("actor_lr_scale", 1.0))
+    if not scale > 0:
+        raise ValueError(f"train.actor_lr_scale must be > 0, got {scale}")
+    if scale != 1.0:
+        actor_params = list(loss.actor_network.parameters())
+        ids = {id(p) for p in actor_params}
+        params = [{"params": actor_params, "lr": float(t.lr) * scale, "lr_scale": scale},
+                  {"params": [p for p in loss.parameters() if id(p) not in ids], "lr_scale": 1.0}]
+    else:
+        params = list(loss.parameters())
     if t.optimizer == "rmsprop":
         return torch.optim.RMSprop(params, lr=float(t.lr), alpha=float(t.rmsprop_alpha), eps=float(t.rmsprop_eps))
     if t.optimizer == "adam":
@@ -203,9 +153,7 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     frames_per_batch = num_envs * int(cfg.train.frames_per_env)
     if cfg.collector.name == "single":
         # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
-        # faster collection at 16 envs, 1.24x at 256: status in README); traj ids are never read by A2C.
-        from dobnet_trl.export import FastPolicy
-
+        # faster collection at 16 envs, 1.24x at 256: docs/speed-notes.md); traj ids are never read by A2C.
         return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
                          device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
@@ -335,20 +283,34 @@ def make_logger(cfg: DictConfig, run_dir: Path):
         logger = get_logger("csv", logger_name=str(run_dir), experiment_name=name)
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
         return logger
-    raise ValueError(f"logger.backend must be one of wandb, csv, none; got {backend!r}")
+    if backend == "tensorboard":
+        check_logger(cfg)
+        logger = get_logger("tensorboard", logger_name=str(run_dir), experiment_name=name)
+        # add_hparams takes scalars only: the nested config as dotted keys, lists as text
+        flat = {k: v if isinstance(v, (int, float, str, bool)) else str(v)
+                for k, v in _flatten(OmegaConf.to_container(cfg, resolve=True)).items()}
+        logger.log_hparams(flat)
+        return logger
+    raise ValueError(f"logger.backend must be one of {', '.join(LOGGER_BACKENDS)}; got {backend!r}")
+
+
+LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
+
+
+def check_logger(cfg: DictConfig) -> None:
+    """Before the run folder exists: a known backend, and its package installed (tensorboard is an extra)."""
+    backend = OmegaConf.select(cfg, "logger.backend")
+    if backend not in LOGGER_BACKENDS:
+        raise TrainingError(f"logger.backend must be one of {', '.join(LOGGER_BACKENDS)}; got {backend!r}")
+    if backend == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            raise TrainingError('logger=tensorboard needs the tensorboard package: pip install -e ".[tensorboard]" '
+                                "(or logger=csv / logger=wandb)")
 
 
 # ---------------------------------------------------------------------------------------------------- checkpoints
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write NAME.tmp<pid>, then rename: a reader never sees a half-written file. A SIGKILL in between leaves the
-    temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
-    hook = checkpoint_write_hook
-    write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
-                 before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
-    if hook is not None:
-        hook("renamed", Path(path))
-
-
 def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
     """Remove the temporaries of interrupted checkpoint writes in run_dir (this writer's names only, and only
     those whose process is gone) and say so in one line."""
@@ -359,68 +321,12 @@ def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
     return removed
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """A training checkpoint (weights_only=True: tensors and plain containers only). PATH may be a run folder:
-    its final.pt, else its latest checkpoint_*.pt."""
-    path = Path(path)
-    if path.is_dir():
-        path = latest_checkpoint(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    hint = ("a write that was interrupted, or not a file written by dobnet_trl.train; resume from an earlier "
-            "checkpoint_*.pt of its folder or delete it")
-    if path.stat().st_size == 0:
-        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): {hint}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch's messages (EOFError, zip / unpickling errors) do not name the file
-        raise CheckpointError(f"cannot read checkpoint {path} ({type(err).__name__}: {err}): {hint}") from err
-    if not isinstance(state, dict):
-        raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, not a training checkpoint: {hint}")
-    return state
-
-
-def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
-    """The trained actor of a checkpoint (and the env it expects, with the primers of its recurrent states):
-    `actor, env = actor_from_checkpoint("run/final.pt")`; pass `env` (built by `make_env` from the same
-    config) to reuse one."""
-    state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
-    # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
-    stored = OmegaConf.create(state["cfg"])
-    defaults = compose([f"+method={stored.method.name}"])
-    OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
-    cfg = OmegaConf.merge(defaults, stored)
-    if env is None:
-        env = make_env(cfg)
-    actor, _ = make_models(cfg, env)
-    actor.load_state_dict(state["actor"])
-    return actor, env
-
-
-def latest_checkpoint(run_dir: Path) -> Path:
-    run_dir = Path(run_dir)
-    if (run_dir / FINAL_NAME).is_file():
-        return run_dir / FINAL_NAME
-    found = sorted(run_dir.glob(CHECKPOINT_GLOB))
-    if not found:
-        raise FileNotFoundError(f"no checkpoint (final.pt or {CHECKPOINT_GLOB}) in {run_dir}")
-    return found[-1]
-
-
-def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:
-    """train.checkpoint_every_frames rounded up to whole rounds of episodes (all envs truncate together every
-    max_steps steps), so that periodic checkpoints fall on episode boundaries and resume exactly."""
-    steps = math.lcm(int(cfg.env.max_steps), int(cfg.train.frames_per_env))
-    unit = steps * num_envs
-    return max(1, math.ceil(int(cfg.train.checkpoint_every_frames) / unit)) * unit
-
-
 # ---------------------------------------------------------------------------------------------------- training
 def train(cfg: DictConfig) -> float:
     """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises).
     SIGINT / SIGTERM write a checkpoint and raise TrainingInterrupted (the CLI exits with its exit_code)."""
     validate_config(cfg)
-    if cfg.method.kind != "learned":
+    if method_kind(cfg.method.name) != "learned":
         return _run_evaluation_instead(cfg)
     if int(cfg.train.get("learners", 1)) != 1:  # K learners in one process (issue 15)
         from dobnet_trl.population import train_population
@@ -456,7 +362,19 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             _say(f"note: resuming from a checkpoint taken mid-episode ({frames} frames): "
                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
     warm = resume.get("warm_start") if resume is not None else None
-    if resume is None and t.get("warm_start"):
+    if resume is None and t.get("warm_start_from"):
+        # RL from an earlier run's actor (e.g. a warm start's frames-0 clone): a fine-tuning recipe can then be
+        # compared on one and the same clone. Its warm-start record comes along (the frames it cost).
+        source = load_checkpoint(t.warm_start_from)
+        if source["cfg"]["method"]["name"] != cfg.method.name:
+            raise TrainingError(f"train.warm_start_from={t.warm_start_from} holds method "
+                                f"{source['cfg']['method']['name']!r}, not {cfg.method.name!r}")
+        actor.load_state_dict(source["actor"])
+        warm = {**(source.get("warm_start") or {}), "from": str(t.warm_start_from),
+                "from_frames": int(source["frames"])}
+        _say(f"warm start from {t.warm_start_from} ({int(source['frames']):,} RL frames, "
+             f"{int(warm.get('frames', 0)):,} warm-start frames)")
+    elif resume is None and t.get("warm_start"):
         # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
@@ -526,7 +444,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         for data in collector or ():
             if schedule_lr:
                 for group in optimizer.param_groups:
-                    group["lr"] = learning_rate(cfg, frames)
+                    group["lr"] = learning_rate(cfg, frames) * group.get("lr_scale", 1.0)
             frames += data.numel()
             updates += 1
             try:
@@ -698,7 +616,7 @@ def start_run(cfg: DictConfig) -> Run:
         torch.set_num_threads(resolve_threads(cfg))
         run_dir = _run_dir(cfg, resume_path)
         in_place = resume_path is not None and _same_dir(resume_path.parent, run_dir)
-        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.get("overwrite", False)))
+        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.overwrite))
         run_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
         try:
@@ -718,7 +636,7 @@ def start_run(cfg: DictConfig) -> Run:
             run.start_note = f"; resuming {resume_path.name} ({int(resume['frames']):,} frames) in place"
             _prepare_in_place_resume(cfg, run_dir, resume_path, int(resume["frames"]))
         else:
-            if bool(cfg.train.get("overwrite", False)):
+            if bool(cfg.train.overwrite):
                 old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
                 _set_aside(run_dir, old, "train.overwrite=true")
             if resume_path is not None:
@@ -995,13 +913,8 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
     """rise / dobc / trajopt / predictive_mpc: nothing to train; evaluate them (so a sweep over all methods works).
     The evaluation keys come from conf/evaluate.yaml; seed S evaluates on evaluate's seed + S (seed 0: the same
     episodes as `python -m dobnet_trl.evaluate`); metrics go to <run dir>/evaluation.json."""
-    print(f"[train] method {cfg.method.name!r} is {cfg.method.kind} (not learned): there is nothing to train. "
+    print(f"[train] method {cfg.method.name!r} is {method_kind(cfg.method.name)} (not learned): there is nothing to train. "
           "Running its evaluation instead.")
-    try:
-        from dobnet_trl.evaluate import run_evaluation
-    except ImportError as err:
-        print(f"[train] dobnet_trl.evaluate.run_evaluation is not available ({err}); nothing to do.")
-        return float("nan")
     eval_keys = OmegaConf.load(CONF_DIR / "evaluate.yaml")
     eval_keys = {k: v for k, v in OmegaConf.to_container(eval_keys).items() if k not in ("defaults", "hydra")}
     ecfg = OmegaConf.merge(OmegaConf.create(eval_keys), OmegaConf.to_container(cfg, resolve=True))
@@ -1022,13 +935,12 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
 def validate_config(cfg: DictConfig) -> None:
     if "method" not in cfg or cfg.method is None:
         raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
-    name = cfg.method.get("name")
-    if name not in METHODS:
-        raise TrainingError(f"unknown method {name!r}; valid choices: {', '.join(METHODS)}")
-    if cfg.method.get("kind") not in ("learned", "classical", "oracle"):
-        raise TrainingError(f"method {name}: kind must be learned, classical or oracle, got {cfg.method.get('kind')!r}")
+    if cfg.method.get("name") not in METHODS:
+        raise TrainingError(unknown_method_message(cfg.method.get("name")))
     if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
         raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
+    if method_kind(cfg.method.name) == "learned":  # the others run an evaluation and log nothing
+        check_logger(cfg)
     try:
         resolve_threads(cfg)
     except ValueError as err:
@@ -1038,6 +950,9 @@ def validate_config(cfg: DictConfig) -> None:
     if teacher is not None:
         from dobnet_trl.warm_start import TEACHERS
 
+        if cfg.train.get("warm_start_from"):
+            raise TrainingError("train.warm_start and train.warm_start_from are exclusive: a teacher to clone, or a "
+                                "checkpoint whose actor to start from")
         if str(teacher) not in TEACHERS:
             raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
                                 f"controller to clone), got {teacher!r}")
@@ -1046,15 +961,13 @@ def validate_config(cfg: DictConfig) -> None:
 # The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the
 # gradient's size, so lr >= 1 moves each weight by more than its whole initial scale at every step (train.lr=1e8
 # took the weights to 1e9): an error. Up to 1 a rate is only unusual: a warning outside [1e-6, 1e-2], where a run
-# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (the README's best is 2.1e-3).
+# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (a shipped model used 2.1e-3).
 LR_ERROR_ABOVE = 1.0
 LR_WARN_RANGE = (1e-6, 1e-2)
 
 
 def _check_rates(t: DictConfig) -> None:
     """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE."""
-    import warnings
-
     def number(key: str) -> float:
         try:
             value = float(t.get(key))
@@ -1085,8 +998,6 @@ def check_overrides(overrides: list[str]) -> None:
     key say only 'not in struct')."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from dobnet_trl.config import compose
-
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
     except Exception:
@@ -1103,11 +1014,9 @@ def check_overrides(overrides: list[str]) -> None:
             values = [str(v) for v in _override_values(ov)]
             bad = [v for v in values if v not in METHODS]
             if bad:
-                hint = difflib.get_close_matches(bad[0], METHODS, n=1)
-                raise TrainingError(f"unknown method {bad[0]!r}{f' (did you mean {hint[0]!r}?)' if hint else ''}; "
-                                    f"valid choices: {', '.join(METHODS)}")
+                raise TrainingError(unknown_method_message(bad[0]))
             continue
-        if key in ("env", "disturbance", "collector", "logger", "preset", "sweep"):
+        if key in ("env", "disturbance", "collector", "logger", "preset"):
             choices = group_choices(key)
             bad = [str(v) for v in _override_values(ov) if str(v) not in choices]
             if bad:

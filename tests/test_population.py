@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 
 import pytest
+from omegaconf import OmegaConf
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
@@ -246,3 +247,26 @@ def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
         T.train(make_cfg(*base, f"train.resume={tmp_path}"))
     with pytest.raises(T.TrainingError, match="learners_seeds"):
         T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
+
+
+def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
+    """train.warm_start_from with train.learners: every learner starts from the checkpoint's actor; with a
+    critic-only first update (warm_start_critic_updates) its actor is still exactly that actor afterwards."""
+    source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
+    torch.manual_seed(42)
+    actor, critic = T.make_models(source_cfg, T.make_env(source_cfg))
+    source = tmp_path / "source.pt"
+    torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
+                "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "env.max_steps=20", f"train.total_frames={N * 20}",
+                   "train.progress_bar=false", "logger=none", "train.learners=2", f"train.warm_start_from={source}",
+                   "train.warm_start_critic_updates=1", f"train.run_dir={tmp_path / 'run'}")
+    T.train(cfg)
+    critics = []
+    for k in range(2):
+        state = T.load_checkpoint(tmp_path / "run" / f"learner_{k}")
+        assert state["warm_start"]["from"] == str(source) and state["warm_start"]["from_frames"] == 1000
+        for name, value in actor.state_dict().items():
+            assert torch.equal(state["actor"][name], value), name
+        critics.append(state["critic"])
+    assert any(not torch.equal(critics[0][n], critics[1][n]) for n in critics[0])  # own seeds, own critics

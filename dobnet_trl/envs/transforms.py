@@ -12,6 +12,8 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 from torchrl.envs.transforms import Transform
 
+from dobnet_trl.envs.auv import AUVEnv
+
 
 class PreviousAction(Transform):
     """Writes u_{t-1} as an observation ("prev_action"): the applied (clipped) force of the last step, zero
@@ -52,7 +54,7 @@ class PreviousAction(Transform):
 
 # Transforms whose step only reads the input tensordict and writes the "next" one, with no inverse (action-side)
 # part and no post-step-mdp hook: for chains made only of these, TransformedEnv's defensive work is not needed.
-# A project transform of the same kind says so with a class attribute `lean_safe = True` (train.ResetRNGRecorder).
+# A project transform of the same kind says so with a class attribute `lean_safe = True` (checkpoints.ResetRNGRecorder).
 _LEAN_TYPES = (InitTracker, StepCounter, RewardSum, CatFrames, TensorDictPrimer, PreviousAction)
 
 
@@ -74,6 +76,9 @@ class LeanTransformedEnv(TransformedEnv):
     other chain (e.g. after `append_transform(SomeActionTransform())`), a partial "_step" mask, or
     `run_type_checks=True`, takes TorchRL's own path unchanged. A "next" preset (a recurrent policy's
     ("next", hidden) outputs) is merged as TorchRL merges it: before the transforms, the env's entries first.
+
+    It overrides private TransformedEnv / EnvBase methods of torchrl 0.14.1: docs/speed-notes.md lists every such
+    override with its reason, its test and its upstream status (check there before upgrading torchrl).
     """
 
     def _lean(self) -> bool:
@@ -87,8 +92,6 @@ class LeanTransformedEnv(TransformedEnv):
         cached = self.__dict__.get("_lean_cache")
         if cached is not None and cached[0] == key:
             return cached[1]
-        from dobnet_trl.envs.auv import AUVEnv
-
         chain = list(transform.transforms) if isinstance(transform, Compose) else [transform]
         lean = isinstance(base, AUVEnv) and transform is not None and all(_lean_safe(t) for t in chain)
         # None of the lean transforms changes the batch size or the device: the base env's hold.

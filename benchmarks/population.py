@@ -1,13 +1,13 @@
 """Frames/s of K learners in one process (dobnet_trl/population.py) against one ordinary learner, side by side in
 one run (issue 15's targets): collection + update per batch, the default recipe (conf/config.yaml train:, PPO).
 
-    python scripts/bench_population.py                       # dobnet_n64: 1 x 16 vs K x 16 (K = 1, 4, 8, 16)
-                                                             # and 1 x 256; then 1 x 1024 vs 4 x 256
-    python scripts/bench_population.py --ks 4 8 --large none --seconds 6
+    python -m benchmarks.population                # from the repository root. dobnet_n64: 1 x 16 vs K x 16
+                                                   # (K = 1, 4, 8, 16) and 1 x 256; then 1 x 1024 vs 4 x 256
+    python -m benchmarks.population --ks 4 8 --large none --seconds 6
 
-Each group's variants run interleaved rounds of whole updates (`bench.ProjectA2C` for the ordinary learner: the
-training loop's own builders and `train.a2c_update`; `population.Population` for K learners), the best round per
-variant counts; frames/s counts all K learners' frames. The clock is this process's CPU time by default (on
+Each group's variants run interleaved rounds of whole updates (`benchmarks.bench.ProjectA2C` for the ordinary
+learner: the training loop's own builders and `train.a2c_update`; `population.Population` for K learners), the
+best round per variant counts; frames/s counts all K learners' frames. The clock is this process's CPU time by default (on
 shared cores, the time other processes hold the core does not count; --clock wall for elapsed time). On a shared
 machine only the ratios within one run mean anything: run the whole comparison in one go, one torch thread.
 """
@@ -19,12 +19,8 @@ import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import torch
-
-# this checkout's package, not another installed copy (a script's sys.path[0] is scripts/)
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 class PopulationBench:
@@ -52,7 +48,7 @@ CLOCKS = {"process": time.process_time, "wall": time.perf_counter}
 def run_group(cfg_for, variants: list[tuple[str, int, int]], seconds: float, repeats: int, warmup: int,
               clock=time.process_time, log=print) -> list[dict]:
     """variants: (name, K, envs per learner), K = 0 for the ordinary learner. Returns one row per variant."""
-    from dobnet_trl.bench import ProjectA2C
+    from benchmarks.bench import ProjectA2C
 
     built = {}
     for name, k, n in variants:
