@@ -1,0 +1,272 @@
+"""The population (dobnet_trl/population.py): K learners stacked into one network equal the K ordinary networks
+they were built from, step by step, over sequences with episode starts inside them, and in their gradients."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+from omegaconf import OmegaConf
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
+
+from dobnet_trl import train as T
+from dobnet_trl.models import make_actor_critic
+from dobnet_trl.population import (Population, PopulationPolicy, learner_rows, learner_slice, make_population,
+                                   parameter_pairs, population_net, unstack)
+
+K, N = 3, 2
+ATOL = 1e-5
+WEIGHT_ATOL = 1e-5
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def _setup(make_cfg, method: str = "dobnet_n64", max_steps: int = 200):
+    cfg = make_cfg(f"+method={method}", f"env.num_envs={N}", f"env.max_steps={max_steps}", "logger=none")
+    env = T.make_env(cfg, num_envs=K * N)
+    singles = []
+    for k in range(K):
+        torch.manual_seed(100 + k)
+        singles.append(T.make_models(cfg, env))
+    actor, critic = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)
+    return cfg, env, singles, actor, critic
+
+
+def _rollout(env, actor, steps: int):
+    """Random-exploration rollout of the population policy (max_steps short: episode starts inside it)."""
+    torch.manual_seed(7)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        return env.rollout(steps, PopulationPolicy(actor), break_when_any_done=False)
+
+
+@pytest.mark.parametrize("method", ["dobnet_n64", "ra2c_xu", "a2c"])
+def test_population_step_equals_each_learner(make_cfg, method):
+    cfg, env, singles, actor, critic = _setup(make_cfg, method, max_steps=4)
+    td = _rollout(env, actor, 9)
+    assert td["is_init"][:, 4].all()  # a reset inside the rollout: the hidden state restarts there
+    policy = PopulationPolicy(actor)
+    for t in range(td.shape[1]):
+        step = td[:, t].exclude("next", "action", "loc", "scale", "force_loc", "force_scale")
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = policy(step.clone())
+            for k, (a, c) in enumerate(singles):
+                rows = learner_rows(k, N)
+                ref = a(step[rows].clone())
+                for key in ["force_loc", "force_scale", "action"] + [("next", h) for h in T.hidden_keys(cfg.method)]:
+                    torch.testing.assert_close(out[key][rows], ref[key], atol=ATOL, rtol=1e-5)
+                # the critic, as compute_advantages calls it
+                v = critic(step.select(*critic.in_keys).clone())["state_value"][rows]
+                torch.testing.assert_close(v, c(step[rows].select(*c.in_keys).clone())["state_value"],
+                                           atol=ATOL * 10, rtol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["dobnet_n64", "ra2c_xu"])
+def test_population_sequence_and_gradients_equal_each_learner(make_cfg, method):
+    """Recurrent mode over [K * N, T] with episode starts mid-sequence (what the losses see): the same
+    distribution parameters as TorchRL's GRUModules of each learner, and learner k's gradients are the single
+    model's gradients of the same loss."""
+    cfg, env, singles, actor, critic = _setup(make_cfg, method, max_steps=5)
+    td = _rollout(env, actor, 12)
+    h_keys = T.hidden_keys(cfg.method)
+    T.zero_hidden_at_episode_starts(td, h_keys)
+    assert td["is_init"][:, 5].all() and td["is_init"][:, 10].all()
+    with set_recurrent_mode(True):
+        pop_dist = actor.get_dist(td.select(*actor.in_keys).clone())
+    action = td["action"]
+    # per-learner mean: what the population loss sums over learners
+    pop_loss = -pop_dist.log_prob(action).reshape(K, -1).mean(1).sum()
+    pop_loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in population_net(actor).parameters())
+    for k, (a, c) in enumerate(singles):
+        rows = learner_rows(k, N)
+        with set_recurrent_mode(True):
+            dist = a.get_dist(td[rows].select(*a.in_keys).clone())
+        torch.testing.assert_close(pop_dist.base_dist.loc[rows], dist.base_dist.loc, atol=ATOL, rtol=1e-5)
+        torch.testing.assert_close(pop_dist.base_dist.scale[rows], dist.base_dist.scale, atol=ATOL, rtol=1e-5)
+        (-dist.log_prob(action[rows]).mean()).backward()
+        pairs = [pair for pair in parameter_pairs(actor, critic, a, c) if pair[1].grad is not None]
+        assert len(pairs) == len(list(a.parameters()))  # every actor parameter, none of the critic's
+        for stacked, single, transposed in pairs:
+            torch.testing.assert_close(learner_slice(stacked.grad, k, transposed), single.grad, atol=1e-4, rtol=1e-4)
+
+
+def test_unstack_gives_back_each_learner(make_cfg):
+    cfg, env, singles, actor, critic = _setup(make_cfg)
+    with torch.no_grad():  # move the population's weights so that the copy is visible
+        for p in list(actor.parameters()) + list(critic.parameters()):
+            p.add_(0.1 * torch.randn_like(p))
+    for k in range(K):
+        a, c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
+                                 value_scale=float(cfg.train.value_scale),
+                                 critic_preview_steps=T.critic_preview_steps(cfg))
+        unstack(actor, critic, k, a, c)
+        td = _rollout(env, actor, 3)[:, -1].exclude("next")
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            ref = PopulationPolicy(actor)(td.clone())[learner_rows(k, N)]
+            got = a(td[learner_rows(k, N)].clone())
+            torch.testing.assert_close(got["force_loc"], ref["force_loc"], atol=ATOL, rtol=1e-5)
+            v = critic(td.select(*critic.in_keys).clone())["state_value"][learner_rows(k, N)]
+            torch.testing.assert_close(c(td[learner_rows(k, N)].clone())["state_value"], v, atol=1e-4, rtol=1e-5)
+        # an ordinary state dict: what per-learner checkpoints store and evaluate loads
+        assert set(a.state_dict()) == set(singles[k][0].state_dict())
+
+
+@pytest.mark.parametrize("overrides", [
+    (),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
+    ("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
+     "train.max_grad_norm=1e3"),
+])
+def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
+    """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the
+    batch from the same weights and seed. Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever
+    its gradient, so float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
+    n = 4
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=4", "logger=none",
+                   "train.ppo_minibatches=2", "train.ppo_epochs=2", *overrides)
+    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n)
+    singles = copy.deepcopy(pop.singles)  # the starting weights (pop.learner(k) overwrites its templates)
+    data = _rollout(pop.env, pop.actor, 6)
+    assert data["is_init"][:, 4].all()
+    pop.generators = [torch.Generator().manual_seed(1000 + k) for k in range(K)]
+    _, means, norms = pop.update(data.clone())
+    h_keys = T.hidden_keys(cfg.method)
+    for k, (a, c) in enumerate(singles):
+        single_loss = T.make_loss(cfg, a, c)
+        single_opt = T.make_optimizer(cfg, single_loss)
+        before = {name: p.detach().clone() for name, p in a.named_parameters()}
+        torch.manual_seed(1000 + k)  # the ordinary run draws its minibatches from the global RNG
+        _, loss_td, norm = T.a2c_update(cfg, data[learner_rows(k, n)].clone(), single_loss, single_opt, a, c,
+                                        h_keys, n)
+        for key, value in means.items():
+            torch.testing.assert_close(value[k], loss_td[key], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(norms[k], norm, atol=1e-3, rtol=1e-4)
+        fresh_a, fresh_c = pop.learner(k)
+        moved = 0.0
+        for (name, p), (_, q) in zip(a.named_parameters(), fresh_a.named_parameters()):
+            torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+            moved = max(moved, float((p.detach() - before[name]).abs().max()))
+        assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
+        for p, q in zip(c.parameters(), fresh_c.parameters()):
+            torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+
+
+def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
+    """Learner k's initial weights are those train._train builds for seed=seeds[k] (manual_seed, make_env, models)."""
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
+    pop = Population(cfg, 2, [5, 9], num_envs=N)
+    for k, seed in enumerate([5, 9]):
+        torch.manual_seed(seed)
+        env = T.make_env(cfg)
+        actor, critic = T.make_models(cfg, env)
+        a, c = pop.learner(k)
+        for ref, got in ((actor, a), (critic, c)):
+            for (name, p), (_, q) in zip(ref.state_dict().items(), got.state_dict().items()):
+                assert torch.equal(p, q), name
+
+
+def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
+    """The written-out BPTT of _GRURecurrence against autograd through the plain step loop, in float64, with
+    episode starts in some envs only (the training batches' resets are all at once; a resumed run's are not)."""
+    from dobnet_trl.population import StackedGRU
+
+    torch.manual_seed(0)
+    k, b, t_len, h = 3, 5, 7, 4
+    gru = StackedGRU([torch.nn.GRU(2, h, batch_first=True) for _ in range(k)]).double()
+    x = torch.randn(k, b, t_len, 2, dtype=torch.float64, requires_grad=True)
+    stored = torch.randn(k, b, t_len, h, dtype=torch.float64)
+    starts = torch.rand(k, b, t_len) < 0.3
+    y = gru.sequence(x, stored, starts)
+    weight = torch.randn_like(y)
+    grads = torch.autograd.grad((y * weight).sum(), [x, *gru.parameters()])
+    # reference: autograd through the cell, step by step
+    ref_h, ys = stored[:, :, 0], []
+    for t in range(t_len):
+        if t:
+            ref_h = torch.where(starts[:, :, t, None], stored[:, :, t], ref_h)
+        ref_h = gru(x[:, :, t], ref_h)
+        ys.append(ref_h)
+    ref_y = torch.stack(ys, 2)
+    ref_grads = torch.autograd.grad((ref_y * weight).sum(), [x, *gru.parameters()])
+    torch.testing.assert_close(y, ref_y)
+    for got, ref in zip(grads, ref_grads):
+        torch.testing.assert_close(got, ref)
+
+
+def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path):
+    """`train.learners=2` end to end: one update per learner (total_frames = one batch), checkpoints in
+    learner_k/ that load as ordinary ones; learner k's weights after it are an ordinary learner's (seed
+    seeds[k]) after train.a2c_update on learner k's rows of the same first batch."""
+    seeds = [3, 11]
+    n, steps = 4, 20
+    overrides = ["+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=20", f"train.total_frames={n * steps}",
+                 "train.progress_bar=false", "logger=csv", "train.learners=2", f"train.learners_seeds={seeds}",
+                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"]
+    cfg = make_cfg(*overrides)
+    result = T.train(cfg)
+    assert result == result  # every learner's episodes end within the batch: a finite mean return
+    # the same first batch, rebuilt as train_population builds it
+    cfg = make_cfg(*overrides)
+    pop = Population(cfg, 2, seeds, num_envs=n, env_seed=int(cfg.seed))
+    singles = copy.deepcopy(pop.singles)
+    torch.manual_seed(int(cfg.seed))
+    collector = pop.collector(total_frames=pop.frames_per_batch)
+    data = next(iter(collector))
+    collector.shutdown()
+    for k, (actor, critic) in enumerate(singles):
+        state = T.load_checkpoint(tmp_path / f"learner_{k}")
+        assert state["frames"] == n * steps and state["cfg"]["seed"] == seeds[k]
+        assert state["cfg"]["train"]["learners"] == 1 and state["population"]["learner"] == k
+        loss = T.make_loss(cfg, actor, critic)
+        optimizer = T.make_optimizer(cfg, loss)
+        torch.manual_seed(seeds[k])  # the ordinary run's minibatch permutations
+        T.a2c_update(cfg, data[learner_rows(k, n)].clone(), loss, optimizer, actor, critic,
+                     T.hidden_keys(cfg.method), n)
+        for name, value in actor.state_dict().items():
+            torch.testing.assert_close(state["actor"][name], value, atol=WEIGHT_ATOL, rtol=1e-5)
+        for name, value in critic.state_dict().items():
+            torch.testing.assert_close(state["critic"][name], value, atol=WEIGHT_ATOL, rtol=1e-5)
+        # the learner's optimizer state is the ordinary optimizer's after the same update
+        ordinary = optimizer.state_dict()["state"]
+        assert state["optimizer"]["state"].keys() == ordinary.keys()
+        for i, entry in ordinary.items():
+            for key in ("exp_avg", "exp_avg_sq"):
+                torch.testing.assert_close(state["optimizer"]["state"][i][key], entry[key], atol=1e-6, rtol=1e-4)
+        loaded, _ = T.actor_from_checkpoint(state)  # what evaluate and export do with it
+        assert all(torch.equal(loaded.state_dict()[name], v) for name, v in state["actor"].items())
+    assert any((tmp_path).rglob("learner_1/train/episode_reward.csv"))
+
+
+def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
+    base = ["+method=dobnet_n64", "env.num_envs=2", "train.learners=2", "logger=none", f"train.run_dir={tmp_path}"]
+    with pytest.raises(T.TrainingError, match="train.resume"):
+        T.train(make_cfg(*base, f"train.resume={tmp_path}"))
+    with pytest.raises(T.TrainingError, match="learners_seeds"):
+        T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
+
+
+def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
+    """train.warm_start_from with train.learners: every learner starts from the checkpoint's actor; with a
+    critic-only first update (warm_start_critic_updates) its actor is still exactly that actor afterwards."""
+    source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
+    torch.manual_seed(42)
+    actor, critic = T.make_models(source_cfg, T.make_env(source_cfg))
+    source = tmp_path / "source.pt"
+    torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
+                "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "env.max_steps=20", f"train.total_frames={N * 20}",
+                   "train.progress_bar=false", "logger=none", "train.learners=2", f"train.warm_start_from={source}",
+                   "train.warm_start_critic_updates=1", f"train.run_dir={tmp_path / 'run'}")
+    T.train(cfg)
+    critics = []
+    for k in range(2):
+        state = T.load_checkpoint(tmp_path / "run" / f"learner_{k}")
+        assert state["warm_start"]["from"] == str(source) and state["warm_start"]["from_frames"] == 1000
+        for name, value in actor.state_dict().items():
+            assert torch.equal(state["actor"][name], value), name
+        critics.append(state["critic"])
+    assert any(not torch.equal(critics[0][n], critics[1][n]) for n in critics[0])  # own seeds, own critics
