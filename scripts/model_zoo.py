@@ -30,9 +30,11 @@ sys.path.insert(0, str(REPO))
 # Keys that say where and how a run was watched, not what it trained.
 NOT_TRAINING = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
                 "train.checkpoint_every_frames", "logger", "threads")
-PRESETS = (None, "a2c", "paper")
+PRESETS = (None, "a2c", "paper", "warm_mpc")
 STUDY_ARM = "ppo_privileged_stable"  # the study's arm that the default recipe is (README, docs/training-recipe.md)
-_NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<seed>\d+))?(?:-\w+)?\.pt")
+# pretrained/seeds/{method}-{scenario}-s{seed}-{tag}.pt: the study arm a tag names (no tag: STUDY_ARM)
+TAG_ARMS = {"warm_mpc": "warm_mpc_finetune"}
+_NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<seed>\d+))?(?:-(?P<tag>\w+))?\.pt")
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -68,6 +70,18 @@ def _base(method: str, scenario: str, preset: str | None) -> dict[str, Any]:
 
     cfg = compose([f"+method={method}", f"disturbance={scenario}"] + ([f"preset={preset}"] if preset else []))
     return {k: v for k, v in _flatten(OmegaConf.to_container(cfg, resolve=True)).items() if _training(k)}
+
+
+def as_one_run(stored: dict, warm_start: dict | None) -> dict:
+    """A run fine-tuned from a clone (train.warm_start_from) as the one run that makes the clone and fine-tunes it:
+    the clone's teacher and rounds (its warm-start record) instead of the local path. The other warm-start keys
+    are the stored ones (the clone's run had the same values: tests/test_warm_start.py ties the arms to them)."""
+    train = stored.get("train", {})
+    if not train.get("warm_start_from") or not warm_start or "teacher" not in warm_start:
+        return stored
+    train = {**train, "warm_start_from": None, "warm_start": warm_start["teacher"],
+             "warm_start_rounds": int(warm_start["rounds"])}
+    return {**stored, "train": train}
 
 
 def derive_command(stored: dict) -> tuple[str, str | None, list[str]]:
@@ -125,7 +139,8 @@ def scores(ckpt: Path, state: dict, sha: str, results: dict[Path, dict], root: P
             if content and content.get("method") == method and "checkpoint" not in content and _score(content):
                 out.append((folder, _score(content), path, "default path"))
     elif match and rel.parts[0] == "seeds" and match["seed"] is not None:
-        for path in sorted((root / "results" / "study" / "evals").glob(f"{match['scenario']}-*/{STUDY_ARM}-s{match['seed']}.json")):
+        arm = TAG_ARMS.get(match["tag"], STUDY_ARM)
+        for path in sorted((root / "results" / "study" / "evals").glob(f"{match['scenario']}-*/{arm}-s{match['seed']}.json")):
             final = results.get(path, {}).get("final.pt", {})
             if final.get("frames") == state["frames"] and "median_distance_101_200" in final:
                 out.append((match["scenario"], float(final["median_distance_101_200"]), path,
@@ -147,7 +162,7 @@ def build(root: Path = REPO) -> str:
         state = load_checkpoint(ckpt)
         cfg = state["cfg"]
         sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
-        command, _, _ = derive_command(cfg)
+        command, _, _ = derive_command(as_one_run(cfg, state.get("warm_start")))
         algorithm = cfg["train"].get("algorithm")
         if algorithm is None:  # trained before PPO existed: A2C was the only algorithm
             algorithm = "a2c*"
@@ -175,7 +190,10 @@ def build(root: Path = REPO) -> str:
         "scores it; the README quotes its own runs for some).",
         "- **command**: today's `train` command that reproduces the stored config: the closest base (defaults, "
         "or a preset) plus the keys that differ. Keys introduced after a checkpoint was trained take the base's "
-        "value, so retraining gives a close, not an identical, model.",
+        "value, so retraining gives a close, not an identical, model. A model fine-tuned from a clone "
+        "(`train.warm_start_from`) shows the one run that makes the clone and fine-tunes it (`preset=warm_mpc`; "
+        "it was trained in two stages by `scripts/study.py`, see [warm-start.md](warm-start.md)); its frames are "
+        "the RL frames, after the warm start's 384 k.",
         "- **algorithm** `a2c*`: trained before `train.algorithm` existed (A2C was the only algorithm).",
         "- Watch one: `python -m dobnet_trl.replay +method=M checkpoint=FILE disturbance=S out=x.gif`; load one in "
         "Python: [python-api.md](python-api.md).",

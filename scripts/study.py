@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -213,6 +214,13 @@ def cmd_run(args: argparse.Namespace) -> None:
                 continue
             folder.mkdir(parents=True, exist_ok=True)
             cmd = train_command(arm, seed, args.frames, args.extra)
+            clone = run_dir(CLONE_ARM, seed, args.frames) / "checkpoint_000000000000.pt"
+            if any("{clone}" in v for v in ARMS[arm].values()) and not clone.is_file():
+                # a fine-tuning arm whose clone is missing: make it first (the clone arm's warm start and one
+                # update; its frames-0 checkpoint is the clone), then fine-tune
+                first = [a if not a.startswith("train.total_frames=") else "train.total_frames=1"
+                         for a in train_command(CLONE_ARM, seed, args.frames, args.extra)]
+                cmd = ["bash", "-c", f"{shlex.join(first)} && {shlex.join(cmd)}"]
             log = open(folder / "study.log", "a")
             print(f"[study] start {arm}/s{seed}: {' '.join(cmd[2:])}", flush=True)
             running.append((arm, seed, subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=log),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.utils import get_primers_from_module
 
@@ -179,3 +180,23 @@ def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
     assert [g["lr"] for g in groups] == pytest.approx([1e-4, 1e-3])
     assert {id(p) for p in groups[0]["params"]} == {id(p) for p in actor.parameters()}
     assert {id(p) for p in groups[1]["params"]} == {id(p) for p in critic.parameters()}
+
+
+def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
+    """preset=warm_mpc in one run = the study's DAgger arm's warm-start keys + the fine-tuning arm's RL keys."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("study", Path(__file__).parent.parent / "scripts" / "study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    clone_arm, finetune = study.ARMS[study.CLONE_ARM], study.ARMS["warm_mpc_finetune"]
+    expected = {**{k: v for k, v in clone_arm.items() if k.startswith("train.warm_start")},
+                **{k: v for k, v in finetune.items() if k not in ("train.warm_start_from", "train.checkpoint_every_frames")}}
+    cfg = compose(["+method=dobnet_n64", "preset=warm_mpc"])
+    default = compose(["+method=dobnet_n64"])
+    for key, value in expected.items():
+        got = OmegaConf.select(cfg, key)
+        want = OmegaConf.select(compose(["+method=dobnet_n64", f"{key}={value}"]), key)
+        assert got == want, (key, got, want)
+    assert cfg.env.num_envs == default.env.num_envs == 64
