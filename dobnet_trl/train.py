@@ -385,10 +385,12 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
                             say=_say)
         warm = {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
                 "seconds": result.seconds, "history": result.history}
-        if stop.signum is not None:
-            raise TrainingInterrupted(
-                f"interrupted by {signal.Signals(stop.signum).name} during the warm start (round {result.rounds}); "
-                "no checkpoint written: start the run again", exit_code=128 + int(stop.signum), checkpoint=None)
+        if stop.signum is not None:  # a clone from part of the rounds is not the run asked for: no checkpoint
+            message = (f"interrupted by {signal.Signals(stop.signum).name} during the warm start (after round "
+                       f"{result.rounds} of {t.warm_start_rounds}); no checkpoint is written before the warm start "
+                       "ends, so start the run again")
+            _say(message)
+            raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
         # The clone before any RL (frames 0): evaluable like any checkpoint, and a resume from it goes on with RL.
         # Taken before the collector exists, so the env's RNG state is the one its first reset will draw from.
         save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt", {

@@ -200,3 +200,27 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
         want = OmegaConf.select(compose(["+method=dobnet_n64", f"{key}={value}"]), key)
         assert got == want, (key, got, want)
     assert cfg.env.num_envs == default.env.num_envs == 64
+
+
+def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+
+    import dobnet_trl.warm_start as ws
+    from dobnet_trl.train import TrainingInterrupted
+
+    real, sent = ws.cloning_loss, []
+
+    def interrupting_loss(*args):
+        if not sent:  # Ctrl-C in the middle of round 1
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(*args)
+
+    monkeypatch.setattr(ws, "cloning_loss", interrupting_loss)
+    with pytest.raises(TrainingInterrupted) as err:
+        train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={tmp_path}"]))
+    assert err.value.exit_code == 128 + signal.SIGINT
+    out = capsys.readouterr().out
+    assert "during the warm start (after round 1 of 3)" in out and "start the run again" in out
+    assert not list(tmp_path.glob("*.pt"))  # no clone from part of the rounds
