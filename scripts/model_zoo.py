@@ -37,14 +37,11 @@ TAG_ARMS = {"warm_mpc": "warm_mpc_finetune"}
 _NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<seed>\d+))?(?:-(?P<tag>\w+))?\.pt")
 
 
-def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict) and value:
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
+def _flatten(tree: dict) -> dict[str, Any]:
+    """Dotted keys -> values, as the resume check compares configs (one flattening for both)."""
+    from dobnet_trl.train import _flatten as flatten_config
+
+    return flatten_config(tree)
 
 
 def _literal(value: Any) -> str:
