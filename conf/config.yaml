@@ -59,6 +59,7 @@ train:
   warm_start_epochs: 2          # passes over all rounds' data after each round
   warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
   warm_start_lr: 1.0e-3         # Adam, actor only
+  warm_start_max_grad_norm: 5.0 # gradient-norm clip of each cloning step
   warm_start_teacher_fraction: 1.0     # share of environments the teacher drives in round 1 ...
   warm_start_teacher_fraction_decay: 0.5   # ... times this per round (the student drives the rest)
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on

@@ -38,9 +38,10 @@ from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
 from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
-                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, load_checkpoint,
-                              make_env, make_logger, make_loss, make_models, make_optimizer, save_checkpoint,
-                              start_run, zero_hidden_at_episode_starts)
+                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, make_env,
+                              make_logger, make_loss, make_models, make_optimizer, save_checkpoint, start_run,
+                              zero_hidden_at_episode_starts)
+from dobnet_trl.warm_start import warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
@@ -685,16 +686,11 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
     if t.get("warm_start_from"):
         # RL from an earlier run's actor, as train._train does, for every learner: the seeds then differ in the
         # critics, the minibatches and the episodes only (a fine-tuning recipe over seeds from one clone)
-        source = load_checkpoint(t.warm_start_from)
-        if source["cfg"]["method"]["name"] != cfg.method.name:
-            raise TrainingError(f"train.warm_start_from={t.warm_start_from} holds method "
-                                f"{source['cfg']['method']['name']!r}, not {cfg.method.name!r}")
+        actor_state, warm = warm_start_source(t.warm_start_from, cfg.method.name)
         for k in range(k_count):
-            pop.load_learner(k, actor_state=source["actor"])
-        warm = {**(source.get("warm_start") or {}), "from": str(t.warm_start_from),
-                "from_frames": int(source["frames"])}
-        _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({int(source['frames']):,} RL frames)")
-    critic_only_updates = int(t.get("warm_start_critic_updates", 0)) if warm is not None else 0
+            pop.load_learner(k, actor_state=actor_state)
+        _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({warm['from_frames']:,} RL frames)")
+    critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
     batches = -(-total // per_batch)

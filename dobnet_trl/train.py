@@ -44,6 +44,7 @@ from dobnet_trl.evaluate import run_evaluation
 from dobnet_trl.files import remove_stale_temporaries, write_atomic
 from dobnet_trl.models import hidden_keys
 from dobnet_trl.plain_actor import FastPolicy
+from dobnet_trl.warm_start import TEACHERS, warm_start, warm_start_source
 
 # The training loop's name for make_method_env (kept so that code written against train.make_env still runs).
 make_env = make_method_env
@@ -127,7 +128,7 @@ def make_optimizer(cfg: DictConfig, loss: A2CLoss) -> torch.optim.Optimizer:
     train.lr x actor_lr_scale (each group's "lr_scale"; the schedule keeps the ratio): a slow actor next to a
     fast critic, for fine-tuning a warm-started actor."""
     t = cfg.train
-    scale = float(t.get("actor_lr_scale", 1.0))
+    scale = float(t.actor_lr_scale)
     if not scale > 0:
         raise ValueError(f"train.actor_lr_scale must be > 0, got {scale}")
     if scale != 1.0:
@@ -361,25 +362,19 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         if not resume.get("at_episode_boundary", False):
             _say(f"note: resuming from a checkpoint taken mid-episode ({frames} frames): "
                  "the episodes in flight restart, so the run will not match an uninterrupted one exactly.")
+    cfg_dict = OmegaConf.to_container(cfg, resolve=True)
     warm = resume.get("warm_start") if resume is not None else None
-    if resume is None and t.get("warm_start_from"):
+    if resume is None and t.warm_start_from:
         # RL from an earlier run's actor (e.g. a warm start's frames-0 clone): a fine-tuning recipe can then be
         # compared on one and the same clone. Its warm-start record comes along (the frames it cost).
-        source = load_checkpoint(t.warm_start_from)
-        if source["cfg"]["method"]["name"] != cfg.method.name:
-            raise TrainingError(f"train.warm_start_from={t.warm_start_from} holds method "
-                                f"{source['cfg']['method']['name']!r}, not {cfg.method.name!r}")
-        actor.load_state_dict(source["actor"])
-        warm = {**(source.get("warm_start") or {}), "from": str(t.warm_start_from),
-                "from_frames": int(source["frames"])}
-        _say(f"warm start from {t.warm_start_from} ({int(source['frames']):,} RL frames, "
+        actor_state, warm = warm_start_source(t.warm_start_from, cfg.method.name)
+        actor.load_state_dict(actor_state)
+        _say(f"warm start from {t.warm_start_from} ({warm['from_frames']:,} RL frames, "
              f"{int(warm.get('frames', 0)):,} warm-start frames)")
-    elif resume is None and t.get("warm_start"):
+    elif resume is None and t.warm_start:
         # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
-        from dobnet_trl.warm_start import warm_start
-
         _say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {num_envs} episodes)")
         result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: stop.signum is not None,
                             say=_say)
@@ -393,12 +388,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
         # The clone before any RL (frames 0): evaluable like any checkpoint, and a resume from it goes on with RL.
         # Taken before the collector exists, so the env's RNG state is the one its first reset will draw from.
-        save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt", {
-            "cfg": OmegaConf.to_container(cfg, resolve=True), "method": cfg.method.name, "frames": 0, "updates": 0,
-            "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
-            "env_rng": env.base_env.get_rng_state(), "torch_rng": torch.get_rng_state(), "at_episode_boundary": True,
-            "reward_mean": float("nan"), "recent_rewards": [], "warm_start": warm})
-    critic_only_updates = int(t.get("warm_start_critic_updates", 0)) if warm is not None else 0
+        save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt",
+                        _run_state(cfg_dict, 0, 0, actor, critic, optimizer, env.base_env.get_rng_state(), True, [],
+                                   warm))
+    critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
     frames_per_batch = num_envs * int(t.frames_per_env)
     remaining = max(0, total_frames - frames)
     remaining = math.ceil(remaining / frames_per_batch) * frames_per_batch
@@ -410,7 +403,6 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     every = checkpoint_interval(cfg, num_envs)
     recorder = next(tr for tr in env.transform if isinstance(tr, ResetRNGRecorder))
     h_keys = hidden_keys(cfg.method)
-    cfg_dict = OmegaConf.to_container(cfg, resolve=True)
     _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {num_envs} envs x {t.frames_per_env} "
          f"steps per update, {total_frames:,} frames, collector={cfg.collector.name}, run dir {run_dir}{start_note}")
 
@@ -420,14 +412,9 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             # The collector resets the envs right after the last step of an episode: the state before that
             # reset is the one that redraws the same next episodes.
             env_rng = recorder.state_before_reset if at_boundary else env.base_env.get_rng_state()
-        state = {
-            "cfg": cfg_dict, "method": cfg.method.name, "frames": frames, "updates": updates,
-            "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
-            "env_rng": env_rng, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
-            "reward_mean": last_reward, "recent_rewards": list(rewards), "warm_start": warm,
-        }
         path = run_dir / name
-        save_checkpoint(path, state)
+        save_checkpoint(path, _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary,
+                                         rewards, warm))
         return path
 
     from tqdm import tqdm
@@ -499,6 +486,19 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     _say(f"done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
          f"checkpoint {last_ckpt}")
     return last_reward
+
+
+def _run_state(cfg_dict: dict, frames: int, updates: int, actor, critic, optimizer, env_rng, at_boundary: bool,
+               rewards: list[float], warm: dict | None) -> dict:
+    """What a training checkpoint holds (dobnet_trl.checkpoints reads it back); reward_mean: the mean of the
+    recent episode rewards kept for it, NaN before the first episode ends."""
+    return {
+        "cfg": cfg_dict, "method": cfg_dict["method"]["name"], "frames": frames, "updates": updates,
+        "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
+        "env_rng": env_rng, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
+        "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"), "recent_rewards": list(rewards),
+        "warm_start": warm,
+    }
 
 
 # ---------------------------------------------------------------------------------------------------- signals
@@ -950,8 +950,6 @@ def validate_config(cfg: DictConfig) -> None:
     _check_rates(cfg.train)
     teacher = cfg.train.get("warm_start")
     if teacher is not None:
-        from dobnet_trl.warm_start import TEACHERS
-
         if cfg.train.get("warm_start_from"):
             raise TrainingError("train.warm_start and train.warm_start_from are exclusive: a teacher to clone, or a "
                                 "checkpoint whose actor to start from")

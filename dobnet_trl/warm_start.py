@@ -35,12 +35,13 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
+from dobnet_trl.checkpoints import TrainingError, load_checkpoint
 from dobnet_trl.config import method_config
 from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_loss",
-           "warm_start"]
+           "warm_start", "warm_start_source"]
 
 # Teachers: classical controllers that read only what the learned actor reads (observation, previous applied
 # action, own state). The oracle (trajopt) reads the future disturbance: cloning it would teach a causal network
@@ -54,6 +55,17 @@ class WarmStartResult:
     rounds: int = 0
     seconds: float = 0.0
     history: list[dict] = field(default_factory=list)  # per round: loss, the student's median distance 101-200...
+
+
+def warm_start_source(path: str, method: str) -> tuple[dict, dict]:
+    """(actor state_dict, warm-start record) of the checkpoint train.warm_start_from names: RL then starts from its
+    actor, and the record (the clone's teacher, frames, rounds) comes along with where it came from."""
+    source = load_checkpoint(path)
+    if source["cfg"]["method"]["name"] != method:
+        raise TrainingError(f"train.warm_start_from={path} holds method {source['cfg']['method']['name']!r}, "
+                            f"not {method!r}")
+    record = {**(source.get("warm_start") or {}), "from": str(path), "from_frames": int(source["frames"])}
+    return source["actor"], record
 
 
 def make_teacher(name: str, cfg: DictConfig, env) -> TensorDictModuleBase:
@@ -160,8 +172,8 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         hidden_shapes = {k: data[k].shape[2:] for k in hidden}
         dataset.append(data.select(*keep, strict=False).clone())
         pool = torch.cat(dataset, 0)
-        losses = []
         for _ in range(epochs):
+            losses = []  # the last epoch's are reported
             order = torch.randperm(pool.shape[0], generator=generator)
             for idx in order.split(minibatch):
                 batch = pool[idx]
@@ -172,12 +184,12 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
                     raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start round {r + 1}")
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.max_grad_norm) * 10)
+                torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.warm_start_max_grad_norm))
                 optimizer.step()
                 losses.append(loss.item())
         student = data[student_rows] if bool(student_rows.any()) else None
         entry = {"round": r + 1, "frames": result.frames, "teacher_share": round(share, 4),
-                 "loss": sum(losses[-max(1, len(losses) // epochs):]) / max(1, len(losses) // epochs),
+                 "loss": sum(losses) / len(losses),
                  "student_distance_101_200": _median_distance(student) if student is not None else math.nan,
                  "teacher_distance_101_200": (_median_distance(data[mix.teacher_rows])
                                               if bool(mix.teacher_rows.any()) else math.nan)}
