@@ -58,6 +58,7 @@ train:
   warm_start_rounds: 20         # DAgger rounds, each one episode (env.max_steps) per environment
   warm_start_epochs: 2          # passes over all rounds' data after each round
   warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
+  warm_start_polish_epochs: 0   # after the last round: passes over all data, learning rate annealed to 0
   warm_start_lr: 1.0e-3         # Adam, actor only
   warm_start_max_grad_norm: 5.0 # gradient-norm clip of each cloning step
   warm_start_teacher_fraction: 1.0     # share of environments the teacher drives in round 1 ...

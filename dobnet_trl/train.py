@@ -379,6 +379,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: stop.signum is not None,
                             say=_say)
         warm = {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
+                "polish_epochs": int(t.warm_start_polish_epochs),
                 "seconds": result.seconds, "history": result.history}
         if stop.signum is not None:  # a clone from part of the rounds is not the run asked for: no checkpoint
             message = (f"interrupted by {signal.Signals(stop.signum).name} during the warm start (after round "

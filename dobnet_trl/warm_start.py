@@ -18,6 +18,11 @@ The actor's log std is set to `log_std` before the first round: RL then starts f
 instead of the initial std of 1 u_max, which would hide the clone under noise. The critic is untouched here; the
 first `critic_updates` RL updates then train only the critic (train.py), so that the first policy updates do not
 follow a random critic's advantages.
+
+After the last round, `polish_epochs` more passes over all rounds' data with the learning rate annealed linearly
+to 0 (no new episodes). Why: the cloning loss is still falling after 60 rounds (0.026 at round 60 on `large`, the
+student still improving), i.e. the clone is under-fitted, not short of data; and the rounds' training cost grows
+with the square of their number (every round re-trains on all data so far), while the polish is linear.
 """
 
 from __future__ import annotations
@@ -143,6 +148,8 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     epochs = int(t.warm_start_epochs)
     minibatch = int(t.warm_start_minibatch_envs)
     fraction, decay = float(t.warm_start_teacher_fraction), float(t.warm_start_teacher_fraction_decay)
+    if int(t.get("warm_start_polish_epochs", 0)) < 0:
+        raise ValueError(f"train.warm_start_polish_epochs must be >= 0, got {t.warm_start_polish_epochs}")
     if rounds < 1 or epochs < 1 or minibatch < 1:
         raise ValueError("train.warm_start_rounds, _epochs and _minibatch_envs must be >= 1, got "
                          f"{rounds}, {epochs}, {minibatch}")
@@ -161,6 +168,31 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     optimizer = torch.optim.Adam(actor.parameters(), lr=float(t.warm_start_lr))
     generator = torch.Generator().manual_seed(int(cfg.seed) + 1_000_003)
     result, dataset = WarmStartResult(), []
+    hidden_shapes: dict = {}
+
+    def fit(pool: TensorDictBase, lr_at: Callable[[float], float] | None = None) -> float:
+        """One pass over `pool` in random whole-episode minibatches; the mean loss. `lr_at(progress in [0, 1))`
+        sets the learning rate per step (the polish's anneal)."""
+        losses = []
+        order = torch.randperm(pool.shape[0], generator=generator)
+        chunks = order.split(minibatch)
+        for i, idx in enumerate(chunks):
+            if lr_at is not None:
+                for group in optimizer.param_groups:
+                    group["lr"] = lr_at(i / len(chunks))
+            batch = pool[idx]
+            for key, shape in hidden_shapes.items():
+                batch.set(key, torch.zeros(*batch.shape, *shape))
+            loss = cloning_loss(actor, batch, u_max)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start round {result.rounds + 1}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.warm_start_max_grad_norm))
+            optimizer.step()
+            losses.append(loss.item())
+        return sum(losses) / len(losses)
+
     start = time.perf_counter()
     for r in range(rounds):
         share = fraction * decay ** r
@@ -173,23 +205,10 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         dataset.append(data.select(*keep, strict=False).clone())
         pool = torch.cat(dataset, 0)
         for _ in range(epochs):
-            losses = []  # the last epoch's are reported
-            order = torch.randperm(pool.shape[0], generator=generator)
-            for idx in order.split(minibatch):
-                batch = pool[idx]
-                for key, shape in hidden_shapes.items():
-                    batch.set(key, torch.zeros(*batch.shape, *shape))
-                loss = cloning_loss(actor, batch, u_max)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start round {r + 1}")
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.warm_start_max_grad_norm))
-                optimizer.step()
-                losses.append(loss.item())
+            loss = fit(pool)  # the last epoch's mean is reported
         student = data[student_rows] if bool(student_rows.any()) else None
         entry = {"round": r + 1, "frames": result.frames, "teacher_share": round(share, 4),
-                 "loss": sum(losses) / len(losses),
+                 "loss": loss,
                  "student_distance_101_200": _median_distance(student) if student is not None else math.nan,
                  "teacher_distance_101_200": (_median_distance(data[mix.teacher_rows])
                                               if bool(mix.teacher_rows.any()) else math.nan)}
@@ -201,5 +220,15 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         result.rounds = r + 1
         if stop():
             break
+    polish = int(t.get("warm_start_polish_epochs", 0))
+    if polish > 0 and not stop():
+        pool, lr0 = torch.cat(dataset, 0), float(t.warm_start_lr)
+        for e in range(polish):
+            loss = fit(pool, lambda progress: lr0 * (1.0 - (e + progress) / polish))
+            result.history.append({"polish_epoch": e + 1, "loss": loss})
+            say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {loss:.4f} over {pool.shape[0]} episodes "
+                f"({time.perf_counter() - start:.0f} s)")
+            if stop():
+                break
     result.seconds = time.perf_counter() - start
     return result

@@ -224,3 +224,22 @@ def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_p
     out = capsys.readouterr().out
     assert "during the warm start (after round 1 of 3)" in out and "start the run again" in out
     assert not list(tmp_path.glob("*.pt"))  # no clone from part of the rounds
+
+
+def test_polish_epochs_anneal_to_zero_and_lower_the_cloning_loss():
+    """The polish: extra passes over all rounds' data after the last round, the learning rate annealed to 0;
+    recorded per epoch in the history, and the last epoch's loss below the last round's."""
+    cfg, env, actor, _ = _setup([*WARM, "train.warm_start_rounds=2", "train.warm_start_epochs=1",
+                                 "train.warm_start_polish_epochs=6", "train.warm_start_lr=3e-3"])
+    result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
+    rounds = [h for h in result.history if "round" in h]
+    polish = [h for h in result.history if "polish_epoch" in h]
+    assert len(rounds) == 2 and [h["polish_epoch"] for h in polish] == [1, 2, 3, 4, 5, 6]
+    assert result.frames == 2 * 4 * 20  # the polish runs no episodes
+    assert polish[-1]["loss"] < rounds[-1]["loss"], (rounds[-1], polish[-1])
+
+
+def test_negative_polish_epochs_are_refused():
+    cfg, env, actor, _ = _setup([*WARM, "train.warm_start_polish_epochs=-1"])
+    with pytest.raises(ValueError, match="warm_start_polish_epochs"):
+        warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
