@@ -119,7 +119,8 @@ def learning_rate(cfg: DictConfig, frames: int) -> float:
     if schedule == "constant":
         return lr
     if schedule == "linear":
-        return lr * max(0.0, 1.0 - frames / float(cfg.train.total_frames))
+        total = float(cfg.train.total_frames)
+        return lr * max(0.0, 1.0 - frames / total) if total > 0 else lr  # 0: a warm start alone, no update
     raise ValueError(f"train.lr_schedule must be constant or linear, got {schedule!r}")
 
 
@@ -940,8 +941,12 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
     if cfg.method.get("name") not in METHODS:
         raise TrainingError(unknown_method_message(cfg.method.get("name")))
-    if int(cfg.train.frames_per_env) < 1 or int(cfg.train.total_frames) < 1:
-        raise TrainingError("train.frames_per_env and train.total_frames must be >= 1")
+    if int(cfg.train.frames_per_env) < 1:
+        raise TrainingError(f"train.frames_per_env must be >= 1, got {cfg.train.frames_per_env}")
+    # 0 RL frames is a run of the warm start alone: its clone is the final.pt (resume it with more frames for RL)
+    if int(cfg.train.total_frames) < (0 if cfg.train.get("warm_start") else 1):
+        raise TrainingError(f"train.total_frames must be >= 1 (0 only with a train.warm_start: the clone alone), "
+                            f"got {cfg.train.total_frames}")
     if method_kind(cfg.method.name) == "learned":  # the others run an evaluation and log nothing
         check_logger(cfg)
     try:

@@ -68,6 +68,20 @@ ARMS: dict[str, dict[str, str]] = {
                           "train.checkpoint_every_frames": "500000"},
 }
 CLONE_ARM = "ppo_privileged_stable_warm_mpc"
+# DAgger clones without RL (`clone`): the warm start alone, then one critic-only update, so final.pt's actor is the
+# clone. On top of preset=warm_mpc (the same DAgger settings as the arms above unless a key is overridden here).
+CLONES: dict[str, dict[str, str]] = {
+    "r30": {"train.warm_start_rounds": "30"},
+    "r60": {"train.warm_start_rounds": "60"},
+    # fewer rounds, then 30 passes over all rounds' data with the learning rate annealed to 0 (the 60-round clone's
+    # loss was still falling: under-fitted), at a linear instead of quadratic training cost
+    "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},
+    # and a steady push in the DAgger episodes (a constant offset per episode, U(-b, b) x u_max): the teacher's
+    # observer cancels it, so the clone is taught an integral-like action
+    "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
+                    "disturbance.bias": "0.5"},
+}
+CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
 
 
 NUM_ENVS = 64  # set by --envs: every arm of a stage trains with the same environment count
@@ -244,6 +258,107 @@ def cmd_run(args: argparse.Namespace) -> None:
     cmd_table(args)
 
 
+def clone_command(tag: str, seed: int, scenario: str) -> list[str]:
+    overrides = [f"{k}={v}" for k, v in CLONES[tag].items()]
+    return [sys.executable, "-m", "dobnet_trl.train", *BASE, "preset=warm_mpc", *overrides, f"disturbance={scenario}",
+            f"env.num_envs={NUM_ENVS}", f"seed={seed}", "train.total_frames=1",
+            f"hydra.run.dir={CLONE_RUNS / f'{scenario}-{tag}' / f's{seed}'}"]
+
+
+def evaluate_clone(tag: str, seed: int, scenario: str) -> dict:
+    """The clone's metrics on its scenario (and, from `large`, on collected: as docs/results.md pairs them) and its
+    steady error under the constant push; each written once to results/dagger/<scenario>-<tag>/s<seed>*.json."""
+    import torch
+
+    from dobnet_trl import files
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
+
+    torch.set_num_threads(1)
+    ckpt = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
+    out = CLONE_RESULTS / f"{scenario}-{tag}"
+    out.mkdir(parents=True, exist_ok=True)
+    for where in [scenario] + (["collected"] if scenario == "large" else []):
+        f = out / (f"s{seed}.json" if where == scenario else f"s{seed}-{where}.json")
+        if not f.is_file():
+            metrics, _ = evaluate(compose(["+method=dobnet_n64", f"disturbance={where}", "episodes=100", "seed=1000",
+                                           f"checkpoint={ckpt}"], config_name="evaluate"))
+            add_oracle_ratio(metrics, json.loads((REPO / "results" / where / "trajopt.json").read_text()))
+            files.write_atomic(f, files.json_writer(metrics))
+    record = out / f"s{seed}-train.json"  # what the clone cost (kept with the results: runs/ is not in git)
+    if not record.is_file():
+        warm = torch.load(ckpt, map_location="cpu", weights_only=True)["warm_start"]
+        files.write_atomic(record, files.json_writer({k: warm.get(k) for k in ("teacher", "frames", "rounds",
+                                                                                "polish_epochs", "seconds")}))
+    push = out / f"s{seed}-push.json"
+    if not push.is_file():
+        files.write_atomic(push, files.json_writer({"checkpoint": str(ckpt.relative_to(REPO)),
+                                                    "steady_error_push_0.5umax_x_m": constant_push_error(ckpt)}))
+    return json.loads((out / f"s{seed}.json").read_text())
+
+
+def cmd_clone(args: argparse.Namespace) -> None:
+    """DAgger clones without RL: train the missing ones (`--jobs` at a time), evaluate each, write the table."""
+    global NUM_ENVS
+    NUM_ENVS = args.envs
+    for tag in args.tags:
+        if tag not in CLONES:
+            sys.exit(f"unknown clone recipe {tag!r}; recipes: {', '.join(CLONES)}")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+    pending = [(tag, seed) for tag in args.tags for seed in args.seeds]
+    running: list = []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            tag, seed = pending.pop(0)
+            folder = CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}"
+            if not (folder / "final.pt").is_file():
+                folder.mkdir(parents=True, exist_ok=True)
+                log = open(folder / "study.log", "a")
+                running.append((tag, seed, subprocess.Popen(clone_command(tag, seed, args.scenario), cwd=REPO,
+                                                            env=env, stdout=log, stderr=log), time.time(), log))
+            else:
+                evaluate_clone(tag, seed, args.scenario)
+        time.sleep(5)
+        for item in list(running):
+            tag, seed, proc, start, log = item
+            if proc.poll() is not None:
+                running.remove(item)
+                log.close()
+                if proc.returncode != 0:
+                    print(f"[study] clone {tag}/s{seed} FAILED (rc {proc.returncode})", flush=True)
+                    continue
+                (CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}" / "wall_s.txt").write_text(
+                    f"{time.time() - start:.0f}")
+                metrics = evaluate_clone(tag, seed, args.scenario)
+                print(f"[study] clone {tag}/s{seed}: d101-200 {metrics['distance']['steps_101_200']['median']:.3f} m",
+                      flush=True)
+    cmd_table(args)
+
+
+def clone_rows() -> list[str]:
+    """Table rows of the DAgger clones found in results/dagger/ (median over seeds, min-max)."""
+    rows = []
+    for folder in sorted(CLONE_RESULTS.glob("*-*")):
+        scenario, _, tag = folder.name.partition("-")
+        seeds = sorted(int(f.stem[1:]) for f in folder.glob("s*.json") if f.stem[1:].isdigit())
+        if not seeds:
+            continue
+        load = lambda name: json.loads((folder / name).read_text()) if (folder / name).is_file() else None
+        main = [load(f"s{s}.json") for s in seeds]
+        d = [m["distance"]["steps_101_200"]["median"] for m in main]
+        radius = statistics.median(m["converged_radius"]["median"] for m in main)
+        ratio = statistics.median(m["median_ratio_to_oracle"] for m in main)
+        coll = [c["distance"]["steps_101_200"]["median"] for s in seeds if (c := load(f"s{s}-collected.json"))]
+        push = [p["steady_error_push_0.5umax_x_m"] for s in seeds if (p := load(f"s{s}-push.json"))]
+        walls = [r["seconds"] for s in seeds if (r := load(f"s{s}-train.json"))]  # the warm start's wall-clock
+        span = lambda v, unit=1.0, f="{:.3f}": (f"{f.format(statistics.median(v) * unit)} "
+                                                f"({f.format(min(v) * unit)}-{f.format(max(v) * unit)})") if v else "-"
+        wall = f"{statistics.median(walls):.0f} s" if walls else "-"
+        rows.append(f"| {scenario} | {tag} | {','.join(map(str, seeds))} | {span(d)} m | {radius:.3f} m | "
+                    f"{100 * ratio:.0f} % | {span(coll)} | {span(push, 100, '{:.2f}')} cm | {wall} |")
+    return rows
+
+
 def cmd_table(args: argparse.Namespace) -> None:
     rows = []
     for budget_dir in sorted((RESULTS / "evals").glob("*")):
@@ -284,6 +399,23 @@ def cmd_table(args: argparse.Namespace) -> None:
     for budget, arm, seeds, med, lo, hi, radius, best, wall in rows:
         lines.append(f"| {budget} | {arm} | {','.join(map(str, seeds))} | {med:.3f} m ({lo:.3f}-{hi:.3f}) | "
                      f"{radius:.3f} m | {best:.3f} m | {wall:.0f} s |")
+    clones = clone_rows()
+    if clones:
+        lines += [
+            "",
+            "## DAgger clones, no RL",
+            "",
+            "The warm start alone (`python scripts/study.py clone --tags TAG --scenario S --seeds 0 1 2`; recipes in "
+            "`CLONES`): DAgger from the causal predictive MPC at 64 environments. Same evaluation; `collected`: the "
+            "`large` clone on the measured records; push: steady error under a constant 0.5 u_max push on x (16 "
+            "episodes, mean over the last 50 of 200 steps; RISE 0.05 cm, DOBC < 0.01 cm). Wall-clock: the warm start "
+            "with 2-5 jobs sharing the 2 cores.",
+            "",
+            "| scenario | recipe | seeds | distance 101-200, median (min-max) | converged radius | ratio to oracle "
+            "| collected | push error | DAgger wall-clock |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *clones,
+        ]
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -300,10 +432,16 @@ def main() -> None:
     run.add_argument("--envs", type=int, default=64, help="env.num_envs of every run")
     run.add_argument("--jobs", type=int, default=1, help="training processes at a time (one thread each)")
     run.add_argument("--extra", nargs="*", default=[], help="more overrides for every run (e.g. env.num_envs=1024)")
+    clone = sub.add_parser("clone", help="DAgger clones without RL: train the missing, evaluate, write the table")
+    clone.add_argument("--tags", nargs="+", required=True, help=f"recipes: {', '.join(CLONES)}")
+    clone.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    clone.add_argument("--scenario", default="large", choices=["large", "small"])
+    clone.add_argument("--envs", type=int, default=64)
+    clone.add_argument("--jobs", type=int, default=1)
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")
     sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
     args = parser.parse_args()
-    {"run": cmd_run, "table": cmd_table, "push": cmd_push}[args.command](args)
+    {"run": cmd_run, "clone": cmd_clone, "table": cmd_table, "push": cmd_push}[args.command](args)
 
 
 if __name__ == "__main__":

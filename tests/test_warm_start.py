@@ -243,3 +243,22 @@ def test_negative_polish_epochs_are_refused():
     cfg, env, actor, _ = _setup([*WARM, "train.warm_start_polish_epochs=-1"])
     with pytest.raises(ValueError, match="warm_start_polish_epochs"):
         warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
+
+
+def test_zero_rl_frames_after_a_warm_start_ship_the_clone_as_final(tmp_path):
+    """train.total_frames=0 with a warm start: the clone alone, final.pt at 0 RL frames with the clone's actor;
+    extending it (resume with more frames) then runs RL from the clone."""
+    cfg = compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=0", f"train.run_dir={tmp_path}"])
+    train(cfg)
+    final, clone = load_checkpoint(tmp_path / "final.pt"), load_checkpoint(tmp_path / "checkpoint_000000000000.pt")
+    assert final["frames"] == 0 and final["warm_start"]["rounds"] == 2
+    assert all(torch.equal(a, b) for a, b in zip(clone["actor"].values(), final["actor"].values()))
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=80", f"train.resume={tmp_path}"]))
+    extended = load_checkpoint(tmp_path / "final.pt")
+    assert extended["frames"] == 80 and extended["warm_start"]["rounds"] == 2
+
+
+def test_zero_rl_frames_without_a_warm_start_are_refused(tmp_path):
+    with pytest.raises(TrainingError, match="total_frames must be >= 1"):
+        train(compose(["+method=dobnet_n64", *TINY, "train.total_frames=0", f"train.run_dir={tmp_path / 'run'}"]))
+    assert not (tmp_path / "run").exists()
