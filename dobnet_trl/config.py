@@ -90,6 +90,19 @@ def compose(overrides: Iterable[str] = (), config_name: str = "config") -> DictC
         return hydra_compose(config_name=config_name, overrides=list(overrides))
 
 
+def population_unsupported(cfg: DictConfig) -> list[str]:
+    """The options of `cfg` that `train.learners` > 1 refuses (dobnet_trl/population.py), by name. Here, free of
+    torch, so that a planner (scripts/reproduce.py) can tell before it starts whether K seeds fit one process."""
+    t = cfg.train
+    unsupported = {
+        "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
+        "train.warm_start": t.get("warm_start"),  # (train.warm_start_from is supported: every learner loads it)
+        "collector=multi": cfg.collector.name != "single",
+        "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
+    }
+    return [name for name, value in unsupported.items() if value]
+
+
 def kwargs_to_overrides(cfg_groups: dict[str, list[str]], **kwargs: Any) -> list[str]:
     """Map make_env-style keyword arguments onto hydra overrides: group names select a group option,
     seed is top level, anything else is looked up in env.* then disturbance.*."""

@@ -34,6 +34,7 @@ from torch import nn
 from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
+from dobnet_trl.config import population_unsupported
 from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
@@ -646,13 +647,7 @@ def _check_population_config(cfg) -> None:
     t = cfg.train
     if int(t.learners) < 1:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
-    unsupported = {
-        "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
-        "train.warm_start": t.get("warm_start"),  # (train.warm_start_from is supported: every learner loads it)
-        "collector=multi": cfg.collector.name != "single",
-        "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
-    }
-    given = [name for name, value in unsupported.items() if value]
+    given = population_unsupported(cfg)
     if given:
         raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
                             "learners as separate runs (train.learners=1)")

@@ -1,0 +1,680 @@
+"""The full reproduction (issue 16): every learned method x both training scenarios x 3 seeds at the paper's 50 M
+frames, evaluated on the comparison's realisations, the best-by-training-return seed shipped, tables, figures and the
+paper's claims one by one.
+
+    python scripts/reproduce.py --dry-run                 # the plan, what is done / missing, the estimated time
+    python scripts/reproduce.py --jobs 2                  # train what is missing, evaluate, ship, report
+    python scripts/reproduce.py --recipe warm_mpc --methods dobnet_n64 --seeds 0 1 --frames 5000000
+    python scripts/reproduce.py --report-only             # tables, figures, docs/reproduction.md from what exists
+
+Stages, each resumable: (1) train: a finished seed (final.pt with the frames asked for) is skipped, an interrupted one
+resumed with train.resume, missing seeds of one method and scenario train as one population process
+(train.learners=K, docs/population.md) where the recipe allows it, else one process per seed; (2) evaluate every
+final checkpoint (100 episodes, seed 1000, oracle ratio against results/<scenario>/trajopt.json; large-trained models
+also on `collected`), reusing evaluations of the same checkpoint and realisations; (3) select per method and scenario
+the seed with the best training return (never the evaluation) and ship it to pretrained/{method}-{scenario}.pt, every
+final to pretrained/seeds/ (an existing different file is kept unless --replace-shipped); (4) report: tables, figures
+and docs/reproduction.md.
+
+Runs go to runs/reproduce/<tag>/ (not in git), results to results/reproduce/<tag>/; <tag> = recipe-frames-envs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # run as a script from a checkout: this checkout's package
+
+# The training recipe: hydra overrides on top of `+method=M disturbance=S`. "default" is the project's default config
+# (conf/config.yaml, no extra overrides); the others are named alternatives (--recipe NAME). Edit here.
+RECIPES: dict[str, list[str]] = {
+    "default": [],
+    "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/warm-start.md)
+    "a2c": ["preset=a2c"],             # this project's A2C recipe before the recipe study
+    "paper": ["preset=paper"],         # the paper's A2C at 16 agents
+}
+
+METHODS = ["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"]
+SCENARIOS = ["small", "large"]
+SEEDS = [0, 1, 2]
+FRAMES = 50_000_000  # the paper: 16 agents x 43.4 h of 0.05 s steps
+EVALUATION = ["episodes=100", "seed=1000"]  # the comparison's realisations (docs/results.md)
+ALSO_EVALUATED_ON = {"large": ["collected"]}  # large-trained models also face the measured records
+CLASSICAL = ["rise", "dobc", "predictive_mpc", "trajopt"]
+RUNS = REPO / "runs" / "reproduce"
+RESULTS = REPO / "results" / "reproduce"
+PRETRAINED = REPO / "pretrained"
+CLAIMS_DOC = REPO / "docs" / "reproduction.md"
+BENCH = REPO / "results" / "bench" / "train_cpu_1thread.json"
+CONTROL_COST = REPO / "results" / "bench" / "control_cost.json"
+STUDY_TABLE = REPO / "results" / "study" / "table.md"
+STUDY_DEFAULT_ARM = "ppo_privileged_stable"  # scripts/study.py's arm whose keys are conf/config.yaml's recipe
+MARKER = "reproduce_final.json"  # beside a verified final.pt: its frames and reward, so a dry run needs no torch
+TRAIN_BASE = ["logger=csv", "train.progress_bar=false"]  # csv: dense curves without wandb
+
+
+class PlanError(ValueError):
+    """A bad option or a plan that cannot run: printed, exit code 2, nothing written."""
+
+
+# ------------------------------------------------------------------------------------------------------ plan
+@dataclass
+class SeedState:
+    seed: int
+    folder: Path | None      # where its checkpoints are (None: nothing yet)
+    status: str              # "done" (verified), "final" (final.pt, frames read at run time), "partial", "missing"
+    frames: int = 0          # frames reached (done / partial)
+
+
+@dataclass
+class Task:
+    kind: str                # "population", "single" or "resume"
+    method: str
+    scenario: str
+    seeds: list[int]
+    folder: Path
+    frames_left: int         # per learner
+    num_envs: int
+    cmd: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Group:
+    method: str
+    scenario: str
+    num_envs: int
+    algorithm: str
+    population_refused: list[str]   # the recipe options train.learners > 1 refuses (config.population_unsupported)
+    seeds: list[SeedState]
+    tasks: list[Task]
+
+
+def tag(args: argparse.Namespace, num_envs: int) -> str:
+    frames = f"{args.frames // 1_000_000}M" if args.frames % 1_000_000 == 0 else str(args.frames)
+    return f"{args.recipe}-{frames}-{num_envs}envs"
+
+
+def group_dir(args: argparse.Namespace, method: str, scenario: str, num_envs: int) -> Path:
+    return RUNS / tag(args, num_envs) / f"{method}-{scenario}"
+
+
+def _checkpoint_frames(folder: Path) -> int:
+    found = [int(m.group(1)) for p in folder.glob("checkpoint_*.pt") if (m := re.fullmatch(r"checkpoint_(\d+)\.pt",
+                                                                                             p.name))]
+    return max(found, default=0)
+
+
+def seed_state(folder: Path, seed: int, frames: int) -> SeedState:
+    """What one seed's folder holds, read from file names and the marker only (no torch)."""
+    final, marker = folder / "final.pt", folder / MARKER
+    if final.is_file() and marker.is_file():
+        done = json.loads(marker.read_text())
+        if int(done["frames"]) >= frames:
+            return SeedState(seed, folder, "done", int(done["frames"]))
+        return SeedState(seed, folder, "partial", int(done["frames"]))  # a smaller budget: extended by resuming
+    if final.is_file():
+        return SeedState(seed, folder, "final", _checkpoint_frames(folder))
+    if any(folder.glob("checkpoint_*.pt")):
+        return SeedState(seed, folder, "partial", _checkpoint_frames(folder))
+    return SeedState(seed, None, "missing")
+
+
+def population_dirs(group: Path) -> list[tuple[Path, list[int]]]:
+    """Population run folders of a group, `pop-s0_1_2`, with their learners' seeds (learner_k: the k-th)."""
+    found = []
+    for p in sorted(group.glob("pop-s*")):
+        if re.fullmatch(r"pop-s\d+(_\d+)*", p.name):
+            found.append((p, [int(s) for s in p.name[len("pop-s"):].split("_")]))
+    return found
+
+
+def locate(group: Path, seed: int, frames: int) -> SeedState:
+    """The seed's most advanced folder: its own run (s<seed>/) or a population's learner_k/."""
+    candidates = [group / f"s{seed}"] + [pop / f"learner_{k}" for pop, seeds in population_dirs(group)
+                                         for k, s in enumerate(seeds) if s == seed]
+    rank = {"done": 3, "final": 2, "partial": 1, "missing": 0}
+    states = [seed_state(c, seed, frames) for c in candidates if c.is_dir()]
+    return max(states, key=lambda s: (rank[s.status], s.frames), default=SeedState(seed, None, "missing"))
+
+
+def train_command(method: str, scenario: str, recipe: list[str], args: argparse.Namespace, extra: list[str]
+                  ) -> list[str]:
+    envs = [f"env.num_envs={args.envs}"] if args.envs else []
+    return [sys.executable, "-m", "dobnet_trl.train", f"+method={method}", f"disturbance={scenario}", *recipe,
+            *TRAIN_BASE, *envs, f"train.total_frames={args.frames}", *extra]
+
+
+def plan(args: argparse.Namespace) -> list[Group]:
+    """Every (method, scenario): its seeds' states and the training tasks that complete them. Reads files only."""
+    from dobnet_trl.config import compose, population_unsupported
+
+    recipe = RECIPES[args.recipe]
+    groups = []
+    for scenario in args.scenarios:
+        for method in args.methods:
+            overrides = [f"+method={method}", f"disturbance={scenario}", *recipe]
+            cfg = compose(overrides + ([f"env.num_envs={args.envs}"] if args.envs else []))
+            num_envs = int(cfg.env.num_envs)
+            refused = population_unsupported(cfg)
+            gdir = group_dir(args, method, scenario, num_envs)
+            states = [locate(gdir, s, args.frames) for s in args.seeds]
+            tasks = []
+            for st in states:
+                if st.status == "partial":  # resumed alone: a population cannot resume (docs/population.md)
+                    tasks.append(Task("resume", method, scenario, [st.seed], st.folder, args.frames - st.frames,
+                                      num_envs, train_command(method, scenario, recipe, args, [
+                                          f"seed={st.seed}", f"train.resume={st.folder}",
+                                          f"hydra.run.dir={st.folder}"])))
+            missing = [st.seed for st in states if st.status == "missing"]
+            if len(missing) > 1 and not refused:
+                folder = gdir / ("pop-s" + "_".join(map(str, missing)))
+                tasks.append(Task("population", method, scenario, missing, folder, args.frames, num_envs,
+                                  train_command(method, scenario, recipe, args, [
+                                      f"seed={missing[0]}", f"train.learners={len(missing)}",
+                                      f"train.learners_seeds=[{','.join(map(str, missing))}]",
+                                      f"hydra.run.dir={folder}"])))
+            else:
+                for s in missing:
+                    folder = gdir / f"s{s}"
+                    tasks.append(Task("single", method, scenario, [s], folder, args.frames, num_envs,
+                                      train_command(method, scenario, recipe, args,
+                                                    [f"seed={s}", f"hydra.run.dir={folder}"])))
+            groups.append(Group(method, scenario, num_envs, str(cfg.train.algorithm), refused, states, tasks))
+    return groups
+
+
+# -------------------------------------------------------------------------------------------------- estimate
+def _interp_log(points: list[tuple[int, float]], x: int) -> float:
+    """frames/s at x environments from measured (envs, frames/s), linear in log-log; flat beyond the ends."""
+    import math
+
+    points = sorted(points)
+    if x <= points[0][0]:
+        return points[0][1]
+    if x >= points[-1][0]:
+        return points[-1][1]
+    for (x0, y0), (x1, y1) in zip(points, points[1:]):
+        if x0 <= x <= x1:
+            t = (math.log(x) - math.log(x0)) / (math.log(x1) - math.log(x0))
+            return math.exp(math.log(y0) + t * (math.log(y1) - math.log(y0)))
+    raise AssertionError("unreachable")
+
+
+def bench_speeds() -> dict[str, list[tuple[int, float]]]:
+    rows = json.loads(BENCH.read_text())["rows"]
+    speeds: dict[str, list[tuple[int, float]]] = {}
+    for r in rows:
+        if "method" in r:
+            speeds.setdefault(r["method"], []).append((int(r["num_envs"]), float(r["torchrl_frames_per_s"])))
+    return speeds
+
+
+# The bench measured three architectures; the others run the same kind of network (an MLP on a window, a GRU)
+SPEED_PROXY = {"hwa2c_x": "a2c", "hwa2c_xu": "a2c", "ra2c_x": "ra2c_xu", "dobnet_n3": "dobnet_n64"}
+
+
+def study_ppo_factors(speeds: dict[str, list[tuple[int, float]]]) -> tuple[list[tuple[int, float]], str] | None:
+    """The default PPO recipe's measured frames/s per core (results/study/table.md, dobnet_n64) over the A2C
+    bench's at the same environment count: the calibration of a PPO recipe's estimate, low and high (the study ran
+    3-5 runs on the 2 cores, as its table says: per core, the measured speed x runs / cores), and its source."""
+    if not STUDY_TABLE.is_file():
+        return None
+    text = STUDY_TABLE.read_text()
+    shared = re.search(r"measured with (\d+)-(\d+) runs sharing the (\d+) cores", text)
+    if shared is None:
+        return None
+    low, high, cores = (int(g) for g in shared.groups())
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) >= 7 and cells[1] == STUDY_DEFAULT_ARM and (m := re.fullmatch(r"\w+-(\d+)M-(\d+)envs", cells[0])):
+            frames, envs = int(m.group(1)) * 1_000_000, int(m.group(2))
+            wall = float(cells[-1].rstrip(" s"))
+            bench = _interp_log(speeds["dobnet_n64"], envs)
+            factors = [(runs, frames / wall * runs / cores / bench) for runs in (low, high)]
+            return factors, (f"{STUDY_TABLE.relative_to(REPO)}: arm {STUDY_DEFAULT_ARM} (= the default recipe), "
+                             f"{cells[0]}, {wall:.0f} s per run = {frames / wall:,.0f} frames/s with {low}-{high} "
+                             f"runs sharing {cores} cores, {factors[0][1]:.3f}-{factors[1][1]:.3f} x the bench per core")
+    return None
+
+
+def task_seconds(task: Task, speeds: dict[str, list[tuple[int, float]]], factor: float) -> float:
+    """A population of K learners x N envs runs like one learner of K x N envs (docs/population.md: 4 x 256 at
+    0.97-1.00x of 1 x 1024), so its K x frames take K x frames / speed(K x N)."""
+    k = len(task.seeds)
+    speed = _interp_log(speeds[SPEED_PROXY.get(task.method, task.method) if task.method not in speeds
+                               else task.method], k * task.num_envs)
+    return k * max(task.frames_left, 0) / (speed * factor)
+
+
+def schedule(durations: list[float], jobs: int, cores: int) -> float:
+    """Wall-clock of running these one-thread processes `jobs` at a time, longest first (LPT); more jobs than
+    cores share them."""
+    slots = [0.0] * jobs
+    for d in sorted(durations, reverse=True):
+        i = slots.index(min(slots))
+        slots[i] += d
+    return max(slots, default=0.0) * max(1.0, jobs / cores)
+
+
+def evaluation_seconds(count: int) -> float:
+    """One 100-episode evaluation of a learned model: 200 steps at the measured batch-100 control step of
+    DOB-Net n=64 (results/bench/control_cost.json; the others are smaller networks)."""
+    cost = json.loads(CONTROL_COST.read_text())["dobnet_n64"]["100"]["ms_per_step_mean"]
+    return count * 200 * cost / 1000.0
+
+
+def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
+    speeds = bench_speeds()
+    tasks = [t for g in groups for t in g.tasks]
+    cores = os.cpu_count() or 1
+    ppo = any(g.algorithm == "ppo" for g in groups)
+    lines = [f"source: {BENCH.relative_to(REPO)} (training frames/s per method and environment count, one torch "
+             f"thread, A2C update, process clock; interpolated log-log in the environment count; "
+             f"{', '.join(f'{m} as {p}' for m, p in SPEED_PROXY.items())}); population K x N as one learner of "
+             f"K x N envs; {args.jobs} job(s) on {cores} core(s)"]
+    cal = study_ppo_factors(speeds) if ppo else None
+    variants = [("at the bench speed", 1.0)] + ([(f"calibrated on the PPO study (if {r} runs shared the cores)", f)
+                                                 for r, f in cal[0]] if cal else [])
+    for name, factor in variants:
+        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0)
+               for g in groups for t in g.tasks]
+        wall = schedule(per, args.jobs, cores)
+        lines.append(f"training {name}: {sum(per):,.0f} s of process time, {wall:,.0f} s wall-clock "
+                     f"({wall / 3600:.1f} h) for {len(tasks)} process(es)")
+    if ppo:
+        lines.append("  the recipe trains with PPO (several minibatch passes per batch), which the bench did not "
+                     "measure: the bench speed is a lower bound on the time"
+                     + (f"; calibration: {cal[1]}" if cal else ""))
+    evals = sum(len(g.seeds) * (1 + len(ALSO_EVALUATED_ON.get(g.scenario, []))) for g in groups)
+    lines.append(f"evaluation: {evals} evaluations, about {evaluation_seconds(evals):,.0f} s "
+                 f"(from {CONTROL_COST.relative_to(REPO)})")
+    return lines
+
+
+def print_plan(groups: list[Group], args: argparse.Namespace) -> None:
+    counts: dict[str, int] = {}
+    for g in groups:
+        for st in g.seeds:
+            counts[st.status] = counts.get(st.status, 0) + 1
+    print(f"[reproduce] recipe {args.recipe!r}: {RECIPES[args.recipe] or '(the default config, no overrides)'}")
+    print(f"[reproduce] {len(groups)} method x scenario groups, {sum(len(g.seeds) for g in groups)} seed runs of "
+          f"{args.frames:,} frames: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+    for g in groups:
+        mode = ("population" if not g.population_refused else
+                f"one process per seed (train.learners refuses {', '.join(g.population_refused)})")
+        states = ", ".join(f"s{st.seed} {st.status}" + (f" ({st.frames:,})" if st.frames else "") for st in g.seeds)
+        print(f"  {g.method}-{g.scenario} [{g.algorithm}, {g.num_envs} envs, {mode}]: {states}")
+        for t in g.tasks:
+            print(f"    {t.kind} seeds {t.seeds}, {t.frames_left:,} frames each: "
+                  f"{shlex.join(['python'] + t.cmd[1:])}")
+    print("[reproduce] estimate:")
+    for line in estimate(groups, args):
+        print(f"  {line}")
+
+
+# ---------------------------------------------------------------------------------------------------- train
+def run_tasks(groups: list[Group], args: argparse.Namespace) -> list[str]:
+    """Run the training tasks `--jobs` at a time (each one process, one torch thread); returns the failures."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "PYTHONPATH": str(REPO)}
+    pending = [t for g in groups for t in g.tasks]
+    running: list[tuple[Task, subprocess.Popen, Any, float]] = []
+    failures = []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            task = pending.pop(0)
+            task.folder.mkdir(parents=True, exist_ok=True)
+            log = open(task.folder / "reproduce.log", "a")
+            print(f"[reproduce] start {task.kind} {task.method}-{task.scenario} seeds {task.seeds}", flush=True)
+            running.append((task, subprocess.Popen(task.cmd, cwd=REPO, env=env, stdout=log, stderr=log), log,
+                            time.time()))
+        time.sleep(5)
+        for item in list(running):
+            task, proc, log, start = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            log.close()
+            what = f"{task.kind} {task.method}-{task.scenario} seeds {task.seeds}"
+            if proc.returncode != 0:
+                failures.append(f"{what}: rc {proc.returncode}, see {task.folder / 'reproduce.log'}")
+                print(f"[reproduce] FAILED {failures[-1]}", flush=True)
+            else:
+                print(f"[reproduce] done {what} in {time.time() - start:,.0f} s", flush=True)
+    return failures
+
+
+def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[str, str], dict[int, dict]]:
+    """Each seed's final checkpoint with its training record (frames, reward, recipe), markers written; a
+    final.pt short of the frames asked for is left out (resumed next time)."""
+    from dobnet_trl import files
+    from dobnet_trl.checkpoints import load_checkpoint
+    from dobnet_trl.reproduction import recipe_signature
+
+    finals: dict[tuple[str, str], dict[int, dict]] = {}
+    for g in groups:
+        gdir = group_dir(args, g.method, g.scenario, g.num_envs)
+        for seed in args.seeds:
+            st = locate(gdir, seed, args.frames)
+            if st.folder is None or not (st.folder / "final.pt").is_file():
+                continue
+            state = load_checkpoint(st.folder / "final.pt")
+            frames = int(state["frames"])
+            if frames < args.frames:
+                continue
+            reward = state.get("reward_mean")
+            record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
+                      "recipe": recipe_signature(state["cfg"], frames, state.get("warm_start")),
+                      "checkpoint": str(st.folder / "final.pt")}
+            if not (st.folder / MARKER).is_file():
+                files.write_atomic(st.folder / MARKER, files.json_writer({"frames": frames, "reward": record["reward"]}))
+            finals.setdefault((g.method, g.scenario), {})[seed] = record
+    return finals
+
+
+# ------------------------------------------------------------------------------------------------- evaluate
+def results_dir(args: argparse.Namespace, groups: list[Group]) -> Path:
+    envs = sorted({g.num_envs for g in groups})
+    return RESULTS / tag(args, envs[0]) if len(envs) == 1 else RESULTS / f"{tag(args, 0).rsplit('-', 1)[0]}-mixed"
+
+
+def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path) -> None:
+    """Every final on its scenario (and `collected` for large-trained ones), the oracle ratio attached; an
+    evaluation of the same checkpoint on the same realisations is reused; the classical methods' arrays for the
+    figures too (their tables come from results/<scenario>/)."""
+    import hashlib
+
+    import torch
+
+    from dobnet_trl.compare import realisation_sha256, stale_reasons
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import run_evaluation
+
+    torch.set_num_threads(1)
+    scenarios = sorted({ev for (_, s) in finals for ev in [s] + ALSO_EVALUATED_ON.get(s, [])})
+    shas = {ev: realisation_sha256(compose([f"disturbance={ev}", *EVALUATION], config_name="evaluate"))
+            for ev in scenarios}
+    jobs = [(m, ev, s, rec["checkpoint"]) for (m, train_s), seeds in finals.items() for s, rec in seeds.items()
+            for ev in [train_s] + ALSO_EVALUATED_ON.get(train_s, [])]
+    jobs += [(m, ev, None, None) for ev in scenarios for m in CLASSICAL]
+    for method, ev, seed, ckpt in jobs:
+        out = out_root / "evals" / ev / (f"{method}-s{seed}.json" if seed is not None else f"classical/{method}.json")
+        expected: dict[str, Any] = {"method": method, "disturbance": ev, "episodes": 100, "seed": 1000,
+                                    "realisation_sha256": shas[ev]}
+        if ckpt is not None:
+            expected["checkpoint_sha256"] = hashlib.sha256(Path(ckpt).read_bytes()).hexdigest()
+        if out.is_file() and out.with_suffix(".npz").is_file() and not stale_reasons(json.loads(out.read_text()),
+                                                                                     expected):
+            continue
+        oracle = REPO / "results" / ev / "trajopt.json"
+        overrides = [f"+method={method}", f"disturbance={ev}", *EVALUATION, f"out={out}", "overwrite=true"]
+        overrides += [f"oracle={oracle}"] if method != "trajopt" else []
+        overrides += [f"checkpoint={ckpt}"] if ckpt else []
+        out.parent.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(1000)  # as compare does before each method
+        metrics = run_evaluation(compose(overrides, config_name="evaluate"), quiet=True)
+        print(f"[reproduce] evaluated {method}{'' if seed is None else f' s{seed}'} on {ev}: median d 101-200 "
+              f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {out.relative_to(REPO)}", flush=True)
+
+
+# ----------------------------------------------------------------------------------------------------- ship
+def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespace, out_root: Path) -> list[str]:
+    """pretrained/{method}-{scenario}.pt: the seed with the best training return; pretrained/seeds/: every final.
+    Returns the shipped files left alone because they differ (without --replace-shipped)."""
+    from dobnet_trl import files
+    from dobnet_trl.reproduction import select_best
+
+    kept, selection = [], {}
+    recipe_tag = out_root.name
+    for (method, scenario), seeds in sorted(finals.items()):
+        chosen = select_best({s: r["reward"] for s, r in seeds.items()})
+        selection.setdefault(scenario, {})[method] = {"chosen_seed": chosen, "by": "training reward_mean",
+                                                      "seeds": list(seeds.values())}
+        copies = [(Path(seeds[chosen]["checkpoint"]), PRETRAINED / f"{method}-{scenario}.pt")]
+        copies += [(Path(r["checkpoint"]), PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt")
+                   for s, r in seeds.items()]
+        for src, dst in copies:
+            if dst.is_file() and dst.read_bytes() == src.read_bytes():
+                continue
+            if dst.is_file() and not args.replace_shipped:
+                kept.append(str(dst.relative_to(REPO)))
+                continue
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            files.write_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
+            print(f"[reproduce] shipped {src.relative_to(REPO)} -> {dst.relative_to(REPO)}")
+    out_root.mkdir(parents=True, exist_ok=True)
+    files.write_atomic(out_root / "training.json", files.json_writer(selection))
+    return kept
+
+
+# --------------------------------------------------------------------------------------------------- report
+def export_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path) -> None:
+    """Each seed's training curve as curves/{method}-{scenario}-s{seed}.csv (frames,value), so that the figures
+    rebuild from results/ alone: the population's csv column of that learner, then its resumed run's own."""
+    import numpy as np
+
+    from dobnet_trl import files
+    from dobnet_trl.runs import read_run
+
+    for (method, scenario), seeds in finals.items():
+        for seed, rec in seeds.items():
+            folder = Path(rec["checkpoint"]).parent
+            rows = []
+            if folder.name.startswith("learner_"):
+                for csv in folder.parent.glob(f"*/scalars/{folder.name}/train/episode_reward.csv"):
+                    data = np.loadtxt(csv, delimiter=",", ndmin=2)
+                    rows += [tuple(r[:2]) for r in data]
+            frames, values = read_run(folder).curve
+            rows += list(zip(frames, values))
+            table = np.array(sorted(set(rows))) if rows else np.zeros((0, 2))
+            out = out_root / "curves" / f"{method}-{scenario}-s{seed}.csv"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            files.write_atomic(out, lambda tmp, t=table: np.savetxt(tmp, t, delimiter=",", fmt="%.6g"))
+
+
+def shipped_view() -> dict:
+    """Today's numbers: the single-seed shipped models' evaluations in results/{small,large,collected}/ and their
+    checkpoints' training records."""
+    from dobnet_trl.checkpoints import load_checkpoint
+    from dobnet_trl.reproduction import CLASSICAL as CLASSICAL_ROWS, LEARNED, recipe_signature, view_from_folders
+
+    training: dict[str, dict[str, list[dict]]] = {}
+    for scenario in SCENARIOS:
+        for m in LEARNED:
+            path = PRETRAINED / f"{m}-{scenario}.pt"
+            if path.is_file():
+                state = load_checkpoint(path)
+                training.setdefault(scenario, {})[m] = [{
+                    "seed": int(state["cfg"].get("seed", 0)), "frames": int(state["frames"]),
+                    "reward": None if state.get("reward_mean") is None else float(state["reward_mean"]),
+                    "recipe": recipe_signature(state["cfg"], int(state["frames"]), state.get("warm_start"))}]
+    dirs = {s: REPO / "results" / s for s in ("small", "large", "collected")}
+    return view_from_folders(dirs, training, list(LEARNED) + list(CLASSICAL_ROWS),
+                             "the shipped models (pretrained/{method}-{scenario}.pt, one seed each, unequal "
+                             "budgets), evaluated in results/small, results/large and results/collected")
+
+
+def reproduction_view(out_root: Path) -> dict:
+    from dobnet_trl.reproduction import LEARNED, view_from_folders
+
+    selection = json.loads((out_root / "training.json").read_text())
+    training = {s: {m: v["seeds"] for m, v in per.items()} for s, per in selection.items()}
+    dirs = {s: out_root / "evals" / s for s in ("small", "large", "collected") if (out_root / "evals" / s).is_dir()}
+    view = view_from_folders(dirs, training, LEARNED, f"this reproduction ({out_root.relative_to(REPO)})")
+    for s in dirs:  # the classical rows: their committed evaluations (results/<scenario>/)
+        classical = view_from_folders({s: REPO / "results" / s}, {}, CLASSICAL, "")["metrics"].get(s, {})
+        view["metrics"].setdefault(s, {}).update(classical)
+    return view
+
+
+def tables_markdown(view: dict) -> str:
+    from dobnet_trl.reproduction import seed_table
+
+    names = {"small": "Small simulated disturbances", "large": "Large simulated disturbances",
+             "collected": "Collected disturbances (models trained on large)"}
+    parts = []
+    for s in ("large", "small", "collected"):
+        if s in view["metrics"]:
+            parts += [f"### {names[s]}", "", seed_table(view["metrics"][s]), ""]
+    return "\n".join(parts)
+
+
+def figures(view: dict, out_root: Path) -> list[Path]:
+    """Training curves (Fig. 3 layout: one panel per training scenario, seeds' band), box plots pooled over
+    seeds, and the 3-D trajectories of the shipped seed (Fig. 6, 8): plotting.py's own functions."""
+    import numpy as np
+
+    from dobnet_trl import plotting
+    from dobnet_trl.config import compose
+    from dobnet_trl.runs import RunRecord
+
+    made = []
+    records = []
+    for csv in sorted((out_root / "curves").glob("*.csv")):
+        method, scenario, seed = re.fullmatch(r"(\w+)-(small|large)-s(\d+)", csv.stem).groups()
+        data = np.loadtxt(csv, delimiter=",", ndmin=2)
+        if data.size:
+            records.append(RunRecord(path=csv, method=method, disturbance=scenario, seed=int(seed), kind="learned",
+                                     num_envs=None, curve=(data[:, 0], data[:, 1]), curve_source="csv"))
+    if records:
+        made.append(plotting.run_curves(records, out_root / "training_reward.png", "Training reward, median and "
+                                        "min-max over seeds (Fig. 3: small, large)"))
+    selection = json.loads((out_root / "training.json").read_text())
+    episode = int(compose([], config_name="compare").example_episode)
+    for ev in view["metrics"]:
+        folder = out_root / "evals" / ev
+        train_s = "large" if ev == "collected" else ev
+        pooled, shipped = {}, {}
+        for m in [m for m in plotting.LABELS if m in view["metrics"][ev]]:
+            npzs = sorted(folder.glob(f"{m}-s*.npz")) or sorted((folder / "classical").glob(f"{m}.npz"))
+            if not npzs:
+                continue
+            arrays = [dict(np.load(p)) for p in npzs]
+            keys = [k for k in arrays[0] if arrays[0][k].ndim >= 1 and all(k in a for a in arrays)]
+            pooled[m] = {k: np.concatenate([a[k] for a in arrays]) for k in keys}
+            chosen = selection.get(train_s, {}).get(m, {}).get("chosen_seed")
+            one = folder / f"{m}-s{chosen}.npz" if chosen is not None else npzs[0]
+            shipped[m] = dict(np.load(one))
+        if pooled:
+            made.append(plotting.distance_boxplot(pooled, f"Distance to target, {ev}, learned methods pooled over "
+                                                  "seeds", out_root / f"{ev}_distance_boxplot.png",
+                                                  log_scale=ev != "large"))
+            made.append(plotting.trajectories_3d(shipped, episode, f"3-D trajectories, {ev} (the shipped seed)",
+                                                 out_root / f"{ev}_trajectories_3d.png"))
+    return made
+
+
+def write_claims_doc(view: dict, command: str, path: Path = CLAIMS_DOC) -> None:
+    from dobnet_trl import files
+    from dobnet_trl.reproduction import RULES, claims_markdown
+
+    seed_note = ("**Single seed per method** (the shipped models): no seed spread, so a difference may be seed "
+                 "noise." if view["single_seed"] else "Seeds: median over seeds, [min-max] in brackets.")
+    text = "\n".join([
+        "# The paper's claims, one by one", "",
+        f"Generated by `{command}` from {view['source']}. {seed_note} The claims of sections V.B-V.D of the paper "
+        "are paraphrased. Ratios to the oracle: the method's median distance over steps 101-200 over trajectory "
+        "optimisation's, on the same 100 realisations (seed 1000).", "",
+        RULES.replace("\n", " "), "",
+        claims_markdown(view), "",
+        "## The numbers behind them", "",
+        tables_markdown(view),
+    ])
+    files.write_atomic(path, files.text_writer(text.rstrip() + "\n"))
+    print(f"[reproduce] claims -> {path.relative_to(REPO)}")
+
+
+def report(args: argparse.Namespace, groups: list[Group]) -> None:
+    from dobnet_trl import files
+
+    out_root = results_dir(args, groups)
+    if (out_root / "training.json").is_file():
+        view = reproduction_view(out_root)
+        files.write_atomic(out_root / "table.md", files.text_writer(
+            f"# Reproduction: {out_root.name}\n\n" + tables_markdown(view) + "\n"))
+        for f in figures(view, out_root):
+            print(f"[reproduce] figure -> {f.relative_to(REPO)}")
+        # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results
+        full = set(args.methods) == set(METHODS) and set(args.scenarios) == set(SCENARIOS)
+        write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),
+                         CLAIMS_DOC if full else out_root / "claims.md")
+    else:
+        print(f"[reproduce] no reproduction results in {out_root.relative_to(REPO)} yet: the claims from the "
+              "shipped models")
+        write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
+
+
+# ----------------------------------------------------------------------------------------------------- main
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--methods", nargs="+", default=METHODS, metavar="M", help=f"default: {' '.join(METHODS)}")
+    p.add_argument("--scenarios", nargs="+", default=SCENARIOS, metavar="S", help="training scenarios (small large)")
+    p.add_argument("--seeds", nargs="+", type=int, default=SEEDS)
+    p.add_argument("--frames", type=int, default=FRAMES, help="frames per seed (default: the paper's 50 M)")
+    p.add_argument("--envs", type=int, default=None, help="env.num_envs per learner (default: the recipe's)")
+    p.add_argument("--jobs", type=int, default=1, help="training processes at a time (one torch thread each)")
+    p.add_argument("--recipe", default="default", help=f"one of {', '.join(RECIPES)} (RECIPES in this script)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and the estimate; write nothing")
+    p.add_argument("--report-only", action="store_true", help="no training or evaluation: tables, figures, claims")
+    p.add_argument("--replace-shipped", action="store_true",
+                   help="replace pretrained/ files that differ from the reproduction's (default: keep them)")
+    args = p.parse_args(argv)
+    errors = []
+    if args.recipe not in RECIPES:
+        errors.append(f"--recipe {args.recipe!r}: not one of {', '.join(RECIPES)}")
+    if bad := [m for m in args.methods if m not in METHODS]:
+        errors.append(f"--methods {' '.join(bad)}: not a learned method ({', '.join(METHODS)})")
+    if bad := [s for s in args.scenarios if s not in SCENARIOS]:
+        errors.append(f"--scenarios {' '.join(bad)}: train on {' or '.join(SCENARIOS)} (collected is evaluation only)")
+    if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
+        errors.append(f"--seeds {args.seeds}: distinct non-negative integers")
+    for name in ("frames", "jobs", "envs"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            errors.append(f"--{name} {value}: must be at least 1")
+    if args.dry_run and args.report_only:
+        errors.append("--dry-run and --report-only: choose one")
+    if errors:
+        p.error("; ".join(errors))
+    args.methods = list(dict.fromkeys(args.methods))
+    args.scenarios = list(dict.fromkeys(args.scenarios))
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    groups = plan(args)
+    print_plan(groups, args)
+    if args.dry_run:
+        return 0
+    failures = [] if args.report_only else run_tasks(groups, args)
+    if not args.report_only:
+        groups = plan(args)  # what the runs left: a failed task's seeds stay out of the tables
+        finals = verify_finals(groups, args)
+        out_root = results_dir(args, groups)
+        evaluate_finals(finals, out_root)
+        kept = ship(finals, args, out_root) if finals else []
+        export_curves(finals, out_root)
+        if kept:
+            print("[reproduce] kept (they differ; --replace-shipped replaces them): " + ", ".join(kept))
+    report(args, groups)
+    missing = [f"{g.method}-{g.scenario} s{st.seed}" for g in plan(args) for st in g.seeds if st.status != "done"]
+    if failures or missing:
+        print("[reproduce] not complete: " + "; ".join(failures + [f"{len(missing)} seed run(s) unfinished"]))
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

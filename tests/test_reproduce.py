@@ -1,0 +1,161 @@
+"""scripts/reproduce.py and dobnet_trl/reproduction.py: the dry run (plan + estimate, nothing written, no torch),
+the seed tables, the selection by training return, refused options and the claims' verdict rule. Seconds."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dobnet_trl import reproduction as R
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "scripts" / "reproduce.py"
+
+
+@pytest.fixture(scope="module")
+def rp():
+    spec = importlib.util.spec_from_file_location("reproduce_script", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    yield module
+    sys.modules.pop(spec.name, None)
+
+
+def _metrics(d_early: float, d_late: float, r: float = 0.3, ratio: float | None = 2.0, ret: float = -40.0) -> dict:
+    return {"distance": {"steps_1_100": {"median": d_early}, "steps_101_200": {"median": d_late}},
+            "converged_radius": {"median": r, "p95": 2 * r}, "return_mean": ret,
+            "median_ratio_to_oracle": ratio}
+
+
+def _snapshot(*folders: Path) -> dict[str, float]:
+    return {str(p): p.stat().st_mtime_ns for f in folders if f.exists() for p in [f, *f.rglob("*")]}
+
+
+def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch():
+    watched = [REPO / "runs", REPO / "results", REPO / "pretrained", REPO / "docs"]
+    before = _snapshot(*watched)
+    code = ("import sys, runpy; sys.argv = ['reproduce.py', '--dry-run', '--jobs', '2']\n"
+            "try:\n    runpy.run_path(%r, run_name='__main__')\n"
+            "except SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "print('TORCH_IMPORTED', 'torch' in sys.modules)\n" % str(SCRIPT))
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "14 method x scenario groups, 42 seed runs of 50,000,000 frames" in text
+    for method in ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"):
+        assert f"{method}-small [" in text and f"{method}-large [" in text
+    assert "dobnet_trl.train" in text and "[reproduce] estimate:" in text
+    assert "source: results/bench/train_cpu_1thread.json" in text and "s wall-clock" in text
+    assert "TORCH_IMPORTED False" in text
+    assert _snapshot(*watched) == before  # nothing created, changed or removed
+
+
+def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp):
+    default = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000"]))[0]
+    assert [t.kind for t in default.tasks] == ["population"] and default.tasks[0].seeds == [0, 1, 2]
+    assert "train.learners=3" in default.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in default.tasks[0].cmd
+    warm = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large", "--recipe", "warm_mpc"]))[0]
+    assert warm.population_refused == ["train.warm_start"]
+    assert [t.kind for t in warm.tasks] == ["single"] * 3 and all("preset=warm_mpc" in t.cmd for t in warm.tasks)
+
+
+def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "RUNS", tmp_path)
+    args = rp.parse_args(["--methods", "a2c", "--scenarios", "small", "--frames", "5000"])
+    gdir = rp.group_dir(args, "a2c", "small", 64)
+    pop = gdir / "pop-s0_1_2"
+    for k, files in enumerate([["checkpoint_000000002000.pt", "final.pt"], ["checkpoint_000000002000.pt"], []]):
+        (pop / f"learner_{k}").mkdir(parents=True)
+        for name in files:
+            (pop / f"learner_{k}" / name).write_bytes(b"x")
+    (pop / "learner_0" / rp.MARKER).write_text(json.dumps({"frames": 5000, "reward": -1.0}))
+    group = rp.plan(args)[0]
+    assert [s.status for s in group.seeds] == ["done", "partial", "missing"]
+    kinds = {t.kind: t for t in group.tasks}
+    assert set(kinds) == {"resume", "single"}  # one missing seed: no population of one
+    assert f"train.resume={pop / 'learner_1'}" in kinds["resume"].cmd and kinds["resume"].frames_left == 3000
+    assert kinds["single"].seeds == [2]
+
+
+@pytest.mark.parametrize("argv", [["--methods", "rise"], ["--scenarios", "collected"], ["--jobs", "0"],
+                                  ["--seeds", "1", "1"], ["--recipe", "nope"], ["--frames", "-5"],
+                                  ["--dry-run", "--report-only"]])
+def test_bad_options_are_refused(rp, argv, capsys):
+    with pytest.raises(SystemExit) as err:
+        rp.parse_args(argv)
+    assert err.value.code == 2
+    assert "error:" in capsys.readouterr().err
+
+
+def test_seed_table_median_and_min_max(tmp_path):
+    folder = tmp_path / "large"
+    folder.mkdir()
+    for seed, (d, ret) in enumerate([(0.30, -50.0), (0.10, -30.0), (0.20, -45.0)]):
+        (folder / f"dobnet_n64-s{seed}.json").write_text(json.dumps(_metrics(0.5, d, ratio=d / 0.05, ret=ret)))
+    (folder / "rise.json").write_text(json.dumps(_metrics(0.4, 0.175, ratio=3.9)))
+    view = R.view_from_folders({"large": folder}, {}, ["dobnet_n64", "rise"], "test")
+    table = R.seed_table(view["metrics"]["large"])
+    row = next(line for line in table.splitlines() if line.startswith("| DOB-Net n=64"))
+    assert "| 3 |" in row and "0.200 [0.100-0.300]" in row and "-45.0 [-50.0--30.0]" in row
+    assert "400.0 [200.0-600.0]" in row  # the ratio to the oracle, in %
+    rise = next(line for line in table.splitlines() if line.startswith("| RISE"))
+    assert "| 1 |" in rise and "0.175 |" in rise and "[" not in rise
+    assert R.spread([3.0, None, 1.0]) == (2.0, 1.0, 3.0) and R.spread([None]) is None
+
+
+def test_selection_is_by_training_return_not_by_evaluation(rp, tmp_path, monkeypatch):
+    # seed 0 evaluates best (smallest distance), seed 1 trained best (highest reward): seed 1 ships
+    assert R.select_best({0: -60.0, 1: -30.0, 2: float("nan")}) == 1
+    with pytest.raises(ValueError):
+        R.select_best({0: None, 1: float("nan")})
+    monkeypatch.setattr(rp, "PRETRAINED", tmp_path / "pretrained")
+    monkeypatch.setattr(rp, "REPO", tmp_path)
+    finals = {}
+    for seed, reward in enumerate([-60.0, -30.0, -45.0]):
+        ckpt = tmp_path / "runs" / f"s{seed}" / "final.pt"
+        ckpt.parent.mkdir(parents=True)
+        ckpt.write_bytes(f"seed {seed}".encode())
+        finals.setdefault(("a2c", "large"), {})[seed] = {"seed": seed, "reward": reward, "frames": 10,
+                                                         "recipe": "r", "checkpoint": str(ckpt)}
+    args = rp.parse_args(["--methods", "a2c"])
+    out_root = tmp_path / "results" / "t"
+    assert rp.ship(finals, args, out_root) == []
+    assert (tmp_path / "pretrained" / "a2c-large.pt").read_bytes() == b"seed 1"
+    assert (tmp_path / "pretrained" / "seeds" / "a2c-large-s2-t.pt").read_bytes() == b"seed 2"
+    assert json.loads((out_root / "training.json").read_text())["large"]["a2c"]["chosen_seed"] == 1
+    # a shipped file that differs is kept without --replace-shipped, replaced with it
+    (tmp_path / "pretrained" / "a2c-large.pt").write_bytes(b"older model")
+    assert rp.ship(finals, args, out_root) == ["pretrained/a2c-large.pt"]
+    assert (tmp_path / "pretrained" / "a2c-large.pt").read_bytes() == b"older model"
+    rp.ship(finals, rp.parse_args(["--methods", "a2c", "--replace-shipped"]), out_root)
+    assert (tmp_path / "pretrained" / "a2c-large.pt").read_bytes() == b"seed 1"
+
+
+def test_claim_verdict_rule():
+    def view(n64: list[float], a2c: list[float], recipes: tuple[str, str]) -> dict:
+        return {"metrics": {"large": {"dobnet_n64": [_metrics(0.5, d) for d in n64],
+                                      "a2c": [_metrics(0.5, d) for d in a2c],
+                                      "rise": [_metrics(0.4, 0.175)]}},
+                "training": {"large": {"dobnet_n64": [{"recipe": recipes[0], "reward": -1.0}],
+                                       "a2c": [{"recipe": recipes[1], "reward": -2.0}]}}}
+
+    pairs = [("dobnet_n64", "a2c")]
+    same = ("PPO 50 M", "PPO 50 M")
+    assert R._pairs(view([0.1, 0.12], [0.3, 0.4], same), "large", pairs, R.d_late, True, 3).verdict == "reproduced"
+    tie = R._pairs(view([0.1, 0.35], [0.3, 0.4], same), "large", pairs, R.d_late, True, 3)
+    assert tie.verdict == "not reproduced" and "overlap" in tie.reason
+    assert R._pairs(view([0.5], [0.3], same), "large", pairs, R.d_late, True, 3).verdict == "not reproduced"
+    other = R._pairs(view([0.1], [0.3], ("PPO 5 M", "A2C 40 M")), "large", pairs, R.d_late, True, 3)
+    assert other.verdict == "not comparable" and "budgets differ" in other.reason
+    # against a classical controller the budgets do not matter
+    rise = R._pairs(view([0.1], [0.3], ("PPO 5 M", "A2C 40 M")), "large", [("dobnet_n64", "rise")], R.d_late,
+                    True, 3)
+    assert rise.verdict == "reproduced"
+    assert len(R.claims()) >= 20 and "| 1 | V.B |" in R.claims_markdown(
+        {"metrics": {}, "training": {}, "single_seed": True})
