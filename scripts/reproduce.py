@@ -65,8 +65,12 @@ MARKER = "reproduce_final.json"  # beside a verified final.pt: its frames and re
 TRAIN_BASE = ["logger=csv", "train.progress_bar=false"]  # csv: dense curves without wandb
 
 
-class PlanError(ValueError):
-    """A bad option or a plan that cannot run: printed, exit code 2, nothing written."""
+def _rel(path: Path) -> str:
+    """A path as printed: relative to the checkout where it lies inside it."""
+    try:
+        return str(Path(path).relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
 # ------------------------------------------------------------------------------------------------------ plan
@@ -243,7 +247,7 @@ def study_ppo_factors(speeds: dict[str, list[tuple[int, float]]]) -> tuple[list[
             wall = float(cells[-1].rstrip(" s"))
             bench = _interp_log(speeds["dobnet_n64"], envs)
             factors = [(runs, frames / wall * runs / cores / bench) for runs in (low, high)]
-            return factors, (f"{STUDY_TABLE.relative_to(REPO)}: arm {STUDY_DEFAULT_ARM} (= the default recipe), "
+            return factors, (f"{_rel(STUDY_TABLE)}: arm {STUDY_DEFAULT_ARM} (= the default recipe), "
                              f"{cells[0]}, {wall:.0f} s per run = {frames / wall:,.0f} frames/s with {low}-{high} "
                              f"runs sharing {cores} cores, {factors[0][1]:.3f}-{factors[1][1]:.3f} x the bench per core")
     return None
@@ -280,7 +284,7 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
     tasks = [t for g in groups for t in g.tasks]
     cores = os.cpu_count() or 1
     ppo = any(g.algorithm == "ppo" for g in groups)
-    lines = [f"source: {BENCH.relative_to(REPO)} (training frames/s per method and environment count, one torch "
+    lines = [f"source: {_rel(BENCH)} (training frames/s per method and environment count, one torch "
              f"thread, A2C update, process clock; interpolated log-log in the environment count; "
              f"{', '.join(f'{m} as {p}' for m, p in SPEED_PROXY.items())}); population K x N as one learner of "
              f"K x N envs; {args.jobs} job(s) on {cores} core(s)"]
@@ -299,7 +303,7 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
                      + (f"; calibration: {cal[1]}" if cal else ""))
     evals = sum(len(g.seeds) * (1 + len(ALSO_EVALUATED_ON.get(g.scenario, []))) for g in groups)
     lines.append(f"evaluation: {evals} evaluations, about {evaluation_seconds(evals):,.0f} s "
-                 f"(from {CONTROL_COST.relative_to(REPO)})")
+                 f"(from {_rel(CONTROL_COST)})")
     return lines
 
 
@@ -425,7 +429,7 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
         torch.manual_seed(1000)  # as compare does before each method
         metrics = run_evaluation(compose(overrides, config_name="evaluate"), quiet=True)
         print(f"[reproduce] evaluated {method}{'' if seed is None else f' s{seed}'} on {ev}: median d 101-200 "
-              f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {out.relative_to(REPO)}", flush=True)
+              f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {_rel(out)}", flush=True)
 
 
 # ----------------------------------------------------------------------------------------------------- ship
@@ -448,11 +452,11 @@ def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespac
             if dst.is_file() and dst.read_bytes() == src.read_bytes():
                 continue
             if dst.is_file() and not args.replace_shipped:
-                kept.append(str(dst.relative_to(REPO)))
+                kept.append(_rel(dst))
                 continue
             dst.parent.mkdir(parents=True, exist_ok=True)
             files.write_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
-            print(f"[reproduce] shipped {src.relative_to(REPO)} -> {dst.relative_to(REPO)}")
+            print(f"[reproduce] shipped {_rel(src)} -> {_rel(dst)}")
     out_root.mkdir(parents=True, exist_ok=True)
     files.write_atomic(out_root / "training.json", files.json_writer(selection))
     return kept
@@ -475,8 +479,9 @@ def export_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path
                 for csv in folder.parent.glob(f"*/scalars/{folder.name}/train/episode_reward.csv"):
                     data = np.loadtxt(csv, delimiter=",", ndmin=2)
                     rows += [tuple(r[:2]) for r in data]
-            frames, values = read_run(folder).curve
-            rows += list(zip(frames, values))
+            run = read_run(folder)
+            if not rows or run.curve_source == "csv":  # its checkpoints' sparse means only where no csv exists
+                rows += list(zip(*run.curve))
             table = np.array(sorted(set(rows))) if rows else np.zeros((0, 2))
             out = out_root / "curves" / f"{method}-{scenario}-s{seed}.csv"
             out.parent.mkdir(parents=True, exist_ok=True)
@@ -511,7 +516,7 @@ def reproduction_view(out_root: Path) -> dict:
     selection = json.loads((out_root / "training.json").read_text())
     training = {s: {m: v["seeds"] for m, v in per.items()} for s, per in selection.items()}
     dirs = {s: out_root / "evals" / s for s in ("small", "large", "collected") if (out_root / "evals" / s).is_dir()}
-    view = view_from_folders(dirs, training, LEARNED, f"this reproduction ({out_root.relative_to(REPO)})")
+    view = view_from_folders(dirs, training, LEARNED, f"this reproduction ({_rel(out_root)})")
     for s in dirs:  # the classical rows: their committed evaluations (results/<scenario>/)
         classical = view_from_folders({s: REPO / "results" / s}, {}, CLASSICAL, "")["metrics"].get(s, {})
         view["metrics"].setdefault(s, {}).update(classical)
@@ -592,7 +597,7 @@ def write_claims_doc(view: dict, command: str, path: Path = CLAIMS_DOC) -> None:
         tables_markdown(view),
     ])
     files.write_atomic(path, files.text_writer(text.rstrip() + "\n"))
-    print(f"[reproduce] claims -> {path.relative_to(REPO)}")
+    print(f"[reproduce] claims -> {_rel(path)}")
 
 
 def report(args: argparse.Namespace, groups: list[Group]) -> None:
@@ -604,13 +609,13 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
         files.write_atomic(out_root / "table.md", files.text_writer(
             f"# Reproduction: {out_root.name}\n\n" + tables_markdown(view) + "\n"))
         for f in figures(view, out_root):
-            print(f"[reproduce] figure -> {f.relative_to(REPO)}")
+            print(f"[reproduce] figure -> {_rel(f)}")
         # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results
         full = set(args.methods) == set(METHODS) and set(args.scenarios) == set(SCENARIOS)
         write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),
                          CLAIMS_DOC if full else out_root / "claims.md")
     else:
-        print(f"[reproduce] no reproduction results in {out_root.relative_to(REPO)} yet: the claims from the "
+        print(f"[reproduce] no reproduction results in {_rel(out_root)} yet: the claims from the "
               "shipped models")
         write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
 
