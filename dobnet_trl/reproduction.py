@@ -236,7 +236,11 @@ def _self_compare(view: dict, method: str, first: tuple[str, Callable], second: 
     b = _vals(view, second[0], method, second[1])
     if a is None or b is None:
         return None
-    return f"{_short(a, digits)} < {_short(b, digits)} {unit}".rstrip(), statistics.median(a) < statistics.median(b)
+    if first[0] == second[0]:
+        text = f"{_short(a, digits)} < {_short(b, digits)} {unit}"
+    else:  # two scenarios: name each number's
+        text = f"{first[0]} {_short(a, digits)} < {second[0]} {_short(b, digits)} {unit}"
+    return text.rstrip(), statistics.median(a) < statistics.median(b)
 
 
 def claims() -> list[Claim]:
