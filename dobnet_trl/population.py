@@ -20,6 +20,7 @@ and at every "is_init" step), outside it (collection) one step per element with 
 
 from __future__ import annotations
 
+import copy
 import signal
 import sys
 import time
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Sequence
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModuleBase
 from tensordict.nn.probabilistic import interaction_type
@@ -38,15 +40,15 @@ from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
 from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
-                              _StopOnSignal, checkpoint_interval, compute_advantages, learning_rate, make_env,
-                              make_logger, make_loss, make_models, make_optimizer, save_checkpoint, start_run,
-                              zero_hidden_at_episode_starts)
+                              _StopOnSignal, checkpoint_interval, compute_advantages, learner_learning_rates,
+                              learning_rate, make_env, make_logger, make_loss, make_models, make_optimizer,
+                              save_checkpoint, start_run, zero_hidden_at_episode_starts)
 from dobnet_trl.warm_start import warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
            "population_update", "clip_learner_gradients", "learner_means", "learner_rows", "train_population",
-           "learner_seeds", "learner_config"]
+           "learner_seeds", "learner_config", "scaled_step"]
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
@@ -452,8 +454,26 @@ def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tenso
     raise ValueError(f"train.clip_grad must be joint or separate, got {cfg.train.clip_grad!r}")
 
 
+@torch.no_grad()
+def scaled_step(optimizer: torch.optim.Optimizer, lr_factors: torch.Tensor | None) -> None:
+    """optimizer.step() with learner k's step of every stacked parameter scaled by lr_factors[k] (None: all 1):
+    per-learner learning rates over one optimizer. Adam's and RMSprop's steps are linear in the rate and their state
+    (the gradients' moments) does not depend on it, so the scaled step is exactly the step of an optimizer at rate
+    lr_factors[k] x the group's, float rounding aside (learner k with factor 1 is left bit for bit as stepped)."""
+    if lr_factors is None:
+        optimizer.step()
+        return
+    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    before = [p.clone() for p in params]
+    optimizer.step()
+    extra = lr_factors - 1.0
+    for p, b in zip(params, before):
+        p.addcmul_(p - b, extra.view(-1, *[1] * (p.ndim - 1)))  # p + (factor - 1) x the step just taken
+
+
 def _gradient_step(cfg, loss_td: TensorDictBase, optimizer: torch.optim.Optimizer, actor, critic, num_learners: int,
-                   critic_only: bool) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+                   critic_only: bool, lr_factors: torch.Tensor | None = None
+                   ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy")
     means = learner_means(loss_td, num_learners, terms)
     per_learner = torch.stack(list(means.values())).sum(0)
@@ -466,18 +486,21 @@ def _gradient_step(cfg, loss_td: TensorDictBase, optimizer: torch.optim.Optimize
     if not torch.isfinite(norms).all():
         bad = torch.nonzero(~torch.isfinite(norms)).flatten().tolist()
         raise NonFiniteError(f"non-finite gradient norm of learner(s) {bad}")
-    optimizer.step()  # Adam / RMSprop are elementwise: one over stacked parameters is K independent ones
+    # Adam / RMSprop are elementwise: one over stacked parameters is K independent ones
+    scaled_step(optimizer, lr_factors)
     return means, norms
 
 
 def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.optim.Optimizer,
                       actor: ProbabilisticActor, critic: PopulationNet, h_keys: list[str], num_learners: int,
-                      num_envs: int, generators: Sequence[torch.Generator], critic_only: bool = False
+                      num_envs: int, generators: Sequence[torch.Generator], critic_only: bool = False,
+                      lr_factors: torch.Tensor | None = None
                       ) -> tuple[TensorDictBase, dict[str, torch.Tensor], torch.Tensor]:
     """train.a2c_update for K learners at once, each as its own ordinary run: data [K * num_envs, T]; the
     advantages normalised per learner; PPO minibatches drawn per learner from its own `generators[k]` (the same
     permutations as an ordinary run whose global RNG has that state), num_envs / M of each learner's envs per
-    minibatch; per-learner losses and gradient clipping. Returns (data, {term: [K] loss of the last step},
+    minibatch; per-learner losses and gradient clipping; learner k's steps at lr_factors[k] x the optimizer's
+    rate (scaled_step). Returns (data, {term: [K] loss of the last step},
     [K] gradient norm, the mean over the steps)."""
     t = cfg.train
     k_count = num_learners
@@ -498,7 +521,8 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
     from torchrl.objectives import ClipPPOLoss
 
     if not isinstance(loss_module, ClipPPOLoss):
-        means, norms = _gradient_step(cfg, loss_module(data), optimizer, actor, critic, k_count, critic_only)
+        means, norms = _gradient_step(cfg, loss_module(data), optimizer, actor, critic, k_count, critic_only,
+                                      lr_factors)
         return data, means, norms
     with torch.no_grad(), set_recurrent_mode(True):
         dist = actor.get_dist(data.select(*actor.in_keys, strict=False).copy())
@@ -511,7 +535,7 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
         perms = torch.stack([torch.randperm(num_envs, generator=g) for g in generators]) + offsets
         for idx in perms.tensor_split(minibatches, dim=1):
             means, step_norms = _gradient_step(cfg, loss_module(data[idx.reshape(-1)]), optimizer, actor, critic,
-                                               k_count, critic_only)
+                                               k_count, critic_only, lr_factors)
             norms.append(step_norms)
     return data, means, torch.stack(norms).mean(0)
 
@@ -538,14 +562,25 @@ class Population:
 
     Learner k's initial weights are those of an ordinary run with `seed=seeds[k]`: the same torch.manual_seed
     and the same construction order as train._train (make_env builds one actor for its primers, then
-    make_models)."""
+    make_models). Its learning rate is `lrs[k]` (default: train.lr, a number or a list of K rates or of one):
+    `self.cfg` is cfg with train.lr = lrs[0], the optimizer's rate, and the others scale its steps."""
 
     def __init__(self, cfg, num_learners: int, seeds: Sequence[int], num_envs: int | None = None,
-                 env_seed: int | None = None):
+                 env_seed: int | None = None, lrs: Sequence[float] | None = None):
         from dobnet_trl.models import hidden_keys, make_actor_critic
 
         if len(seeds) != num_learners:
             raise ValueError(f"{num_learners} learners need {num_learners} seeds, got {list(seeds)}")
+        if lrs is None:
+            lrs = list(cfg.train.lr) if OmegaConf.is_list(cfg.train.lr) else [cfg.train.lr]
+        lrs = [float(r) for r in lrs] * (num_learners if len(lrs) == 1 else 1)
+        if len(lrs) != num_learners:
+            raise ValueError(f"{num_learners} learners need {num_learners} learning rates (or one), got {lrs}")
+        self.lrs = lrs
+        # relative to learner 0's rate (a factor of exactly 1 for learners at that rate); None: all at one rate
+        self.lr_factors = None if len(set(lrs)) == 1 else torch.tensor([r / lrs[0] for r in lrs])
+        cfg = copy.deepcopy(cfg)
+        cfg.train.lr = lrs[0]
         self.cfg = cfg
         self.num_learners = int(num_learners)
         self.num_envs = int(num_envs if num_envs is not None else cfg.env.num_envs)
@@ -577,7 +612,8 @@ class Population:
 
     def update(self, data: TensorDictBase, critic_only: bool = False):
         return population_update(self.cfg, data, self.loss, self.optimizer, self.actor, self.critic, self.h_keys,
-                                 self.num_learners, self.num_envs, self.generators, critic_only=critic_only)
+                                 self.num_learners, self.num_envs, self.generators, critic_only=critic_only,
+                                 lr_factors=self.lr_factors)
 
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
@@ -611,8 +647,9 @@ class Population:
                     for key, v in entry.items()}
         out = single.state_dict()
         out["state"] = state
+        factor = 1.0 if self.lr_factors is None else float(self.lr_factors[k])
         for group, pop_group in zip(out["param_groups"], self.optimizer.param_groups):
-            group["lr"] = pop_group["lr"]  # the schedule's current rate
+            group["lr"] = pop_group["lr"] * factor  # the schedule's current rate, the learner's own
         return out
 
 
@@ -632,13 +669,11 @@ def learner_seeds(cfg) -> list[int]:
     return seeds
 
 
-def learner_config(cfg, seed: int) -> dict:
-    """The config of the ordinary run a learner is the equal of (what its checkpoints store)."""
-    from omegaconf import OmegaConf
-
+def learner_config(cfg, seed: int, lr: float) -> dict:
+    """The config of the ordinary run a learner is the equal of (what its checkpoints store): its seed and rate."""
     out = OmegaConf.to_container(cfg, resolve=True)
     out["seed"] = int(seed)
-    out["train"].update(learners=1, learners_seeds=None)
+    out["train"].update(learners=1, learners_seeds=None, lr=float(lr))
     return out
 
 
@@ -663,15 +698,16 @@ def train_population(cfg) -> float:
     (train.train dispatches here). Returns the learners' mean of their recent mean episode rewards."""
     _check_population_config(cfg)
     seeds = learner_seeds(cfg)
+    lrs = [float(r) for r in learner_learning_rates(cfg.train)]  # checked (validate_config) before any folder
     run = start_run(cfg)
     try:
         with _StopOnSignal() as stop:
-            return _train_population(run.cfg, run.run_dir, seeds, stop)
+            return _train_population(run.cfg, run.run_dir, seeds, lrs, stop)
     finally:
         run.close()
 
 
-def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
+def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], stop) -> float:
     t = cfg.train
     k_count, num_envs = len(seeds), int(cfg.env.num_envs)
     dirs = [Path(run_dir) / LEARNER_DIR.format(k) for k in range(k_count)]
@@ -681,7 +717,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
                             "train.overwrite=true")
     for d in dirs:
         d.mkdir(parents=True, exist_ok=True)
-    pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=int(cfg.seed))
+    pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=int(cfg.seed), lrs=lrs)
     warm = None
     if t.get("warm_start_from"):
         # RL from an earlier run's actor, as train._train does, for every learner: the seeds then differ in the
@@ -697,13 +733,14 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
     torch.manual_seed(int(cfg.seed))  # the collection's draws (one global RNG for the whole population env)
     collector = pop.collector(total_frames=batches * pop.frames_per_batch)
     logger = make_logger(cfg, run_dir)
-    configs = [learner_config(cfg, s) for s in seeds]
+    configs = [learner_config(cfg, s, lr) for s, lr in zip(seeds, lrs)]
     every = checkpoint_interval(cfg, num_envs)
     log_every = max(1, int(t.log_every_updates))
     schedule_lr = str(t.get("lr_schedule", "constant")) != "constant"
     recent: list[list[float]] = [[] for _ in range(k_count)]
     frames, updates = 0, 0
-    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}) x "
+    rates = f"train.lr {lrs[0]:g}" if len(set(lrs)) == 1 else f"train.lr {', '.join(f'{r:g}' for r in lrs)}"
+    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}; {rates}) x "
          f"{num_envs} envs x {t.frames_per_env} steps per update, {total:,} frames each, run dir {run_dir}")
 
     def checkpoint(name: str, at_boundary: bool) -> list[Path]:
@@ -719,7 +756,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
                 "env_rng": None, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
                 "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"),
                 "recent_rewards": list(rewards), "warm_start": warm,
-                "population": {"learners": k_count, "learner": k, "seeds": seeds},
+                "population": {"learners": k_count, "learner": k, "seeds": seeds, "lrs": lrs},
             }
             save_checkpoint(dirs[k] / name, state)
             paths.append(dirs[k] / name)
@@ -730,7 +767,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], stop) -> float:
         for data in collector:
             if schedule_lr:
                 for group in pop.optimizer.param_groups:  # lr_scale: train.actor_lr_scale's actor group
-                    group["lr"] = learning_rate(cfg, frames) * group.get("lr_scale", 1.0)
+                    group["lr"] = learning_rate(pop.cfg, frames) * group.get("lr_scale", 1.0)
             frames += per_batch
             updates += 1
             try:

@@ -333,6 +333,8 @@ def train(cfg: DictConfig) -> float:
         from dobnet_trl.population import train_population
 
         return train_population(cfg)
+    if OmegaConf.is_list(cfg.train.lr):  # train.lr=[x] with one learner (validate_config refused longer lists)
+        cfg.train.lr = float(cfg.train.lr[0])
     run = start_run(cfg)
     try:
         with _StopOnSignal() as stop:
@@ -967,22 +969,49 @@ LR_ERROR_ABOVE = 1.0
 LR_WARN_RANGE = (1e-6, 1e-2)
 
 
+def learner_learning_rates(t: DictConfig) -> list:
+    """train.lr as one value per learner (train.learners=K, issue 15): a number is every learner's rate; a list
+    spreads sweep arms over the learners of one process (train.lr=[7e-4,2.1e-3]) and has K rates, or one for all.
+    The values are returned unchecked (_check_rates checks each)."""
+    lr, k = t.get("lr"), int(t.get("learners", 1))
+    if not OmegaConf.is_list(lr):
+        return [lr] * k
+    rates = list(lr)
+    if len(rates) == 1:
+        return rates * k
+    if k == 1:
+        raise TrainingError(f"train.lr={rates} lists one rate per learner, but train.learners=1: give one number, "
+                            f"train.learners={len(rates)} (one process), or a hydra sweep "
+                            f"(-m train.lr={','.join(str(r) for r in rates)})")
+    if len(rates) != k:
+        raise TrainingError(f"train.lr has {len(rates)} rates for train.learners={k}: give {k} rates (one per "
+                            "learner) or one")
+    return rates
+
+
 def _check_rates(t: DictConfig) -> None:
-    """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE."""
-    def number(key: str) -> float:
+    """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE
+    (each learner's rate, for a list: learner_learning_rates)."""
+    def number(key: str, raw=None) -> float:
+        raw = t.get(key) if raw is None else raw
         try:
-            value = float(t.get(key))
+            value = float(raw)
         except (TypeError, ValueError):
-            raise TrainingError(f"train.{key} must be a number, got {t.get(key)!r}") from None
+            raise TrainingError(f"train.{key} must be a number, got {raw!r}") from None
         if not math.isfinite(value):
             raise TrainingError(f"train.{key} must be finite, got {value}")
         return value
 
-    gamma, lmbda, lr = number("gamma"), number("gae_lambda"), number("lr")
+    gamma, lmbda = number("gamma"), number("gae_lambda")
     if not 0 < gamma <= 1:
         raise TrainingError(f"train.gamma must be in (0, 1] (a discount factor; the paper: 0.99), got {gamma}")
     if not 0 <= lmbda <= 1:
         raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
+    for lr in dict.fromkeys(number("lr", raw) for raw in learner_learning_rates(t)):
+        _check_lr(lr)
+
+
+def _check_lr(lr: float) -> None:
     if lr <= 0:
         raise TrainingError(f"train.lr must be > 0 (the paper: 7e-4), got {lr}")
     if lr > LR_ERROR_ABOVE:
@@ -991,7 +1020,7 @@ def _check_rates(t: DictConfig) -> None:
     if not LR_WARN_RANGE[0] <= lr <= LR_WARN_RANGE[1]:
         warnings.warn(f"train.lr={lr:g} is outside [{LR_WARN_RANGE[0]:g}, {LR_WARN_RANGE[1]:g}] (the paper: 7e-4): "
                       f"{'expect no learning within the budget' if lr < LR_WARN_RANGE[0] else 'expect instability'}",
-                      stacklevel=3)
+                      stacklevel=4)  # the caller of validate_config
 
 
 def check_overrides(overrides: list[str]) -> None:

@@ -116,19 +116,25 @@ def test_unstack_gives_back_each_learner(make_cfg):
         assert set(a.state_dict()) == set(singles[k][0].state_dict())
 
 
-@pytest.mark.parametrize("overrides", [
-    (),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
-    ("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
-     "train.max_grad_norm=1e3"),
+LRS = [1e-3, 3e-3, 5e-4]  # per-learner rates (train.lr=[...]): learner 0's is the optimizer's, the others scale it
+
+
+@pytest.mark.parametrize("overrides,lrs", [
+    ((), None),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
+    (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
+      "train.max_grad_norm=1e3"), None),
+    ((), LRS),
+    (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.actor_lr_scale=0.5"), LRS),
 ])
-def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
+def test_population_update_equals_each_learners_own_update(make_cfg, overrides, lrs):
     """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the
-    batch from the same weights and seed. Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever
-    its gradient, so float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
+    batch from the same weights and seed, also with a learning rate per learner (the ordinary run's train.lr =
+    lrs[k]). Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever its gradient, so
+    float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
     n = 4
     cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=4", "logger=none",
                    "train.ppo_minibatches=2", "train.ppo_epochs=2", *overrides)
-    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n)
+    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n, lrs=lrs)
     singles = copy.deepcopy(pop.singles)  # the starting weights (pop.learner(k) overwrites its templates)
     data = _rollout(pop.env, pop.actor, 6)
     assert data["is_init"][:, 4].all()
@@ -136,6 +142,8 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
     _, means, norms = pop.update(data.clone())
     h_keys = T.hidden_keys(cfg.method)
     for k, (a, c) in enumerate(singles):
+        if lrs is not None:
+            cfg.train.lr = lrs[k]
         single_loss = T.make_loss(cfg, a, c)
         single_opt = T.make_optimizer(cfg, single_loss)
         before = {name: p.detach().clone() for name, p in a.named_parameters()}
@@ -153,6 +161,9 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
         assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
         for p, q in zip(c.parameters(), fresh_c.parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+        # the learner's checkpointed optimizer state carries its own rate(s), group by group
+        saved = [g["lr"] for g in pop.learner_optimizer_state(k)["param_groups"]]
+        assert saved == pytest.approx([g["lr"] for g in single_opt.param_groups], rel=1e-12)
 
 
 def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
@@ -197,15 +208,17 @@ def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
         torch.testing.assert_close(got, ref)
 
 
-def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path):
+@pytest.mark.parametrize("lrs", [None, [7e-4, 2.1e-3]])
+def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path, lrs):
     """`train.learners=2` end to end: one update per learner (total_frames = one batch), checkpoints in
     learner_k/ that load as ordinary ones; learner k's weights after it are an ordinary learner's (seed
-    seeds[k]) after train.a2c_update on learner k's rows of the same first batch."""
+    seeds[k], and train.lr=lrs[k] for `train.lr=[...]`: the reference builds its optimizer from the config the
+    checkpoint records) after train.a2c_update on learner k's rows of the same first batch."""
     seeds = [3, 11]
     n, steps = 4, 20
     overrides = ["+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=20", f"train.total_frames={n * steps}",
                  "train.progress_bar=false", "logger=csv", "train.learners=2", f"train.learners_seeds={seeds}",
-                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"]
+                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"] + ([f"train.lr={lrs}"] if lrs else [])
     cfg = make_cfg(*overrides)
     result = T.train(cfg)
     assert result == result  # every learner's episodes end within the batch: a finite mean return
@@ -221,8 +234,10 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         state = T.load_checkpoint(tmp_path / f"learner_{k}")
         assert state["frames"] == n * steps and state["cfg"]["seed"] == seeds[k]
         assert state["cfg"]["train"]["learners"] == 1 and state["population"]["learner"] == k
-        loss = T.make_loss(cfg, actor, critic)
-        optimizer = T.make_optimizer(cfg, loss)
+        assert state["cfg"]["train"]["lr"] == (lrs[k] if lrs else cfg.train.lr)
+        ordinary_cfg = OmegaConf.create(state["cfg"])  # the ordinary run learner k is the equal of
+        loss = T.make_loss(ordinary_cfg, actor, critic)
+        optimizer = T.make_optimizer(ordinary_cfg, loss)
         torch.manual_seed(seeds[k])  # the ordinary run's minibatch permutations
         T.a2c_update(cfg, data[learner_rows(k, n)].clone(), loss, optimizer, actor, critic,
                      T.hidden_keys(cfg.method), n)
@@ -247,6 +262,28 @@ def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
         T.train(make_cfg(*base, f"train.resume={tmp_path}"))
     with pytest.raises(T.TrainingError, match="learners_seeds"):
         T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
+
+
+@pytest.mark.parametrize("overrides,pattern", [
+    (["train.learners=1", "train.lr=[7e-4,2.1e-3]"], r"train.lr=\[0.0007, 0.0021\] lists one rate per learner, "
+                                                     r"but train.learners=1"),
+    (["train.learners=3", "train.lr=[7e-4,2.1e-3]"], r"train.lr has 2 rates for train.learners=3"),
+    (["train.learners=2", "train.lr=[7e-4,2.0]"], r"train.lr=2 is above"),  # each rate is checked
+])
+def test_list_learning_rates_are_refused_before_anything_is_written(make_cfg, tmp_path, overrides, pattern):
+    with pytest.raises(T.TrainingError, match=pattern):
+        T.train(make_cfg("+method=dobnet_n64", "env.num_envs=2", "logger=none", f"train.run_dir={tmp_path / 'run'}",
+                         *overrides))
+    assert not list(tmp_path.iterdir())
+
+
+def test_one_listed_rate_is_every_learners(make_cfg, tmp_path):
+    """train.lr=[x]: x for every learner, and with train.learners=1 an ordinary run at x."""
+    assert T.learner_learning_rates(make_cfg("train.learners=3", "train.lr=[2e-3]").train) == [2e-3] * 3
+    T.train(make_cfg("+method=a2c", "env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "logger=none",
+                     "train.progress_bar=false", "train.lr=[2e-3]", f"train.run_dir={tmp_path}"))
+    state = T.load_checkpoint(tmp_path)
+    assert state["cfg"]["train"]["lr"] == 2e-3 and state["optimizer"]["param_groups"][0]["lr"] == 2e-3
 
 
 def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
