@@ -4,6 +4,7 @@ they were built from, step by step, over sequences with episode starts inside th
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
@@ -254,6 +255,14 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         loaded, _ = T.actor_from_checkpoint(state)  # what evaluate and export do with it
         assert all(torch.equal(loaded.state_dict()[name], v) for name, v in state["actor"].items())
     assert any((tmp_path).rglob("learner_1/train/episode_reward.csv"))
+    if lrs:  # learner 1 resumes as an ordinary run at its own rate (its checkpoint's config and optimizer state)
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume={tmp_path / 'learner_1' / T.FINAL_NAME}",
+                         f"train.total_frames={2 * n * steps}", f"train.run_dir={tmp_path / 'resumed'}"))
+        state = T.load_checkpoint(tmp_path / "resumed")
+        assert state["frames"] == 2 * n * steps and state["cfg"]["train"]["learners"] == 1
+        assert state["cfg"]["train"]["lr"] == lrs[1]
+        # the linear schedule's rate at the second batch's start, from learner 1's own base rate
+        assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lrs[1] / 2)
 
 
 def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
@@ -307,3 +316,54 @@ def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
             assert torch.equal(state["actor"][name], value), name
         critics.append(state["critic"])
     assert any(not torch.equal(critics[0][n], critics[1][n]) for n in critics[0])  # own seeds, own critics
+
+
+
+def _welch_t(a: list[float], b: list[float]) -> float:
+    from statistics import mean, variance
+
+    return (mean(a) - mean(b)) / (variance(a) / len(a) + variance(b) / len(b)) ** 0.5
+
+
+def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_path):
+    """K = 3 learners in one process against the same 3 seeds as ordinary runs, each final checkpoint evaluated by
+    dobnet_trl.evaluate on the same seeded episodes. Learner k starts from exactly run k's weights (the shipped
+    clone's actor via train.warm_start_from, the seed's critic), but the two see different episodes and action
+    noise (one population env and RNG), so after the first update they agree in distribution only, not to float
+    tolerance. The regime: 10 actor updates after 2 critic-only ones at train.lr=1e-3 pull the clone off its
+    quality (the fresh critic's advantages are noise: why warm_start_critic_updates defaults to 50), a large and
+    seed-dependent change (measured: return -49 -> -160 .. -380, about 100 apart between seeds).
+    Per metric (return, late distance, converged radius), with Welch's t over two groups of 3 (about 4 degrees of
+    freedom: |t| < 3 is roughly the two-sided 95 % band): the population's learners are consistent with the
+    separate runs (|t| < 3), and both groups are far from the source (|t| > 3 against it). So the band is tighter
+    than the change training makes: a population whose learners did not train, or trained at another rate, fails."""
+    from statistics import mean, stdev
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import evaluate
+
+    seeds, n, updates = [0, 1, 2], 8, 12
+    source = Path(__file__).resolve().parent.parent / "pretrained" / "dobnet_n64-large.pt"
+    base = ["+method=dobnet_n64", f"env.num_envs={n}", f"train.total_frames={n * 20 * updates}", "logger=none",
+            "train.progress_bar=false", "train.lr=1e-3", "train.lr_schedule=constant",
+            f"train.warm_start_from={source}", "train.warm_start_critic_updates=2"]
+    T.train(make_cfg(*base, "train.learners=3", f"train.learners_seeds={seeds}", f"train.run_dir={tmp_path / 'pop'}"))
+    for s in seeds:
+        T.train(make_cfg(*base, f"seed={s}", f"train.run_dir={tmp_path / f'run{s}'}"))
+
+    def metrics(checkpoint: Path) -> dict:
+        cfg = compose(["+method=dobnet_n64", "disturbance=large", f"checkpoint={checkpoint}", "episodes=16",
+                       "seed=1000", "save_arrays=false"], config_name="evaluate")
+        return evaluate(cfg)[0]
+
+    reference = metrics(source)
+    population = [metrics(tmp_path / "pop" / f"learner_{k}" / T.FINAL_NAME) for k in range(3)]
+    separate = [metrics(tmp_path / f"run{s}" / T.FINAL_NAME) for s in seeds]
+    assert len({m["realisation_sha256"] for m in [reference, *population, *separate]}) == 1  # the same episodes
+    for name, read in [("return_mean", lambda m: m["return_mean"]),
+                       ("distance 101-200", lambda m: m["distance"]["steps_101_200"]["median"]),
+                       ("converged radius", lambda m: m["converged_radius"]["median"])]:
+        pop, sep, ref = [read(m) for m in population], [read(m) for m in separate], read(reference)
+        assert abs(_welch_t(pop, sep)) < 3, (name, pop, sep)
+        for group in (pop, sep):
+            assert abs(mean(group) - ref) > 3 * stdev(group) / len(group) ** 0.5, (name, ref, group)
