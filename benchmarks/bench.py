@@ -555,47 +555,68 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def interleaved_rounds(variants: dict, seconds: float, repeats: int, warmup: int, timer: Callable[[], float],
+                       min_updates: int = 1, max_updates: int = 10**9, sync: Callable[[], None] = lambda: None
+                       ) -> tuple[dict, dict]:
+    """Time `.update()` of each variant side by side: `warmup` untimed updates each, then `repeats` interleaved
+    rounds (so every variant meets the same load), each of a number of updates chosen from the variant's last
+    warm-up update so that its round lasts about seconds / repeats (within [min_updates, max_updates]).
+    Returns ({name: best seconds per update}, {name: updates per round})."""
+    per_round = {}
+    for name, v in variants.items():
+        for _ in range(max(1, warmup)):
+            start = timer()
+            v.update()
+            sync()
+        last = timer() - start
+        per_round[name] = int(min(max_updates, max(min_updates, round(seconds / max(repeats, 1) / max(last, 1e-6)))))
+    best = {name: float("inf") for name in variants}
+    for _ in range(repeats):
+        for name, v in variants.items():
+            start = timer()
+            for _ in range(per_round[name]):
+                v.update()
+            sync()
+            best[name] = min(best[name], (timer() - start) / per_round[name])
+    return best, per_round
+
+
 def bench_train(make_cfg: Callable[[str, int], Any], methods, num_envs_list, seconds: float = 2.0, warmup: int = 2,
                 repeats: int = 2, min_updates: int = 1, max_updates: int = 50, seed: int = 0, clock: str = "wall",
-                log: Callable[[str], None] = print) -> list[dict]:
-    """Per (method, num_envs): frames/s of ProjectA2C and PlainA2C updates (collect + loss + step).
+                log: Callable[[str], None] = print, learners=(1,)) -> list[dict]:
+    """Per (method, num_envs): frames/s of the project's update (collect + loss + step) for each K in `learners`
+    (K = 1: ProjectA2C, one ordinary learner; K > 1: benchmarks.population.PopulationBench, K learners of num_envs
+    vehicles each in one process, frames/s counting all K) and of one PlainA2C learner, one row per K.
 
-    Both run `warmup` updates, then `repeats` interleaved rounds of the same number of updates each (chosen from
-    the project's last warm-up update so that its round lasts about seconds / repeats), so both loops are at the
-    same point of their episodes; the best round counts."""
+    Every variant runs `warmup` updates, then `repeats` interleaved rounds (all K and the plain loop side by side,
+    so the ratios between them are measured under the same load), each of a number of updates chosen from the
+    variant's last warm-up update so that its round lasts about seconds / repeats; the best round counts."""
+    from benchmarks.population import PopulationBench
+
     rows = []
     timer = CLOCKS[clock]
+    ks = list(dict.fromkeys(int(k) for k in learners))
     for method in methods:
         for n in num_envs_list:
             cfg = make_cfg(method, n)
-            variants = {"torchrl": ProjectA2C(cfg, n, seed), "plain": PlainA2C(cfg, n, seed)}
+            variants = {k: ProjectA2C(cfg, n, seed) if k == 1 else PopulationBench(cfg, k, n, seed) for k in ks}
+            variants["plain"] = PlainA2C(cfg, n, seed)
             device = torch.device(cfg.env.device)
-            frames = n * int(cfg.train.frames_per_env)
-            first = None
-            for name, v in variants.items():
-                for _ in range(max(1, warmup)):
-                    start = timer()
-                    v.update()
-                    _sync(device)
-                    if name == "torchrl":
-                        first = timer() - start  # the last warm-up update sets the round length
-            per_round = int(min(max_updates, max(min_updates, round(seconds / max(repeats, 1) / max(first, 1e-6)))))
-            best = {name: float("inf") for name in variants}
-            for _ in range(repeats):
-                for name, v in variants.items():
-                    start = timer()
-                    for _ in range(per_round):
-                        v.update()
-                    _sync(device)
-                    best[name] = min(best[name], (timer() - start) / per_round)
-            variants["torchrl"].close()
-            row = {"method": method, "num_envs": n, "updates_per_round": per_round,
-                   "torchrl_frames_per_s": frames / best["torchrl"], "plain_frames_per_s": frames / best["plain"],
-                   "torchrl_over_plain": best["plain"] / best["torchrl"]}
-            rows.append(row)
-            k = lambda v: f"{v / 1e3:,.1f} k"  # noqa: E731
-            log(f"| {method} | {n} | {k(row['torchrl_frames_per_s'])} | {k(row['plain_frames_per_s'])} "
-                f"| {row['torchrl_over_plain']:.2f}x | {per_round} x {repeats} |")
+            frames = {name: (1 if name == "plain" else name) * n * int(cfg.train.frames_per_env) for name in variants}
+            best, per_round = interleaved_rounds(variants, seconds, repeats, warmup, timer, min_updates,
+                                                 max_updates, sync=lambda: _sync(device))
+            for k in ks:
+                variants[k].close()
+            fps = {name: frames[name] / best[name] for name in variants}
+            for k in ks:
+                row = {"method": method, "learners": k, "num_envs": n, "updates_per_round": per_round[k],
+                       "torchrl_frames_per_s": fps[k], "plain_frames_per_s": fps["plain"],
+                       "torchrl_over_plain": fps[k] / fps["plain"],
+                       "vs_one_learner": fps[k] / fps[1] if 1 in fps else float("nan")}
+                rows.append(row)
+                f = lambda v: f"{v / 1e3:,.1f} k"  # noqa: E731
+                log(f"| {method} | {k} | {n} | {f(row['torchrl_frames_per_s'])} | {f(row['plain_frames_per_s'])} "
+                    f"| {row['torchrl_over_plain']:.2f}x | {row['vs_one_learner']:.2f}x | {per_round[k]} x {repeats} |")
     return rows
 
 
@@ -615,9 +636,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
           f"variant and cell, best of {args.repeats} rounds, {args.clock} clock; torch {torch.__version__}")
     print("# TorchRL: train.py's builders (make_env/make_models/make_loss/make_optimizer/make_collector) and loop "
           "body; plain: PlainAUV + the same networks as plain modules + hand-written GAE/A2C (bench.PlainA2C)")
-    print("| method | num_envs | TorchRL | plain | TorchRL/plain | updates x rounds |\n|---|---|---|---|---|---|")
+    print("# K: learners in one process (train.learners); TorchRL = all K learners' frames/s, plain = one plain "
+          "learner; vs K=1: over the K = 1 row of the same cell")
+    print("| method | K | num_envs | TorchRL | plain | TorchRL/plain | vs K=1 | updates x rounds |\n"
+          "|---|---|---|---|---|---|---|---|")
     rows = bench_train(make_cfg, args.methods, args.num_envs, seconds=args.seconds, warmup=args.warmup,
-                       repeats=args.repeats, seed=args.seed, clock=args.clock)
+                       repeats=args.repeats, seed=args.seed, clock=args.clock, learners=args.learners)
     if not args.no_latency:  # the issue's one run: training throughput, then the control-step latency
         print("\n# (`python -m benchmarks.bench latency` for the latency's options)")
         latency = latency_table("dobnet_n64", calls=500 if args.quick else 2000, warmup=100, clock="thread",
@@ -632,6 +656,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
                               description=_TRAIN_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--methods", nargs="+", default=list(TRAIN_METHODS))
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 256, 1024])
+    p.add_argument("--learners", type=int, nargs="+", default=[1],
+                   help="K learners of num_envs each in one process (train.learners; dobnet_trl/population.py)")
     p.add_argument("--seconds", type=float, default=2.0, help="timed seconds per variant and cell (about)")
     p.add_argument("--repeats", type=int, default=2, help="interleaved rounds; the best counts")
     p.add_argument("--warmup", type=int, default=2, help="untimed updates first")
@@ -653,10 +679,13 @@ optimizer step) of (a) the project's loop (train.py's builders and loop body: Co
 clip) and (b) bench.PlainA2C, the same arithmetic in plain PyTorch (PlainAUV, the same networks as plain modules,
 hand-written action sampling, log-probability and entropy, GAE, A2C loss; benchmarks/test_bench.py checks it gives the same
 returns, advantages, losses and gradients as (a) on the same batch). TorchRL/plain = (a)/(b) frames/s.
+With --learners K ...: (a) also as K learners of num_envs vehicles each in one process (train.learners=K,
+benchmarks.population.PopulationBench), its frames/s counting all K; every K and (b) run interleaved in each cell.
 
     python -m benchmarks.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell,
                                                            # then the DOB-Net control-step latency (--no-latency)
     python -m benchmarks.bench train --quick --num-envs 16 256
+    python -m benchmarks.bench train --methods dobnet_n64 --num-envs 16 --learners 1 8 16 --no-latency
     python -m benchmarks.bench train --methods dobnet_n64 --num-envs 4096 16384 --device cuda
 """
 

@@ -48,27 +48,14 @@ CLOCKS = {"process": time.process_time, "wall": time.perf_counter}
 def run_group(cfg_for, variants: list[tuple[str, int, int]], seconds: float, repeats: int, warmup: int,
               clock=time.process_time, log=print) -> list[dict]:
     """variants: (name, K, envs per learner), K = 0 for the ordinary learner. Returns one row per variant."""
-    from benchmarks.bench import ProjectA2C
+    from benchmarks.bench import ProjectA2C, interleaved_rounds
 
     built = {}
     for name, k, n in variants:
         cfg = cfg_for(n)
         built[name] = (ProjectA2C(cfg, n, seed=0) if k == 0 else PopulationBench(cfg, k, n), max(k, 1) * n
                        * int(cfg.train.frames_per_env))
-    per_round = {}
-    for name, (v, _) in built.items():
-        for _ in range(warmup):
-            start = clock()
-            v.update()
-        # updates per round from the last warm-up update: each round about seconds / repeats long
-        per_round[name] = max(1, round(seconds / repeats / max(clock() - start, 1e-6)))
-    best = {name: float("inf") for name in built}
-    for _ in range(repeats):
-        for name, (v, _) in built.items():
-            start = clock()
-            for _ in range(per_round[name]):
-                v.update()
-            best[name] = min(best[name], (clock() - start) / per_round[name])
+    best, per_round = interleaved_rounds({name: v for name, (v, _) in built.items()}, seconds, repeats, warmup, clock)
     rows = []
     for name, k, n in variants:
         v, frames = built[name]

@@ -133,6 +133,18 @@ def test_bench_train_runs_and_reports_rows(make_cfg):
     assert row["torchrl_over_plain"] == pytest.approx(row["torchrl_frames_per_s"] / row["plain_frames_per_s"])
 
 
+def test_bench_train_k_column_times_a_population_beside_one_learner(make_cfg):
+    """--learners 1 2: one row per K in the cell; K = 2 is the population (2 learners x num_envs), its frames/s
+    counting both learners, beside the same plain learner; vs_one_learner relative to the K = 1 row."""
+    rows = bench_train(lambda method, n: _cfg(make_cfg, method, n, 200), ["dobnet_n64"], [2], seconds=0.01, warmup=1,
+                       repeats=1, log=lambda s: None, learners=[1, 2])
+    assert [(r["learners"], r["num_envs"]) for r in rows] == [(1, 2), (2, 2)]
+    one, two = rows
+    assert one["plain_frames_per_s"] == two["plain_frames_per_s"] > 0  # one plain learner, timed once per cell
+    assert one["vs_one_learner"] == 1.0
+    assert two["vs_one_learner"] == pytest.approx(two["torchrl_frames_per_s"] / one["torchrl_frames_per_s"])
+
+
 def test_plain_loop_is_the_same_dynamics_as_the_env(make_cfg):
     # PlainAUV must compute exactly what AUVEnv computes, or the env benchmark's ratio means nothing.
     cfg = make_cfg()
