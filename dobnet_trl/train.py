@@ -326,7 +326,11 @@ def remove_stale_checkpoint_temporaries(run_dir: Path) -> list[Path]:
 def train(cfg: DictConfig) -> float:
     """Train cfg.method; returns the mean episode reward of the last batches (what a sweeper maximises).
     SIGINT / SIGTERM write a checkpoint and raise TrainingInterrupted (the CLI exits with its exit_code)."""
-    validate_config(cfg)
+    try:
+        validate_config(cfg)
+    except TrainingError:
+        _discard_if_empty(_hydra_output_dir())  # a refused config leaves no folder (hydra made one before train)
+        raise
     if method_kind(cfg.method.name) != "learned":
         return _run_evaluation_instead(cfg)
     if int(cfg.train.get("learners", 1)) != 1:  # K learners in one process (issue 15)

@@ -286,6 +286,20 @@ def test_list_learning_rates_are_refused_before_anything_is_written(make_cfg, tm
     assert not list(tmp_path.iterdir())
 
 
+def test_cli_refuses_a_list_rate_for_one_learner_without_leaving_a_folder(tmp_path):
+    """Under hydra (which makes its run folder before train runs) the refusal leaves no folder either."""
+    import os
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=dobnet_n64", "train.lr=[7e-4,2.1e-3]",
+                           "logger=none", f"hydra.run.dir={run_dir}"], capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode != 0 and "lists one rate per learner, but train.learners=1" in proc.stderr
+    assert not run_dir.exists()
+
+
 def test_one_listed_rate_is_every_learners(make_cfg, tmp_path):
     """train.lr=[x]: x for every learner, and with train.learners=1 an ordinary run at x."""
     assert T.learner_learning_rates(make_cfg("train.learners=3", "train.lr=[2e-3]").train) == [2e-3] * 3
