@@ -4,6 +4,7 @@ they were built from, step by step, over sequences with episode starts inside th
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
@@ -116,19 +117,25 @@ def test_unstack_gives_back_each_learner(make_cfg):
         assert set(a.state_dict()) == set(singles[k][0].state_dict())
 
 
-@pytest.mark.parametrize("overrides", [
-    (),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
-    ("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
-     "train.max_grad_norm=1e3"),
+LRS = [1e-3, 3e-3, 5e-4]  # per-learner rates (train.lr=[...]): learner 0's is the optimizer's, the others scale it
+
+
+@pytest.mark.parametrize("overrides,lrs", [
+    ((), None),  # the default recipe: PPO, Adam, separate clipping, advantage normalisation
+    (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
+      "train.max_grad_norm=1e3"), None),
+    ((), LRS),
+    (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.actor_lr_scale=0.5"), LRS),
 ])
-def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
+def test_population_update_equals_each_learners_own_update(make_cfg, overrides, lrs):
     """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the
-    batch from the same weights and seed. Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever
-    its gradient, so float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
+    batch from the same weights and seed, also with a learning rate per learner (the ordinary run's train.lr =
+    lrs[k]). Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever its gradient, so
+    float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
     n = 4
     cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=4", "logger=none",
                    "train.ppo_minibatches=2", "train.ppo_epochs=2", *overrides)
-    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n)
+    pop = Population(cfg, K, [100 + k for k in range(K)], num_envs=n, lrs=lrs)
     singles = copy.deepcopy(pop.singles)  # the starting weights (pop.learner(k) overwrites its templates)
     data = _rollout(pop.env, pop.actor, 6)
     assert data["is_init"][:, 4].all()
@@ -136,6 +143,8 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
     _, means, norms = pop.update(data.clone())
     h_keys = T.hidden_keys(cfg.method)
     for k, (a, c) in enumerate(singles):
+        if lrs is not None:
+            cfg.train.lr = lrs[k]
         single_loss = T.make_loss(cfg, a, c)
         single_opt = T.make_optimizer(cfg, single_loss)
         before = {name: p.detach().clone() for name, p in a.named_parameters()}
@@ -153,6 +162,9 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides):
         assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
         for p, q in zip(c.parameters(), fresh_c.parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
+        # the learner's checkpointed optimizer state carries its own rate(s), group by group
+        saved = [g["lr"] for g in pop.learner_optimizer_state(k)["param_groups"]]
+        assert saved == pytest.approx([g["lr"] for g in single_opt.param_groups], rel=1e-12)
 
 
 def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
@@ -197,15 +209,17 @@ def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
         torch.testing.assert_close(got, ref)
 
 
-def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path):
+@pytest.mark.parametrize("lrs", [None, [7e-4, 2.1e-3]])
+def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_checkpoints(make_cfg, tmp_path, lrs):
     """`train.learners=2` end to end: one update per learner (total_frames = one batch), checkpoints in
     learner_k/ that load as ordinary ones; learner k's weights after it are an ordinary learner's (seed
-    seeds[k]) after train.a2c_update on learner k's rows of the same first batch."""
+    seeds[k], and train.lr=lrs[k] for `train.lr=[...]`: the reference builds its optimizer from the config the
+    checkpoint records) after train.a2c_update on learner k's rows of the same first batch."""
     seeds = [3, 11]
     n, steps = 4, 20
     overrides = ["+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=20", f"train.total_frames={n * steps}",
                  "train.progress_bar=false", "logger=csv", "train.learners=2", f"train.learners_seeds={seeds}",
-                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"]
+                 "train.ppo_epochs=1", f"train.run_dir={tmp_path}"] + ([f"train.lr={lrs}"] if lrs else [])
     cfg = make_cfg(*overrides)
     result = T.train(cfg)
     assert result == result  # every learner's episodes end within the batch: a finite mean return
@@ -221,8 +235,10 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         state = T.load_checkpoint(tmp_path / f"learner_{k}")
         assert state["frames"] == n * steps and state["cfg"]["seed"] == seeds[k]
         assert state["cfg"]["train"]["learners"] == 1 and state["population"]["learner"] == k
-        loss = T.make_loss(cfg, actor, critic)
-        optimizer = T.make_optimizer(cfg, loss)
+        assert state["cfg"]["train"]["lr"] == (lrs[k] if lrs else cfg.train.lr)
+        ordinary_cfg = OmegaConf.create(state["cfg"])  # the ordinary run learner k is the equal of
+        loss = T.make_loss(ordinary_cfg, actor, critic)
+        optimizer = T.make_optimizer(ordinary_cfg, loss)
         torch.manual_seed(seeds[k])  # the ordinary run's minibatch permutations
         T.a2c_update(cfg, data[learner_rows(k, n)].clone(), loss, optimizer, actor, critic,
                      T.hidden_keys(cfg.method), n)
@@ -239,6 +255,14 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         loaded, _ = T.actor_from_checkpoint(state)  # what evaluate and export do with it
         assert all(torch.equal(loaded.state_dict()[name], v) for name, v in state["actor"].items())
     assert any((tmp_path).rglob("learner_1/train/episode_reward.csv"))
+    if lrs:  # learner 1 resumes as an ordinary run at its own rate (its checkpoint's config and optimizer state)
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume={tmp_path / 'learner_1' / T.FINAL_NAME}",
+                         f"train.total_frames={2 * n * steps}", f"train.run_dir={tmp_path / 'resumed'}"))
+        state = T.load_checkpoint(tmp_path / "resumed")
+        assert state["frames"] == 2 * n * steps and state["cfg"]["train"]["learners"] == 1
+        assert state["cfg"]["train"]["lr"] == lrs[1]
+        # the linear schedule's rate at the second batch's start, from learner 1's own base rate
+        assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lrs[1] / 2)
 
 
 def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
@@ -247,6 +271,42 @@ def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
         T.train(make_cfg(*base, f"train.resume={tmp_path}"))
     with pytest.raises(T.TrainingError, match="learners_seeds"):
         T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
+
+
+@pytest.mark.parametrize("overrides,pattern", [
+    (["train.learners=1", "train.lr=[7e-4,2.1e-3]"], r"train.lr=\[0.0007, 0.0021\] lists one rate per learner, "
+                                                     r"but train.learners=1"),
+    (["train.learners=3", "train.lr=[7e-4,2.1e-3]"], r"train.lr has 2 rates for train.learners=3"),
+    (["train.learners=2", "train.lr=[7e-4,2.0]"], r"train.lr=2 is above"),  # each rate is checked
+])
+def test_list_learning_rates_are_refused_before_anything_is_written(make_cfg, tmp_path, overrides, pattern):
+    with pytest.raises(T.TrainingError, match=pattern):
+        T.train(make_cfg("+method=dobnet_n64", "env.num_envs=2", "logger=none", f"train.run_dir={tmp_path / 'run'}",
+                         *overrides))
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_refuses_a_list_rate_for_one_learner_without_leaving_a_folder(tmp_path):
+    """Under hydra (which makes its run folder before train runs) the refusal leaves no folder either."""
+    import os
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=dobnet_n64", "train.lr=[7e-4,2.1e-3]",
+                           "logger=none", f"hydra.run.dir={run_dir}"], capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode != 0 and "lists one rate per learner, but train.learners=1" in proc.stderr
+    assert not run_dir.exists()
+
+
+def test_one_listed_rate_is_every_learners(make_cfg, tmp_path):
+    """train.lr=[x]: x for every learner, and with train.learners=1 an ordinary run at x."""
+    assert T.learner_learning_rates(make_cfg("train.learners=3", "train.lr=[2e-3]").train) == [2e-3] * 3
+    T.train(make_cfg("+method=a2c", "env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "logger=none",
+                     "train.progress_bar=false", "train.lr=[2e-3]", f"train.run_dir={tmp_path}"))
+    state = T.load_checkpoint(tmp_path)
+    assert state["cfg"]["train"]["lr"] == 2e-3 and state["optimizer"]["param_groups"][0]["lr"] == 2e-3
 
 
 def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
@@ -270,3 +330,54 @@ def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
             assert torch.equal(state["actor"][name], value), name
         critics.append(state["critic"])
     assert any(not torch.equal(critics[0][n], critics[1][n]) for n in critics[0])  # own seeds, own critics
+
+
+
+def _welch_t(a: list[float], b: list[float]) -> float:
+    from statistics import mean, variance
+
+    return (mean(a) - mean(b)) / (variance(a) / len(a) + variance(b) / len(b)) ** 0.5
+
+
+def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_path):
+    """K = 3 learners in one process against the same 3 seeds as ordinary runs, each final checkpoint evaluated by
+    dobnet_trl.evaluate on the same seeded episodes. Learner k starts from exactly run k's weights (the shipped
+    clone's actor via train.warm_start_from, the seed's critic), but the two see different episodes and action
+    noise (one population env and RNG), so after the first update they agree in distribution only, not to float
+    tolerance. The regime: 10 actor updates after 2 critic-only ones at train.lr=1e-3 pull the clone off its
+    quality (the fresh critic's advantages are noise: why warm_start_critic_updates defaults to 50), a large and
+    seed-dependent change (measured: return -49 -> -160 .. -380, about 100 apart between seeds).
+    Per metric (return, late distance, converged radius), with Welch's t over two groups of 3 (about 4 degrees of
+    freedom: |t| < 3 is roughly the two-sided 95 % band): the population's learners are consistent with the
+    separate runs (|t| < 3), and both groups are far from the source (|t| > 3 against it). So the band is tighter
+    than the change training makes: a population whose learners did not train, or trained at another rate, fails."""
+    from statistics import mean, stdev
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import evaluate
+
+    seeds, n, updates = [0, 1, 2], 8, 12
+    source = Path(__file__).resolve().parent.parent / "pretrained" / "dobnet_n64-large.pt"
+    base = ["+method=dobnet_n64", f"env.num_envs={n}", f"train.total_frames={n * 20 * updates}", "logger=none",
+            "train.progress_bar=false", "train.lr=1e-3", "train.lr_schedule=constant",
+            f"train.warm_start_from={source}", "train.warm_start_critic_updates=2"]
+    T.train(make_cfg(*base, "train.learners=3", f"train.learners_seeds={seeds}", f"train.run_dir={tmp_path / 'pop'}"))
+    for s in seeds:
+        T.train(make_cfg(*base, f"seed={s}", f"train.run_dir={tmp_path / f'run{s}'}"))
+
+    def metrics(checkpoint: Path) -> dict:
+        cfg = compose(["+method=dobnet_n64", "disturbance=large", f"checkpoint={checkpoint}", "episodes=16",
+                       "seed=1000", "save_arrays=false"], config_name="evaluate")
+        return evaluate(cfg)[0]
+
+    reference = metrics(source)
+    population = [metrics(tmp_path / "pop" / f"learner_{k}" / T.FINAL_NAME) for k in range(3)]
+    separate = [metrics(tmp_path / f"run{s}" / T.FINAL_NAME) for s in seeds]
+    assert len({m["realisation_sha256"] for m in [reference, *population, *separate]}) == 1  # the same episodes
+    for name, read in [("return_mean", lambda m: m["return_mean"]),
+                       ("distance 101-200", lambda m: m["distance"]["steps_101_200"]["median"]),
+                       ("converged radius", lambda m: m["converged_radius"]["median"])]:
+        pop, sep, ref = [read(m) for m in population], [read(m) for m in separate], read(reference)
+        assert abs(_welch_t(pop, sep)) < 3, (name, pop, sep)
+        for group in (pop, sep):
+            assert abs(mean(group) - ref) > 3 * stdev(group) / len(group) ** 0.5, (name, ref, group)
