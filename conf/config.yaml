@@ -16,11 +16,19 @@ seed: 0
 threads: 1
 
 # The default recipe is the one the training-recipe study measured best (docs/training-recipe.md,
-# results/study/table.md): PPO with an asymmetric critic, advantage normalisation, per-network gradient clipping
-# and a learning rate annealed to 0, 64 environments, 5 M frames. preset=paper: the paper's A2C at 16 agents and
-# 50 M frames; preset=a2c: this project's A2C recipe from before the study.
+# docs/warm-start.md, results/study/table.md), in two stages in one run:
+#  1. a warm start: DAgger from the causal predictive MPC, 40 rounds (512 k frames at 64 environments) and 30
+#     polish epochs (train.warm_start*);
+#  2. PPO with an asymmetric critic, advantage normalisation, per-network gradient clipping and a learning rate
+#     annealed to 0, fine-tuning the clone gently (actor at 0.1 x the critic's rate, no entropy bonus, the first
+#     200 updates critic only) for 1 M frames.
+# Measured on `large` (DOB-Net n=64, seed 0): a 60-round clone 0.140 m, after 0.77 M such RL frames 0.138 m with
+# the converged radius 0.356 -> 0.295 m and the return -50.1 -> -47.7 (RISE: 0.175 m, 0.400 m, -47.5).
+# preset=ppo: stage 2 alone from scratch for 5 M frames (the default before the warm start; 0.287 m on `large`);
+# preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe from before
+# the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames).
 train:
-  total_frames: 5_000_000       # the recipe's budget (preset=paper: 16 agents x 43.4 h of 0.05 s steps ~= 50 M)
+  total_frames: 1_000_000       # the RL budget after the warm start (preset=paper: 16 agents x 43.4 h ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
@@ -40,7 +48,7 @@ train:
   value_scale: 10.0
   reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
   normalize_advantage: true     # standardise advantages per batch (not in the paper)
-  entropy_coeff: 0.01
+  entropy_coeff: 0.0             # the clone's std is set by warm_start_log_std; a bonus would widen it (preset=ppo: 0.01)
   critic_coeff: 0.5
   loss_critic_type: l2
   samples_mc_entropy: 1         # TanhNormal has no closed-form entropy: Monte-Carlo samples per step
@@ -54,19 +62,21 @@ train:
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
   # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
-  warm_start: null              # null | predictive_mpc | dobc | rise
-  warm_start_rounds: 20         # DAgger rounds, each one episode (env.max_steps) per environment
+  warm_start: predictive_mpc    # null (RL from scratch) | predictive_mpc | dobc | rise
+  warm_start_rounds: 40         # DAgger rounds, each one episode (env.max_steps) per environment
   warm_start_epochs: 2          # passes over all rounds' data after each round
   warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
-  warm_start_polish_epochs: 0   # after the last round: passes over all data, learning rate annealed to 0
+  warm_start_polish_epochs: 30  # after the last round: passes over all data, learning rate annealed to 0
   warm_start_lr: 1.0e-3         # Adam, actor only
   warm_start_max_grad_norm: 5.0 # gradient-norm clip of each cloning step
   warm_start_teacher_fraction: 1.0     # share of environments the teacher drives in round 1 ...
   warm_start_teacher_fraction_decay: 0.5   # ... times this per round (the student drives the rest)
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
-  warm_start_critic_updates: 50 # first RL updates after a warm start: critic only (the actor keeps the clone)
-  warm_start_from: null         # or a checkpoint: RL starts from its actor (e.g. a warm start's frames-0 clone)
-  actor_lr_scale: 1.0           # the actor's learning rate = train.lr x this (the critic's: train.lr)
+  warm_start_critic_updates: 200   # first RL updates after a warm start: critic only (the actor keeps the clone)
+  warm_start_from: null         # or a checkpoint: RL starts from its actor instead of a DAgger warm start
+  # the actor's learning rate = train.lr x this (the critic's: train.lr). 0.1: at 1.0 PPO lost the clone (0.21 ->
+  # 0.70 m in 1.5 M frames on `large`): Adam's ~lr steps on advantages of a critic that has not fitted it yet
+  actor_lr_scale: 0.1
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   # Population (dobnet_trl/population.py): K independent learners of the method in one process, each an ordinary
   # run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage

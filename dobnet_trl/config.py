@@ -96,7 +96,9 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     t = cfg.train
     unsupported = {
         "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
-        "train.warm_start": t.get("warm_start"),  # (train.warm_start_from is supported: every learner loads it)
+        # DAgger runs per learner are not written for K learners; train.warm_start_from (which replaces it) is
+        # supported: every learner loads that actor
+        "train.warm_start": t.get("warm_start") and not t.get("warm_start_from"),
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
     }

@@ -684,7 +684,10 @@ def _check_population_config(cfg) -> None:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
     given = population_unsupported(cfg)
     if given:
-        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
+        hint = (" (the default recipe's DAgger stage: pass train.warm_start=null for RL from scratch, or "
+                "train.warm_start_from=CLONE.pt to fine-tune one clone with K learners)"
+                if "train.warm_start" in given else "")
+        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet{hint}; train the "
                             "learners as separate runs (train.learners=1)")
 
 

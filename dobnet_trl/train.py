@@ -961,10 +961,8 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(str(err)) from None
     _check_rates(cfg.train)
     teacher = cfg.train.get("warm_start")
-    if teacher is not None:
-        if cfg.train.get("warm_start_from"):
-            raise TrainingError("train.warm_start and train.warm_start_from are exclusive: a teacher to clone, or a "
-                                "checkpoint whose actor to start from")
+    # train.warm_start_from replaces the DAgger warm start (the default recipe has one): no teacher is run then
+    if teacher is not None and not cfg.train.get("warm_start_from"):
         if str(teacher) not in TEACHERS:
             raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
                                 f"controller to clone), got {teacher!r}")

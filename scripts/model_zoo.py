@@ -30,8 +30,8 @@ sys.path.insert(0, str(REPO))
 # Keys that say where and how a run was watched, not what it trained.
 NOT_TRAINING = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
                 "train.checkpoint_every_frames", "logger", "threads")
-PRESETS = (None, "a2c", "paper", "warm_mpc")
-STUDY_ARM = "ppo_privileged_stable"  # the study's arm that the default recipe is (README, docs/training-recipe.md)
+PRESETS = (None, "ppo", "a2c", "paper", "warm_mpc")
+STUDY_ARM = "ppo_privileged_stable"  # the study's arm of preset=ppo, the default recipe before the warm start
 # pretrained/seeds/{method}-{scenario}-s{seed}-{tag}.pt: the study arm a tag names (no tag: STUDY_ARM)
 TAG_ARMS = {"warm_mpc": "warm_mpc_finetune"}
 _NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<seed>\d+))?(?:-(?P<tag>\w+))?\.pt")

@@ -32,7 +32,9 @@ BASE = ["+method=dobnet_n64", "logger=csv", "train.progress_bar=false"]
 # A2C recipe that was the default before this study (the paper's A2C with value_scale 10).
 A2C = {"train.algorithm": "a2c", "train.optimizer": "rmsprop", "train.lr": "7e-4", "train.normalize_advantage": "false",
        "train.entropy_coeff": "0.01", "train.critic_preview_steps": "[]", "train.value_scale": "10.0",
-       "train.clip_grad": "joint", "train.lr_schedule": "constant"}
+       "train.clip_grad": "joint", "train.lr_schedule": "constant",
+       # RL from scratch (the default recipe now starts with a DAgger warm start)
+       "train.warm_start": "null", "train.actor_lr_scale": "1.0"}
 PPO = {**A2C, "train.algorithm": "ppo", "train.optimizer": "adam", "train.lr": "3e-4",
        "train.normalize_advantage": "true", "train.ppo_epochs": "4", "train.ppo_minibatches": "4", "train.ppo_clip": "0.2"}
 PREVIEW = {"train.critic_preview_steps": "[0,5,10,20,40]"}
@@ -59,6 +61,7 @@ ARMS: dict[str, dict[str, str]] = {
                                        "train.warm_start_lr": "1e-3", "train.warm_start_teacher_fraction": "1.0",
                                        "train.warm_start_teacher_fraction_decay": "0.5",
                                        "train.warm_start_log_std": "-2.0", "train.warm_start_critic_updates": "50",
+                                       "train.warm_start_polish_epochs": "0",
                                        "train.checkpoint_every_frames": "500000"},
     # fine-tuning the same clone (the frames-0 checkpoint of the arm above, same seed) gently: a 10x slower actor
     # than critic, no entropy bonus, 200 critic-only updates first ({clone}: that checkpoint, per seed)

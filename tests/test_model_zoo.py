@@ -37,7 +37,7 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     # fine-tuned from a clone (train.warm_start_from, a local path): shown as the one run that does both stages
     assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=warm_mpc seed=2` |")
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/ppo-recipe/dobnet_n64-large.pt`"))
-    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large seed=2` |")
+    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=ppo seed=2` |")
 
 
 def test_the_derived_command_reproduces_the_training_config(tmp_path):

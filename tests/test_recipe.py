@@ -12,7 +12,7 @@ from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
 from dobnet_trl.train import a2c_update, make_loss, make_optimizer, train
 
-TINY = ["env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
+TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
         "train.progress_bar=false", "logger=none"]
 PREVIEW = [0, 3, 7, 25]
 

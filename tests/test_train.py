@@ -17,7 +17,7 @@ from dobnet_trl.train import TrainingError, check_overrides, load_checkpoint, tr
 LEARNED = methods_of_kind("learned")
 REPO = Path(__file__).resolve().parent.parent
 # Tiny runs: 4 envs, 20-step episodes (one episode per update), 240 frames; checkpoints every 160 frames.
-TINY = ["env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
+TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
         "train.progress_bar=false"]
 
 
@@ -50,7 +50,8 @@ def test_every_learned_method_trains_and_writes_wandb_run_and_checkpoint(method,
 
 def test_resume_matches_uninterrupted_run(tmp_path):
     """An uninterrupted run vs the same run resumed from its first checkpoint: identical parameters."""
-    base = ["+method=dobnet_n3", "env.num_envs=4", "env.max_steps=40", "train.checkpoint_every_frames=160",
+    base = ["+method=dobnet_n3", "train.warm_start=null", "env.num_envs=4", "env.max_steps=40",
+            "train.checkpoint_every_frames=160",
             "train.total_frames=480", "logger=none", "train.progress_bar=false"]
     train(compose(base + [f"train.run_dir={tmp_path / 'a'}"]))
     train(compose(base + [f"train.run_dir={tmp_path / 'b'}",

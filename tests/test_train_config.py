@@ -15,7 +15,7 @@ from dobnet_trl.train import TrainingError, check_overrides, train, validate_con
 
 REPO = Path(__file__).resolve().parent.parent
 # a run that ends at once, should a check be missing
-TINY = ["env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "train.progress_bar=false"]
+TINY = ["train.warm_start=null", "env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "train.progress_bar=false"]
 # timeouts of minutes, not seconds: a shared, loaded machine makes an import take one
 ENV = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}
 

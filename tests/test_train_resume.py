@@ -22,7 +22,7 @@ from dobnet_trl.train import load_checkpoint, train
 REPO = Path(__file__).resolve().parent.parent
 HOOKED = REPO / "tests" / "_hooked_train.py"
 TOTAL = 1600
-ARGS = ["+method=a2c", "env.num_envs=4", "env.max_steps=20", "train.checkpoint_every_frames=80",
+ARGS = ["train.warm_start=null", "+method=a2c", "env.num_envs=4", "env.max_steps=20", "train.checkpoint_every_frames=80",
         f"train.total_frames={TOTAL}", "logger=none", "train.progress_bar=false"]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline",
        "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}

@@ -15,7 +15,7 @@ from dobnet_trl.config import METHODS, methods_of_kind
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEPS = REPO / "sweeps"
-TINY = ["disturbance=none", "seed=0", "env.num_envs=4", "env.max_steps=20", "train.total_frames=160",
+TINY = ["train.warm_start=null", "disturbance=none", "seed=0", "env.num_envs=4", "env.max_steps=20", "train.total_frames=160",
         "train.progress_bar=false", "logger=none"]
 LEARNED = methods_of_kind("learned")
 

@@ -15,8 +15,9 @@ from dobnet_trl.train import TrainingError, a2c_update, load_checkpoint, make_en
 from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
 
 TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large"]
+NO_WARM = ["train.warm_start=null"]  # the default recipe's DAgger stage, off where a test does not exercise it
 WARM = ["train.warm_start=dobc", "train.warm_start_rounds=2", "train.warm_start_epochs=1",
-        "train.warm_start_minibatch_envs=2"]
+        "train.warm_start_minibatch_envs=2", "train.warm_start_polish_epochs=0"]
 
 
 @pytest.fixture(autouse=True)
@@ -167,10 +168,17 @@ def test_warm_start_from_a_clone_loads_its_actor_and_record(tmp_path):
     assert moved
 
 
-def test_warm_start_and_warm_start_from_are_exclusive(tmp_path):
-    with pytest.raises(TrainingError, match="exclusive"):
-        train(compose(["+method=dobnet_n64", *TINY, *WARM, f"train.warm_start_from={tmp_path / 'x.pt'}",
-                       f"train.run_dir={tmp_path / 'run'}"]))
+def test_warm_start_from_replaces_the_dagger_warm_start(tmp_path, capsys):
+    """The default recipe has a DAgger warm start; train.warm_start_from replaces it (no teacher runs)."""
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=0", f"train.run_dir={tmp_path / 'a'}"]))
+    capsys.readouterr()
+    clone = tmp_path / "a" / "final.pt"
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, f"train.warm_start_from={clone}", "train.total_frames=80",
+                   "train.warm_start_critic_updates=1", f"train.run_dir={tmp_path / 'b'}"]))
+    out = capsys.readouterr().out
+    assert "DAgger" not in out and f"warm start from {clone}" in out
+    state = load_checkpoint(tmp_path / "b" / "final.pt")
+    assert state["warm_start"]["from"] == str(clone) and not (tmp_path / "b" / "checkpoint_000000000000.pt").exists()
 
 
 def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
@@ -192,7 +200,9 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
     spec.loader.exec_module(study)
     clone_arm, finetune = study.ARMS[study.CLONE_ARM], study.ARMS["warm_mpc_finetune"]
     expected = {**{k: v for k, v in clone_arm.items() if k.startswith("train.warm_start")},
-                **{k: v for k, v in finetune.items() if k not in ("train.warm_start_from", "train.checkpoint_every_frames")}}
+                **{k: v for k, v in finetune.items()
+                   # the fine-tuning arm replaces the warm start by its clone (warm_start_from)
+                   if k not in ("train.warm_start", "train.warm_start_from", "train.checkpoint_every_frames")}}
     cfg = compose(["+method=dobnet_n64", "preset=warm_mpc"])
     default = compose(["+method=dobnet_n64"])
     for key, value in expected.items():
@@ -260,5 +270,6 @@ def test_zero_rl_frames_after_a_warm_start_ship_the_clone_as_final(tmp_path):
 
 def test_zero_rl_frames_without_a_warm_start_are_refused(tmp_path):
     with pytest.raises(TrainingError, match="total_frames must be >= 1"):
-        train(compose(["+method=dobnet_n64", *TINY, "train.total_frames=0", f"train.run_dir={tmp_path / 'run'}"]))
+        train(compose(["+method=dobnet_n64", *TINY, *NO_WARM, "train.total_frames=0",
+                       f"train.run_dir={tmp_path / 'run'}"]))
     assert not (tmp_path / "run").exists()

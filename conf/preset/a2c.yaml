@@ -5,6 +5,9 @@
 env:
   num_envs: 256
 train:
+  # RL from scratch: no warm start (the default recipe's DAgger stage), the actor at the critic's rate
+  warm_start: null
+  actor_lr_scale: 1.0
   algorithm: a2c
   optimizer: rmsprop
   lr: 7.0e-4

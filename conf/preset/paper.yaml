@@ -4,6 +4,9 @@
 env:
   num_envs: 16
 train:
+  # RL from scratch: no warm start (the default recipe's DAgger stage), the actor at the critic's rate
+  warm_start: null
+  actor_lr_scale: 1.0
   frames_per_env: 20
   total_frames: 50_000_000
   lr: 7.0e-4

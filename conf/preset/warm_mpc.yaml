@@ -6,6 +6,7 @@
 train:
   warm_start: predictive_mpc
   warm_start_rounds: 30
+  warm_start_polish_epochs: 0
   warm_start_epochs: 2
   warm_start_minibatch_envs: 16
   warm_start_lr: 1.0e-3
@@ -15,3 +16,4 @@ train:
   warm_start_critic_updates: 200
   actor_lr_scale: 0.1
   entropy_coeff: 0.0
+  total_frames: 5_000_000

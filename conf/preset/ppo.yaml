@@ -1,0 +1,10 @@
+# @package _global_
+# The default recipe before the warm start (the training-recipe study's best pure-RL arm, ppo_privileged_stable):
+# PPO with an asymmetric critic, advantage normalisation, per-network clipping and lr annealed to 0, from scratch,
+# 5 M frames at 64 environments. Measured on `large` (DOB-Net n=64, 3 seeds): 0.287 m (0.251-0.308 m).
+train:
+  # RL from scratch: no warm start (the default recipe's DAgger stage), the actor at the critic's rate
+  warm_start: null
+  actor_lr_scale: 1.0
+  entropy_coeff: 0.01
+  total_frames: 5_000_000
