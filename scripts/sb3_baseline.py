@@ -2,7 +2,7 @@
 comparison's metric: the check that our own methods are the better choice (docs/stable-baselines3.md).
 
     pip install -e ".[sb3]"
-    python scripts/sb3_baseline.py --algo ppo --disturbance large --timesteps 1500000     # train, save, evaluate
+    python scripts/sb3_baseline.py --algo ppo --disturbance large --max-wall-s 1140       # train, save, evaluate
     python scripts/sb3_baseline.py --eval-only runs/sb3/ppo-large-s0                      # evaluate a saved model
     python scripts/sb3_baseline.py --help                                                 # every hyperparameter
 
@@ -53,8 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                    help="hydra override for the env, training and evaluation alike, e.g. disturbance.path=rec.csv "
                         "(repeatable)")
-    p.add_argument("--timesteps", type=int, default=1_500_000,
-                   help="environment frames to train (~15 min for PPO on one thread here)")
+    p.add_argument("--timesteps", type=int, default=2_500_000,
+                   help="environment frames to train (the measured PPO run: ~2,150 frames/s on one shared thread "
+                        "here, ~19 min; SAC: ~105 frames/s once it learns)")
     p.add_argument("--max-wall-s", type=float, default=0.0,
                    help="stop training after this many seconds even if --timesteps is not reached (0: no limit); "
                         "the JSON records the frames actually trained")
@@ -100,7 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--learning-starts", type=int, default=5_000, help="random-action frames before the first update")
     g.add_argument("--tau", type=float, default=0.005)
     g.add_argument("--train-freq", type=int, default=1, help="env steps (of every env) between updates")
-    g.add_argument("--gradient-steps", type=int, default=1)
+    g.add_argument("--gradient-steps", type=int, default=-1,
+                   help="gradient steps per update; -1: one per frame collected (n_envs per env step), SAC's usual "
+                        "1:1 ratio at any --n-envs")
     g.add_argument("--sac-ent-coef", default="auto", help="'auto' (tuned to the target entropy) or a number")
 
     g = p.add_argument_group("outputs and evaluation")
@@ -160,7 +163,9 @@ def validate(args: argparse.Namespace) -> None:
                                                   f"--batch-size ({args.batch_size})"),
             (args.learning_starts >= 0, f"--learning-starts must be >= 0, got {args.learning_starts}"),
             (0 < args.tau <= 1, f"--tau must be in (0, 1], got {args.tau}"),
-            (args.train_freq >= 1 and args.gradient_steps >= 1, "--train-freq and --gradient-steps must be >= 1"),
+            (args.train_freq >= 1, f"--train-freq must be >= 1, got {args.train_freq}"),
+            (args.gradient_steps >= 1 or args.gradient_steps == -1,
+             f"--gradient-steps must be >= 1, or -1 (one per frame), got {args.gradient_steps}"),
         ]
         if args.sac_ent_coef != "auto":
             try:
