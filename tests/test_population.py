@@ -27,6 +27,18 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
+# The RL keys these tests were written for (the default recipe's fine-tuning stage has a 10x slower actor and no
+# entropy bonus; a case of test_population_update_equals_each_learners_own_update covers the slower actor)
+PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01"]
+
+
+@pytest.fixture
+def make_cfg(make_cfg):
+    """conftest's make_cfg without the default recipe's DAgger warm start (K learners do not run one; a test
+    that wants one passes train.warm_start=... after, which wins)."""
+    return lambda *overrides: make_cfg("train.warm_start=null", *PLAIN_RL, *overrides)
+
+
 def _setup(make_cfg, method: str = "dobnet_n64", max_steps: int = 200):
     cfg = make_cfg(f"+method={method}", f"env.num_envs={N}", f"env.max_steps={max_steps}", "logger=none")
     env = T.make_env(cfg, num_envs=K * N)
@@ -125,6 +137,7 @@ LRS = [1e-3, 3e-3, 5e-4]  # per-learner rates (train.lr=[...]): learner 0's is t
     (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
       "train.max_grad_norm=1e3"), None),
     ((), LRS),
+    (("train.actor_lr_scale=0.1",), None),  # the default recipe's fine-tuning stage: the actor at 0.1 x lr
     (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.actor_lr_scale=0.5"), LRS),
 ])
 def test_population_update_equals_each_learners_own_update(make_cfg, overrides, lrs):
@@ -159,7 +172,8 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides, 
         for (name, p), (_, q) in zip(a.named_parameters(), fresh_a.named_parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
             moved = max(moved, float((p.detach() - before[name]).abs().max()))
-        assert moved > 100 * WEIGHT_ATOL  # the update moved the weights far more than the tolerance
+        # the update moved the weights far more than the tolerance (10x at the 0.1 x actor rate)
+        assert moved > 100 * WEIGHT_ATOL * float(cfg.train.actor_lr_scale)
         for p, q in zip(c.parameters(), fresh_c.parameters()):
             torch.testing.assert_close(q, p, atol=WEIGHT_ATOL, rtol=1e-5)
         # the learner's checkpointed optimizer state carries its own rate(s), group by group

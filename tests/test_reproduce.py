@@ -57,12 +57,14 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
 
 
 def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp):
-    default = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000"]))[0]
-    assert [t.kind for t in default.tasks] == ["population"] and default.tasks[0].seeds == [0, 1, 2]
-    assert "train.learners=3" in default.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in default.tasks[0].cmd
-    warm = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large", "--recipe", "warm_mpc"]))[0]
-    assert warm.population_refused == ["train.warm_start"]
-    assert [t.kind for t in warm.tasks] == ["single"] * 3 and all("preset=warm_mpc" in t.cmd for t in warm.tasks)
+    ppo = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000", "--recipe", "ppo"]))[0]
+    assert [t.kind for t in ppo.tasks] == ["population"] and ppo.tasks[0].seeds == [0, 1, 2]
+    assert "train.learners=3" in ppo.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in ppo.tasks[0].cmd
+    # the default recipe and warm_mpc start with a DAgger warm start, which a population does not run
+    for recipe, marker in (("default", "+method=dobnet_n64"), ("warm_mpc", "preset=warm_mpc")):
+        warm = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large", "--recipe", recipe]))[0]
+        assert warm.population_refused == ["train.warm_start"]
+        assert [t.kind for t in warm.tasks] == ["single"] * 3 and all(marker in t.cmd for t in warm.tasks)
 
 
 def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
