@@ -15,20 +15,19 @@ seed: 0
 # evaluate, compare and the parallel sweeps also use (the published metrics were computed with it).
 threads: 1
 
-# The default recipe is the one the training-recipe study measured best (docs/training-recipe.md,
-# docs/warm-start.md, results/study/table.md), in two stages in one run:
-#  1. a warm start: DAgger from the causal predictive MPC, 40 rounds (512 k frames at 64 environments) and 30
-#     polish epochs (train.warm_start*);
-#  2. PPO with an asymmetric critic, advantage normalisation, per-network gradient clipping and a learning rate
-#     annealed to 0, fine-tuning the clone gently (actor at 0.1 x the critic's rate, no entropy bonus, the first
-#     200 updates critic only) for 1 M frames.
-# Measured on `large` (DOB-Net n=64, seed 0): a 60-round clone 0.140 m, after 0.77 M such RL frames 0.138 m with
-# the converged radius 0.356 -> 0.295 m and the return -50.1 -> -47.7 (RISE: 0.175 m, 0.400 m, -47.5).
-# preset=ppo: stage 2 alone from scratch for 5 M frames (the default before the warm start; 0.287 m on `large`);
-# preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe from before
-# the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames).
+# The default recipe is the one the training-recipe study measured best (docs/warm-start.md,
+# results/study/table.md): a warm start, DAgger from the causal predictive MPC, 40 rounds (512 k frames at 64
+# environments) and 30 polish epochs (train.warm_start*), and no RL frames after it (train.total_frames: 0).
+# Measured (DOB-Net n=64, seed 0, 100 seeded episodes, median distance over steps 101-200): the clone holds
+# 0.158 m on `large` and 0.009 m on `small` (RISE 0.175 / 0.013 m); 1 M frames of the gentle PPO stage below
+# after it gave 0.167 / 0.049 m, and its steady error under a 0.5 u_max push grew from 0.85 / 0.08 cm to 5.4 /
+# 1.1 cm: the paper's return barely moved (-51.6 -> -50.8, -24.0 -> -23.9) while the distance got worse.
+# train.total_frames=N runs that PPO stage for N frames after the clone (the keys below are the gentle settings
+# it needs). preset=ppo: PPO from scratch for 5 M frames (the default before the warm start; 0.287 m on
+# `large`); preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe
+# from before the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames).
 train:
-  total_frames: 1_000_000       # the RL budget after the warm start (preset=paper: 16 agents x 43.4 h ~= 50 M)
+  total_frames: 0               # RL frames after the warm start: 0 = the clone (preset=paper: 16 agents x 43.4 h ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns

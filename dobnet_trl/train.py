@@ -951,8 +951,9 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(f"train.frames_per_env must be >= 1, got {cfg.train.frames_per_env}")
     # 0 RL frames is a run of the warm start alone: its clone is the final.pt (resume it with more frames for RL)
     if int(cfg.train.total_frames) < (0 if cfg.train.get("warm_start") else 1):
-        raise TrainingError(f"train.total_frames must be >= 1 (0 only with a train.warm_start: the clone alone), "
-                            f"got {cfg.train.total_frames}")
+        raise TrainingError(f"train.total_frames must be >= 1 without a warm start (0 RL frames is the default "
+                            f"recipe's DAgger clone alone), got {cfg.train.total_frames}: pass train.total_frames=N "
+                            "or a preset that trains from scratch (preset=ppo, a2c or paper)")
     if method_kind(cfg.method.name) == "learned":  # the others run an evaluation and log nothing
         check_logger(cfg)
     try:

@@ -71,13 +71,15 @@ def _base(method: str, scenario: str, preset: str | None) -> dict[str, Any]:
 
 def as_one_run(stored: dict, warm_start: dict | None) -> dict:
     """A run fine-tuned from a clone (train.warm_start_from) as the one run that makes the clone and fine-tunes it:
-    the clone's teacher and rounds (its warm-start record) instead of the local path. The other warm-start keys
+    the clone's teacher, rounds and polish epochs (its warm-start record) instead of the local path. The other warm-start keys
     are the stored ones (the clone's run had the same values: tests/test_warm_start.py ties the arms to them)."""
     train = stored.get("train", {})
     if not train.get("warm_start_from") or not warm_start or "teacher" not in warm_start:
         return stored
     train = {**train, "warm_start_from": None, "warm_start": warm_start["teacher"],
              "warm_start_rounds": int(warm_start["rounds"])}
+    if "polish_epochs" in warm_start:  # recorded since the polish exists (before it: none, as the key's 0)
+        train["warm_start_polish_epochs"] = int(warm_start["polish_epochs"])
     return {**stored, "train": train}
 
 

@@ -53,7 +53,7 @@ ARMS: dict[str, dict[str, str]] = {
     # and a steady push in training (constant offset per episode, U(-0.25, 0.25) x u_max): integral-like action
     "ppo_privileged_stable_bias": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
                                    "disturbance.bias": "0.25"},
-    # the new default recipe after a warm start: DAgger from the causal predictive MPC (dobnet_trl/warm_start.py),
+    # the first two-stage recipe: DAgger from the causal predictive MPC (dobnet_trl/warm_start.py), 30 rounds,
     # checkpoints every 0.5 M frames for the frames-to-quality curve
     "ppo_privileged_stable_warm_mpc": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
                                        "train.warm_start": "predictive_mpc", "train.warm_start_rounds": "30",
@@ -78,13 +78,14 @@ CLONES: dict[str, dict[str, str]] = {
     "r60": {"train.warm_start_rounds": "60"},
     # fewer rounds, then 30 passes over all rounds' data with the learning rate annealed to 0 (the 60-round clone's
     # loss was still falling: under-fitted), at a linear instead of quadratic training cost
-    "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},
+    "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},  # = the default recipe
     # and a steady push in the DAgger episodes (a constant offset per episode, U(-b, b) x u_max): the teacher's
     # observer cancels it, so the clone is taught an integral-like action
     "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
                     "disturbance.bias": "0.5"},
 }
 CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
+DEFAULT_CLONE = "r40p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)
 
 
 NUM_ENVS = 64  # set by --envs: every arm of a stage trains with the same environment count
@@ -268,9 +269,22 @@ def clone_command(tag: str, seed: int, scenario: str) -> list[str]:
             f"hydra.run.dir={CLONE_RUNS / f'{scenario}-{tag}' / f's{seed}'}"]
 
 
-def evaluate_clone(tag: str, seed: int, scenario: str) -> dict:
-    """The clone's metrics on its scenario (and, from `large`, on collected: as docs/results.md pairs them) and its
-    steady error under the constant push; each written once to results/dagger/<scenario>-<tag>/s<seed>*.json."""
+def finetune_name(tag: str, frames: int) -> str:
+    return f"{tag}_rl{frames / 1e6:g}M"
+
+
+def finetune_command(tag: str, seed: int, scenario: str, frames: int) -> list[str]:
+    """PPO for `frames` after the clone `tag` (the default config's gentle RL keys: actor at 0.1 x lr, no entropy
+    bonus, 200 critic-only updates): what `train.total_frames=frames` adds to the default recipe."""
+    clone = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
+    return [sys.executable, "-m", "dobnet_trl.train", *BASE, f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}",
+            f"seed={seed}", f"train.warm_start_from={clone}", f"train.total_frames={frames}",
+            f"hydra.run.dir={CLONE_RUNS / f'{scenario}-{finetune_name(tag, frames)}' / f's{seed}'}"]
+
+
+def evaluate_seed(ckpt: Path, out: Path, seed: int, scenario: str) -> dict:
+    """One final checkpoint's metrics on its scenario (and, from `large`, on collected: as docs/results.md pairs
+    them), its cost and its steady error under the constant push; each written once to out/s<seed>*.json."""
     import torch
 
     from dobnet_trl import files
@@ -278,8 +292,6 @@ def evaluate_clone(tag: str, seed: int, scenario: str) -> dict:
     from dobnet_trl.evaluate import add_oracle_ratio, evaluate
 
     torch.set_num_threads(1)
-    ckpt = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
-    out = CLONE_RESULTS / f"{scenario}-{tag}"
     out.mkdir(parents=True, exist_ok=True)
     for where in [scenario] + (["collected"] if scenario == "large" else []):
         f = out / (f"s{seed}.json" if where == scenario else f"s{seed}-{where}.json")
@@ -288,16 +300,49 @@ def evaluate_clone(tag: str, seed: int, scenario: str) -> dict:
                                            f"checkpoint={ckpt}"], config_name="evaluate"))
             add_oracle_ratio(metrics, json.loads((REPO / "results" / where / "trajopt.json").read_text()))
             files.write_atomic(f, files.json_writer(metrics))
-    record = out / f"s{seed}-train.json"  # what the clone cost (kept with the results: runs/ is not in git)
+    record = out / f"s{seed}-train.json"  # what the run cost (kept with the results: runs/ is not in git)
     if not record.is_file():
-        warm = torch.load(ckpt, map_location="cpu", weights_only=True)["warm_start"]
-        files.write_atomic(record, files.json_writer({k: warm.get(k) for k in ("teacher", "frames", "rounds",
-                                                                                "polish_epochs", "seconds")}))
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        warm = state.get("warm_start") or {}
+        cost = {k: warm.get(k) for k in ("teacher", "frames", "rounds", "polish_epochs", "seconds")}
+        wall = wall_clock(ckpt.parent)  # the whole run (warm start and RL) where the runner recorded it
+        files.write_atomic(record, files.json_writer({**cost, "rl_frames": int(state["frames"]), "wall_s": wall}))
     push = out / f"s{seed}-push.json"
     if not push.is_file():
         files.write_atomic(push, files.json_writer({"checkpoint": str(ckpt.relative_to(REPO)),
                                                     "steady_error_push_0.5umax_x_m": constant_push_error(ckpt)}))
     return json.loads((out / f"s{seed}.json").read_text())
+
+
+def run_seeds(jobs: list[tuple[str, int, Path, list[str], Path]], parallel: int) -> None:
+    """Train what is missing (`parallel` processes at a time) and evaluate every final: jobs of (scenario, seed,
+    run folder, training command, results folder)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+    pending, running = list(jobs), []
+    while pending or running:
+        while pending and len(running) < parallel:
+            scenario, seed, folder, cmd, out = job = pending.pop(0)
+            if (folder / "final.pt").is_file():
+                evaluate_seed(folder / "final.pt", out, seed, scenario)
+                continue
+            folder.mkdir(parents=True, exist_ok=True)
+            log = open(folder / "study.log", "a")
+            print(f"[study] start {folder.relative_to(REPO)}", flush=True)
+            running.append((job, subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=log), time.time(), log))
+        time.sleep(5)
+        for item in list(running):
+            (scenario, seed, folder, _, out), proc, start, log = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            log.close()
+            if proc.returncode != 0:
+                print(f"[study] {folder.relative_to(REPO)} FAILED (rc {proc.returncode}); see its study.log", flush=True)
+                continue
+            (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
+            metrics = evaluate_seed(folder / "final.pt", out, seed, scenario)
+            print(f"[study] {folder.relative_to(REPO)}: d101-200 {metrics['distance']['steps_101_200']['median']:.3f} m",
+                  flush=True)
 
 
 def cmd_clone(args: argparse.Namespace) -> None:
@@ -307,58 +352,51 @@ def cmd_clone(args: argparse.Namespace) -> None:
     for tag in args.tags:
         if tag not in CLONES:
             sys.exit(f"unknown clone recipe {tag!r}; recipes: {', '.join(CLONES)}")
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
-    pending = [(tag, seed) for tag in args.tags for seed in args.seeds]
-    running: list = []
-    while pending or running:
-        while pending and len(running) < args.jobs:
-            tag, seed = pending.pop(0)
-            folder = CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}"
-            if not (folder / "final.pt").is_file():
-                folder.mkdir(parents=True, exist_ok=True)
-                log = open(folder / "study.log", "a")
-                running.append((tag, seed, subprocess.Popen(clone_command(tag, seed, args.scenario), cwd=REPO,
-                                                            env=env, stdout=log, stderr=log), time.time(), log))
-            else:
-                evaluate_clone(tag, seed, args.scenario)
-        time.sleep(5)
-        for item in list(running):
-            tag, seed, proc, start, log = item
-            if proc.poll() is not None:
-                running.remove(item)
-                log.close()
-                if proc.returncode != 0:
-                    print(f"[study] clone {tag}/s{seed} FAILED (rc {proc.returncode})", flush=True)
-                    continue
-                (CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}" / "wall_s.txt").write_text(
-                    f"{time.time() - start:.0f}")
-                metrics = evaluate_clone(tag, seed, args.scenario)
-                print(f"[study] clone {tag}/s{seed}: d101-200 {metrics['distance']['steps_101_200']['median']:.3f} m",
-                      flush=True)
+    run_seeds([(args.scenario, seed, CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}",
+                clone_command(tag, seed, args.scenario), CLONE_RESULTS / f"{args.scenario}-{tag}")
+               for tag in args.tags for seed in args.seeds], args.jobs)
     cmd_table(args)
 
 
-def clone_rows() -> list[str]:
-    """Table rows of the DAgger clones found in results/dagger/ (median over seeds, min-max)."""
+def cmd_finetune(args: argparse.Namespace) -> None:
+    """The RL stage after existing clones (`clone` first), evaluated like them."""
+    global NUM_ENVS
+    NUM_ENVS = args.envs
+    jobs = []
+    for tag in args.tags:
+        for seed in args.seeds:
+            if not (CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}" / "final.pt").is_file():
+                sys.exit(f"no clone {args.scenario}-{tag}/s{seed}: run `study.py clone --tags {tag}` first")
+            name = f"{args.scenario}-{finetune_name(tag, args.frames)}"
+            jobs.append((args.scenario, seed, CLONE_RUNS / name / f"s{seed}",
+                         finetune_command(tag, seed, args.scenario, args.frames), CLONE_RESULTS / name))
+    run_seeds(jobs, args.jobs)
+    cmd_table(args)
+
+
+def seed_rows(folders: list[tuple[str, str, Path]]) -> list[str]:
+    """Table rows (median over seeds, min-max) of the (scenario, label, results folder) given."""
     rows = []
-    for folder in sorted(CLONE_RESULTS.glob("*-*")):
-        scenario, _, tag = folder.name.partition("-")
+    for scenario, label, folder in folders:
         seeds = sorted(int(f.stem[1:]) for f in folder.glob("s*.json") if f.stem[1:].isdigit())
         if not seeds:
             continue
         load = lambda name: json.loads((folder / name).read_text()) if (folder / name).is_file() else None
         main = [load(f"s{s}.json") for s in seeds]
         d = [m["distance"]["steps_101_200"]["median"] for m in main]
-        radius = statistics.median(m["converged_radius"]["median"] for m in main)
+        radius = [m["converged_radius"]["median"] for m in main]
         ratio = statistics.median(m["median_ratio_to_oracle"] for m in main)
+        ret = statistics.median(m["return_mean"] for m in main)
         coll = [c["distance"]["steps_101_200"]["median"] for s in seeds if (c := load(f"s{s}-collected.json"))]
         push = [p["steady_error_push_0.5umax_x_m"] for s in seeds if (p := load(f"s{s}-push.json"))]
-        walls = [r["seconds"] for s in seeds if (r := load(f"s{s}-train.json"))]  # the warm start's wall-clock
+        costs = [r for s in seeds if (r := load(f"s{s}-train.json"))]
+        walls = [r.get("wall_s") or r.get("seconds") for r in costs]  # the whole run, else the warm start's
+        walls = [w for w in walls if w]
         span = lambda v, unit=1.0, f="{:.3f}": (f"{f.format(statistics.median(v) * unit)} "
                                                 f"({f.format(min(v) * unit)}-{f.format(max(v) * unit)})") if v else "-"
         wall = f"{statistics.median(walls):.0f} s" if walls else "-"
-        rows.append(f"| {scenario} | {tag} | {','.join(map(str, seeds))} | {span(d)} m | {radius:.3f} m | "
-                    f"{100 * ratio:.0f} % | {span(coll)} | {span(push, 100, '{:.2f}')} cm | {wall} |")
+        rows.append(f"| {scenario} | {label} | {','.join(map(str, seeds))} | {span(d)} m | {span(radius)} m | "
+                    f"{100 * ratio:.0f} % | {ret:.1f} | {span(coll)} | {span(push, 100, '{:.2f}')} cm | {wall} |")
     return rows
 
 
@@ -402,22 +440,28 @@ def cmd_table(args: argparse.Namespace) -> None:
     for budget, arm, seeds, med, lo, hi, radius, best, wall in rows:
         lines.append(f"| {budget} | {arm} | {','.join(map(str, seeds))} | {med:.3f} m ({lo:.3f}-{hi:.3f}) | "
                      f"{radius:.3f} m | {best:.3f} m | {wall:.0f} s |")
-    clones = clone_rows()
+    clones = seed_rows([(f.name.partition("-")[0], f.name.partition("-")[2] + (" (default)" if f.name.endswith(
+        f"-{DEFAULT_CLONE}") else ""), f) for f in sorted(CLONE_RESULTS.glob("*-*"))])
+    header = ["| scenario | recipe | seeds | distance 101-200, median (min-max) | converged radius, median (min-max) "
+              "| ratio to oracle | return | collected | push error | wall-clock per run |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     if clones:
         lines += [
             "",
-            "## DAgger clones, no RL",
+            "## DAgger clones (the default recipe) and the RL stage after them",
             "",
-            "The warm start alone (`python scripts/study.py clone --tags TAG --scenario S --seeds 0 1 2`; recipes in "
-            "`CLONES`): DAgger from the causal predictive MPC at 64 environments. Same evaluation; `collected`: the "
-            "`large` clone on the measured records; push: steady error under a constant 0.5 u_max push on x (16 "
-            "episodes, mean over the last 50 of 200 steps; RISE 0.05 cm, DOBC < 0.01 cm). Wall-clock: the warm start "
-            "with 2-5 jobs sharing the 2 cores.",
+            "The warm start alone: `python scripts/study.py clone --tags TAG --scenario S --seeds 0 1 2` (recipes in "
+            f"`CLONES`, on top of preset=warm_mpc; `{DEFAULT_CLONE}` is the default recipe of conf/config.yaml: "
+            "DAgger from the causal predictive MPC, 40 rounds and 30 polish epochs, 64 environments, no RL). "
+            "`TAG_rlFM`: then F M frames of the default config's gentle PPO stage (`python scripts/study.py "
+            "finetune --tags TAG --frames F --scenario S --seeds ...`, i.e. `train.total_frames=F`). Same evaluation; "
+            "`collected`: the `large` model on the measured records (RISE 0.006 m, DOBC 0.007 m); push: steady "
+            "error under a constant 0.5 u_max push on x (16 episodes, mean over the last 50 of 200 steps; RISE "
+            "0.05 cm, DOBC < 0.01 cm). For scale, `large`: RISE 0.175 m (R 0.400 m, return -47.5), DOBC 0.199 m; "
+            "`small`: RISE 0.013 m (R 0.052 m, return -23.7), DOBC 0.015 m. Wall-clock: the whole run where "
+            "recorded, else the warm start's, with 2-6 jobs sharing the 2 cores.",
             "",
-            "| scenario | recipe | seeds | distance 101-200, median (min-max) | converged radius | ratio to oracle "
-            "| collected | push error | DAgger wall-clock |",
-            "|---|---|---|---|---|---|---|---|---|",
-            *clones,
+            *header, *clones,
         ]
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
@@ -441,10 +485,18 @@ def main() -> None:
     clone.add_argument("--scenario", default="large", choices=["large", "small"])
     clone.add_argument("--envs", type=int, default=64)
     clone.add_argument("--jobs", type=int, default=1)
+    finetune = sub.add_parser("finetune", help="the RL stage after existing clones: train the missing, evaluate")
+    finetune.add_argument("--tags", nargs="+", required=True, help="the clones' recipes")
+    finetune.add_argument("--frames", type=int, default=1_000_000)
+    finetune.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    finetune.add_argument("--scenario", default="large", choices=["large", "small"])
+    finetune.add_argument("--envs", type=int, default=64)
+    finetune.add_argument("--jobs", type=int, default=1)
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")
     sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
     args = parser.parse_args()
-    {"run": cmd_run, "clone": cmd_clone, "table": cmd_table, "push": cmd_push}[args.command](args)
+    {"run": cmd_run, "clone": cmd_clone, "finetune": cmd_finetune, "table": cmd_table,
+     "push": cmd_push}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -212,6 +212,26 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
     assert cfg.env.num_envs == default.env.num_envs == 64
 
 
+def test_the_default_recipe_is_the_studys_default_clone():
+    """conf/config.yaml's recipe = the study's clone DEFAULT_CLONE (preset=warm_mpc + its keys) with no RL frames:
+    the numbers measured for that clone are the default's."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("study", Path(__file__).parent.parent / "scripts" / "study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    clone = compose(["+method=dobnet_n64", "preset=warm_mpc",
+                     *(f"{k}={v}" for k, v in study.CLONES[study.DEFAULT_CLONE].items())])
+    default = compose(["+method=dobnet_n64"])
+    warm_keys = [k for k in default.train if k.startswith("warm_start")]
+    assert len(warm_keys) > 10
+    for key in warm_keys + ["actor_lr_scale", "entropy_coeff"]:  # the DAgger stage, and the RL keys after it
+        assert default.train[key] == clone.train[key], key
+    assert default.train.warm_start == "predictive_mpc" and default.train.total_frames == 0
+    assert default.env.num_envs == clone.env.num_envs == study.NUM_ENVS == 64
+
+
 def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_path, monkeypatch, capsys):
     import os
     import signal
