@@ -29,7 +29,7 @@ def _one_thread():
 
 # The RL keys these tests were written for (the default recipe's fine-tuning stage has a 10x slower actor and no
 # entropy bonus; a case of test_population_update_equals_each_learners_own_update covers the slower actor)
-PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01"]
+PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01", "train.total_frames=5000000"]
 
 
 @pytest.fixture
