@@ -148,8 +148,9 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     epochs = int(t.warm_start_epochs)
     minibatch = int(t.warm_start_minibatch_envs)
     fraction, decay = float(t.warm_start_teacher_fraction), float(t.warm_start_teacher_fraction_decay)
-    if int(t.get("warm_start_polish_epochs", 0)) < 0:
-        raise ValueError(f"train.warm_start_polish_epochs must be >= 0, got {t.warm_start_polish_epochs}")
+    polish = int(t.get("warm_start_polish_epochs", 0))
+    if polish < 0:
+        raise ValueError(f"train.warm_start_polish_epochs must be >= 0, got {polish}")
     if rounds < 1 or epochs < 1 or minibatch < 1:
         raise ValueError("train.warm_start_rounds, _epochs and _minibatch_envs must be >= 1, got "
                          f"{rounds}, {epochs}, {minibatch}")
@@ -170,9 +171,9 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     result, dataset = WarmStartResult(), []
     hidden_shapes: dict = {}
 
-    def fit(pool: TensorDictBase, lr_at: Callable[[float], float] | None = None) -> float:
+    def fit(pool: TensorDictBase, stage: str, lr_at: Callable[[float], float] | None = None) -> float:
         """One pass over `pool` in random whole-episode minibatches; the mean loss. `lr_at(progress in [0, 1))`
-        sets the learning rate per step (the polish's anneal)."""
+        sets the learning rate per step (the polish's anneal); `stage` names the pass in an error."""
         losses = []
         order = torch.randperm(pool.shape[0], generator=generator)
         chunks = order.split(minibatch)
@@ -185,7 +186,7 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
                 batch.set(key, torch.zeros(*batch.shape, *shape))
             loss = cloning_loss(actor, batch, u_max)
             if not torch.isfinite(loss):
-                raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start round {result.rounds + 1}")
+                raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start {stage}")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.warm_start_max_grad_norm))
@@ -205,7 +206,7 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         dataset.append(data.select(*keep, strict=False).clone())
         pool = torch.cat(dataset, 0)
         for _ in range(epochs):
-            loss = fit(pool)  # the last epoch's mean is reported
+            loss = fit(pool, f"round {r + 1}")  # the last epoch's mean is reported
         student = data[student_rows] if bool(student_rows.any()) else None
         entry = {"round": r + 1, "frames": result.frames, "teacher_share": round(share, 4),
                  "loss": loss,
@@ -220,11 +221,10 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         result.rounds = r + 1
         if stop():
             break
-    polish = int(t.get("warm_start_polish_epochs", 0))
-    if polish > 0 and not stop():
-        pool, lr0 = torch.cat(dataset, 0), float(t.warm_start_lr)
+    if polish > 0 and not stop():  # on the last round's pool: every round's data, no new episodes
+        lr0 = float(t.warm_start_lr)
         for e in range(polish):
-            loss = fit(pool, lambda progress: lr0 * (1.0 - (e + progress) / polish))
+            loss = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
             result.history.append({"polish_epoch": e + 1, "loss": loss})
             say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {loss:.4f} over {pool.shape[0]} episodes "
                 f"({time.perf_counter() - start:.0f} s)")

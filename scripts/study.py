@@ -120,26 +120,34 @@ def finished(folder: Path, frames: int) -> bool:
     return final.is_file() and int(torch.load(final, map_location="cpu", weights_only=True)["frames"]) >= frames
 
 
+def comparison_metrics(ckpt: Path, scenario: str) -> dict:
+    """A DOB-Net checkpoint's metrics on the comparison's realisations of `scenario` (100 episodes, seed 1000),
+    with its ratio to the oracle's (results/<scenario>/trajopt.json)."""
+    import torch
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
+
+    torch.set_num_threads(1)
+    metrics, _ = evaluate(compose(["+method=dobnet_n64", f"disturbance={scenario}", "episodes=100", "seed=1000",
+                                   f"checkpoint={ckpt}"], config_name="evaluate"))
+    add_oracle_ratio(metrics, json.loads((REPO / "results" / scenario / "trajopt.json").read_text()))
+    return metrics
+
+
 def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     """Evaluate every checkpoint of one run not evaluated yet; returns {checkpoint name: metrics}."""
     import torch
 
     from dobnet_trl import files
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
 
-    torch.set_num_threads(1)
     out = RESULTS / "evals" / budget_name(frames) / f"{arm}-s{seed}.json"
     done = json.loads(out.read_text()) if out.is_file() else {}
-    oracle = json.loads((REPO / "results" / SCENARIO / "trajopt.json").read_text())
     folder = run_dir(arm, seed, frames)
     for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
         if ckpt.name in done:
             continue
-        cfg = compose(["+method=dobnet_n64", f"disturbance={SCENARIO}", "episodes=100", "seed=1000",
-                       f"checkpoint={ckpt}"], config_name="evaluate")
-        metrics, _ = evaluate(cfg)
-        add_oracle_ratio(metrics, oracle)
+        metrics = comparison_metrics(ckpt, SCENARIO)
         state = torch.load(ckpt, map_location="cpu", weights_only=True)
         done[ckpt.name] = {
             "frames": int(state["frames"]),
@@ -288,18 +296,13 @@ def evaluate_seed(ckpt: Path, out: Path, seed: int, scenario: str) -> dict:
     import torch
 
     from dobnet_trl import files
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # the push run below too
     out.mkdir(parents=True, exist_ok=True)
     for where in [scenario] + (["collected"] if scenario == "large" else []):
         f = out / (f"s{seed}.json" if where == scenario else f"s{seed}-{where}.json")
         if not f.is_file():
-            metrics, _ = evaluate(compose(["+method=dobnet_n64", f"disturbance={where}", "episodes=100", "seed=1000",
-                                           f"checkpoint={ckpt}"], config_name="evaluate"))
-            add_oracle_ratio(metrics, json.loads((REPO / "results" / where / "trajopt.json").read_text()))
-            files.write_atomic(f, files.json_writer(metrics))
+            files.write_atomic(f, files.json_writer(comparison_metrics(ckpt, where)))
     record = out / f"s{seed}-train.json"  # what the run cost (kept with the results: runs/ is not in git)
     if not record.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=True)

@@ -33,6 +33,17 @@ def _setup(overrides=()):
     return cfg, env, actor, critic
 
 
+def _study():
+    """scripts/study.py as a module (its arms and clone recipes are tied to the presets and defaults here)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("study", Path(__file__).parent.parent / "scripts" / "study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    return study
+
+
 def _teacher_rollout(cfg, env, policy, seed):
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -192,12 +203,7 @@ def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
 
 def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
     """preset=warm_mpc in one run = the study's DAgger arm's warm-start keys + the fine-tuning arm's RL keys."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("study", Path(__file__).parent.parent / "scripts" / "study.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
+    study = _study()
     clone_arm, finetune = study.ARMS[study.CLONE_ARM], study.ARMS["warm_mpc_finetune"]
     expected = {**{k: v for k, v in clone_arm.items() if k.startswith("train.warm_start")},
                 **{k: v for k, v in finetune.items()
@@ -215,12 +221,7 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
 def test_the_default_recipe_is_the_studys_default_clone():
     """conf/config.yaml's recipe = the study's clone DEFAULT_CLONE (preset=warm_mpc + its keys) with no RL frames:
     the numbers measured for that clone are the default's."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("study", Path(__file__).parent.parent / "scripts" / "study.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
+    study = _study()
     clone = compose(["+method=dobnet_n64", "preset=warm_mpc",
                      *(f"{k}={v}" for k, v in study.CLONES[study.DEFAULT_CLONE].items())])
     default = compose(["+method=dobnet_n64"])
