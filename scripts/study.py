@@ -79,6 +79,8 @@ CLONES: dict[str, dict[str, str]] = {
     # fewer rounds, then 30 passes over all rounds' data with the learning rate annealed to 0 (the 60-round clone's
     # loss was still falling: under-fitted), at a linear instead of quadratic training cost
     "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},  # = the default recipe
+    # more rounds before the same polish: 60 rounds alone gave 0.140 m on large s0 (r40p30: 0.158-0.162 m)
+    "r60p30": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30"},
     # and a steady push in the DAgger episodes (a constant offset per episode, U(-b, b) x u_max): the teacher's
     # observer cancels it, so the clone is taught an integral-like action
     "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
