@@ -28,6 +28,8 @@ elapsed time: steadier when other jobs share the machine.
   its loop body `train.a2c_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (benchmarks/test_bench.py:
   same returns, advantages, losses, gradients, and the same weights after whole updates), and the ratio; then the
   `latency` table for DOB-Net (skip it with --no-latency).
+`clone`: the DAgger warm start's two costs per method (one round's rollout with the teacher, one cloning step), the
+  measured speeds behind scripts/reproduce.py's estimate of the default recipe.
 `latency`: one control step of a learned controller at batch 1 (default DOB-Net n64): the TorchRL policy, the plain
   module of dobnet_trl.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
 
@@ -862,11 +864,101 @@ def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("overrides", nargs="*")
     p.set_defaults(func=_cmd_latency)
 
+# -------------------------------------------------------------------------------------------------- clone
+def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, clock: str = "process",
+                log: Callable[[str], None] = print) -> list[dict]:
+    """Per method: the two costs of a DAgger warm start (dobnet_trl/warm_start.py) at the config's env count,
+    measured with warm_start's own pieces: one round's rollout (env.max_steps steps of every environment with the
+    student and the teacher both evaluated: TeacherMix runs both on every step) and one cloning step (loss over
+    `warm_start_minibatch_envs` whole episodes, backward, clip, Adam), the median of `steps_timed`.
+    A warm start costs rounds x rollout + (epochs x sum over rounds r of ceil(num_envs r / minibatch) + polish x
+    ceil(num_envs rounds / minibatch)) x step: scripts/reproduce.py's estimate of the DAgger stage."""
+    from torchrl.modules.utils import get_primers_from_module
+
+    from dobnet_trl.plain_actor import FastPolicy
+    from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std
+
+    timer = CLOCKS[clock]
+    rows = []
+    for method in methods:
+        cfg = make_cfg(method)
+        torch.manual_seed(0)
+        env = make_method_env(cfg)
+        actor, _ = make_models(cfg, env)
+        teacher = make_teacher(str(cfg.train.warm_start), cfg, env)
+        env.append_transform(get_primers_from_module(teacher))
+        set_log_std(actor, float(cfg.train.warm_start_log_std))
+        mix = TeacherMix(FastPolicy(actor), teacher)
+        num_envs, steps = env.batch_size[0], int(cfg.env.max_steps)
+        mix.teacher_rows = torch.arange(num_envs) % 2 == 0  # half each: both actors run on every row anyway
+        start = timer()
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            data = env.rollout(steps, mix, break_when_any_done=False)
+        rollout_s = timer() - start
+        minibatch = min(int(cfg.train.warm_start_minibatch_envs), num_envs)
+        batch = data[:minibatch].clone()
+        for key in hidden_keys(cfg.method):  # zero at every sequence start, as warm_start fits
+            batch.set(key, torch.zeros_like(batch[key]))
+        u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
+        optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr))
+        times = []
+        for i in range(steps_timed + 1):  # the first is a warm-up
+            start = timer()
+            loss = cloning_loss(actor, batch, u_max)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), float(cfg.train.warm_start_max_grad_norm))
+            optimizer.step()
+            if i:
+                times.append(timer() - start)
+        env.close()
+        step_s = sorted(times)[len(times) // 2]
+        row = {"method": method, "num_envs": num_envs, "steps": steps, "teacher": str(cfg.train.warm_start),
+               "rollout_s_per_round": rollout_s, "minibatch_envs": minibatch, "cloning_step_s": step_s}
+        rows.append(row)
+        log(f"| {method} | {num_envs} | {steps} | {rollout_s:.2f} | {minibatch} | {step_s * 1e3:.1f} |")
+    return rows
+
+
+def _cmd_clone(args: argparse.Namespace) -> int:
+    torch.set_num_threads(args.threads)
+
+    def make_cfg(method: str):
+        return compose([f"+method={method}", f"env.num_envs={args.num_envs}", f"disturbance={args.disturbance}",
+                        "logger=none", "train.progress_bar=false", f"threads={args.threads}"] + list(args.overrides))
+
+    base = make_cfg(args.methods[0]).train
+    print(f"# DAgger warm-start costs (teacher {base.warm_start}), disturbance={args.disturbance}, "
+          f"threads={args.threads}, {args.clock} clock, cloning step = median of {args.steps}; "
+          f"torch {torch.__version__}")
+    print("| method | num_envs | steps | rollout s/round | minibatch envs | cloning step (ms) |\n"
+          "|---|---|---|---|---|---|")
+    rows = bench_clone(make_cfg, args.methods, steps_timed=args.steps, clock=args.clock)
+    _write_json(args, rows)
+    return 0
+
+
+def add_clone_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("clone", help="DAgger warm-start costs: one round's rollout, one cloning step",
+                              description=bench_clone.__doc__)
+    p.add_argument("--methods", nargs="+",
+                   default=["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"])
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--steps", type=int, default=5, help="timed cloning steps (the median counts)")
+    p.add_argument("--disturbance", default="large")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--clock", choices=sorted(CLOCKS), default="process")
+    p.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. train.warm_start_minibatch_envs=32")
+    p.set_defaults(func=_cmd_clone)
+
+
 # name -> function(subparsers) adding the sub-parser; later subcommands (train, latency) register here.
 SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
     "env": add_env_parser,
     "train": add_train_parser,
     "latency": add_latency_parser,
+    "clone": add_clone_parser,
 }
 
 

@@ -103,6 +103,20 @@ def select_best(rewards: Mapping[int, float | None]) -> int:
     return max(sorted(valid), key=lambda s: valid[s])
 
 
+def select_seed(records: Mapping[int, Mapping[str, Any]]) -> tuple[int, str]:
+    """The seed to ship and what chose it, from training data only: the highest training return where any seed
+    finished RL episodes ("reward"); for clones without RL frames (no training return), the lowest final cloning
+    loss on the clone's own training pool ("clone_loss"); ties: the lowest seed. ValueError if neither exists."""
+    rewards = {s: r.get("reward") for s, r in records.items()}
+    if any(v is not None and math.isfinite(float(v)) for v in rewards.values()):
+        return select_best(rewards), "training reward_mean"
+    losses = {s: float(r["clone_loss"]) for s, r in records.items()
+              if r.get("clone_loss") is not None and math.isfinite(float(r["clone_loss"]))}
+    if not losses:
+        raise ValueError(f"no seed recorded a finite training reward or cloning loss: {dict(records)}")
+    return min(sorted(losses), key=lambda s: losses[s]), "final cloning loss (no RL frames)"
+
+
 # ----------------------------------------------------------------------------------------------------- claims
 @dataclass(frozen=True)
 class Outcome:
@@ -406,5 +420,11 @@ def recipe_signature(cfg: Mapping[str, Any], frames: int, warm: Any) -> str:
     train.algorithm: they trained with A2C."""
     train = cfg.get("train", {})
     warm_start = bool(warm) or bool(train.get("warm_start")) or bool(train.get("warm_start_from"))
+    if warm_start and frames == 0:  # the default recipe: the clone is the final policy
+        warm = warm or {}
+        return (f"DAgger clone of {warm.get('teacher', train.get('warm_start'))} "
+                f"({warm.get('rounds', train.get('warm_start_rounds'))} rounds + "
+                f"{warm.get('polish_epochs', train.get('warm_start_polish_epochs', 0))} polish epochs) x "
+                f"{cfg.get('env', {}).get('num_envs')} envs, no RL")
     return (f"{str(train.get('algorithm', 'a2c')).upper()} {frames / 1e6:.3g} M frames x "
             f"{cfg.get('env', {}).get('num_envs')} envs" + (" after a warm start" if warm_start else ""))

@@ -1,6 +1,7 @@
-"""The full reproduction (issue 16): every learned method x both training scenarios x 3 seeds at the paper's 50 M
-frames, evaluated on the comparison's realisations, the best-by-training-return seed shipped, tables, figures and the
-paper's claims one by one.
+"""The full reproduction (issue 16): every learned method x both training scenarios x 3 seeds with one recipe
+(the default: the DAgger clone, no RL frames; the RL recipes at the paper's 50 M frames), evaluated on the
+comparison's realisations, the seed chosen by training data shipped, tables, figures and the paper's claims one
+by one.
 
     python scripts/reproduce.py --dry-run                 # the plan, what is done / missing, the estimated time
     python scripts/reproduce.py --jobs 2                  # train what is missing, evaluate, ship, report
@@ -12,9 +13,9 @@ resumed with train.resume, missing seeds of one method and scenario train as one
 (train.learners=K, docs/population.md) where the recipe allows it, else one process per seed; (2) evaluate every
 final checkpoint (100 episodes, seed 1000, oracle ratio against results/<scenario>/trajopt.json; large-trained models
 also on `collected`), reusing evaluations of the same checkpoint and realisations; (3) select per method and scenario
-the seed with the best training return (never the evaluation) and ship it to pretrained/{method}-{scenario}.pt, every
-final to pretrained/seeds/ (an existing different file is kept unless --replace-shipped); (4) report: tables, figures
-and docs/reproduction.md.
+the seed with the best training return (a clone without RL frames: the lowest final cloning loss; never the
+evaluation) and ship it to pretrained/{method}-{scenario}.pt, every final to pretrained/seeds/ (an existing different
+file is kept unless --replace-shipped); (4) report: tables, figures and docs/reproduction.md.
 
 Runs go to runs/reproduce/<tag>/ (not in git), results to results/reproduce/<tag>/; <tag> = recipe-frames-envs.
 """
@@ -40,7 +41,7 @@ sys.path.insert(0, str(REPO))  # run as a script from a checkout: this checkout'
 # The training recipe: hydra overrides on top of `+method=M disturbance=S`. "default" is the project's default config
 # (conf/config.yaml, no extra overrides); the others are named alternatives (--recipe NAME). Edit here.
 RECIPES: dict[str, list[str]] = {
-    "default": [],                     # DAgger from the predictive MPC, then gentle PPO (conf/config.yaml)
+    "default": [],                     # DAgger clone of the predictive MPC, no RL frames (conf/config.yaml)
     "ppo": ["preset=ppo"],             # PPO from scratch, the default before the warm start
     "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/warm-start.md)
     "a2c": ["preset=a2c"],             # this project's A2C recipe before the recipe study
@@ -51,6 +52,10 @@ METHODS = ["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobn
 SCENARIOS = ["small", "large"]
 SEEDS = [0, 1, 2]
 FRAMES = 50_000_000  # the paper: 16 agents x 43.4 h of 0.05 s steps
+# RL frames per seed when --frames is not given: the paper's budget for the RL recipes; the default recipe is the
+# DAgger clone with no RL after it (conf/config.yaml train.total_frames: 0; tests/test_reproduce.py ties the two):
+# RL after the clone measured worse (docs/warm-start.md), so the paper's 50 M frames would reproduce a worse recipe.
+RECIPE_FRAMES: dict[str, int] = {"default": 0, "ppo": FRAMES, "warm_mpc": FRAMES, "a2c": FRAMES, "paper": FRAMES}
 EVALUATION = ["episodes=100", "seed=1000"]  # the comparison's realisations (docs/results.md)
 ALSO_EVALUATED_ON = {"large": ["collected"]}  # large-trained models also face the measured records
 CLASSICAL = ["rise", "dobc", "predictive_mpc", "trajopt"]
@@ -59,9 +64,11 @@ RESULTS = REPO / "results" / "reproduce"
 PRETRAINED = REPO / "pretrained"
 CLAIMS_DOC = REPO / "docs" / "reproduction.md"
 BENCH = REPO / "results" / "bench" / "train_cpu_1thread.json"
+CLONE_BENCH = REPO / "results" / "bench" / "clone_cpu_1thread.json"  # python -m benchmarks.bench clone --json ...
 CONTROL_COST = REPO / "results" / "bench" / "control_cost.json"
 STUDY_TABLE = REPO / "results" / "study" / "table.md"
-STUDY_DEFAULT_ARM = "ppo_privileged_stable"  # scripts/study.py's arm whose keys are conf/config.yaml's recipe
+# scripts/study.py's arm whose keys are preset=ppo's (the pure-RL PPO recipe): calibrates a PPO recipe's estimate
+STUDY_DEFAULT_ARM = "ppo_privileged_stable"
 MARKER = "reproduce_final.json"  # beside a verified final.pt: its frames and reward, so a dry run needs no torch
 TRAIN_BASE = ["logger=csv", "train.progress_bar=false"]  # csv: dense curves without wandb
 
@@ -104,6 +111,7 @@ class Group:
     population_refused: list[str]   # the recipe options train.learners > 1 refuses (config.population_unsupported)
     seeds: list[SeedState]
     tasks: list[Task]
+    warm_start: dict | None = None  # the recipe's DAgger stage (teacher, rounds, epochs, ...), or None
 
 
 def tag(args: argparse.Namespace, num_envs: int) -> str:
@@ -172,6 +180,14 @@ def plan(args: argparse.Namespace) -> list[Group]:
             overrides = [f"+method={method}", f"disturbance={scenario}", *recipe]
             cfg = compose(overrides + ([f"env.num_envs={args.envs}"] if args.envs else []))
             num_envs = int(cfg.env.num_envs)
+            t = cfg.train
+            warm = None if not t.warm_start or t.get("warm_start_from") else {
+                "teacher": str(t.warm_start), "rounds": int(t.warm_start_rounds), "epochs": int(t.warm_start_epochs),
+                "minibatch_envs": int(t.warm_start_minibatch_envs),
+                "polish_epochs": int(t.get("warm_start_polish_epochs", 0)), "steps": int(cfg.env.max_steps)}
+            if args.frames == 0 and warm is None:
+                raise SystemExit(f"reproduce.py: --frames 0 trains nothing for recipe {args.recipe!r}: only a recipe "
+                                 "with a DAgger warm start (its clone is then the final policy) takes 0 RL frames")
             refused = population_unsupported(cfg)
             gdir = group_dir(args, method, scenario, num_envs)
             states = [locate(gdir, s, args.frames) for s in args.seeds]
@@ -196,7 +212,7 @@ def plan(args: argparse.Namespace) -> list[Group]:
                     tasks.append(Task("single", method, scenario, [s], folder, args.frames, num_envs,
                                       train_command(method, scenario, recipe, args,
                                                     [f"seed={s}", f"hydra.run.dir={folder}"])))
-            groups.append(Group(method, scenario, num_envs, str(cfg.train.algorithm), refused, states, tasks))
+            groups.append(Group(method, scenario, num_envs, str(cfg.train.algorithm), refused, states, tasks, warm))
     return groups
 
 
@@ -248,7 +264,7 @@ def study_ppo_factors(speeds: dict[str, list[tuple[int, float]]]) -> tuple[list[
             wall = float(cells[-1].rstrip(" s"))
             bench = _interp_log(speeds["dobnet_n64"], envs)
             factors = [(runs, frames / wall * runs / cores / bench) for runs in (low, high)]
-            return factors, (f"{_rel(STUDY_TABLE)}: arm {STUDY_DEFAULT_ARM} (= the default recipe), "
+            return factors, (f"{_rel(STUDY_TABLE)}: arm {STUDY_DEFAULT_ARM} (= preset=ppo), "
                              f"{cells[0]}, {wall:.0f} s per run = {frames / wall:,.0f} frames/s with {low}-{high} "
                              f"runs sharing {cores} cores, {factors[0][1]:.3f}-{factors[1][1]:.3f} x the bench per core")
     return None
@@ -261,6 +277,28 @@ def task_seconds(task: Task, speeds: dict[str, list[tuple[int, float]]], factor:
     speed = _interp_log(speeds[SPEED_PROXY.get(task.method, task.method) if task.method not in speeds
                                else task.method], k * task.num_envs)
     return k * max(task.frames_left, 0) / (speed * factor)
+
+
+def clone_speeds() -> dict[str, dict] | None:
+    """The measured DAgger costs per method (results/bench/clone_cpu_1thread.json), or None if not measured."""
+    if not CLONE_BENCH.is_file():
+        return None
+    return {r["method"]: r for r in json.loads(CLONE_BENCH.read_text())["rows"]}
+
+
+def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict]) -> float:
+    """One DAgger warm start (dobnet_trl/warm_start.py): every round one rollout of all environments (scaled
+    linearly from the measured env count and episode length) and `epochs` passes over all rounds' episodes so far,
+    then `polish_epochs` passes over all of them, in minibatches of `minibatch_envs` episodes."""
+    import math
+
+    row = speeds[method]
+    rounds, mb = warm["rounds"], warm["minibatch_envs"]
+    rollout = row["rollout_s_per_round"] * (num_envs / row["num_envs"]) * (warm["steps"] / row["steps"])
+    step = row["cloning_step_s"] * (mb / row["minibatch_envs"]) * (warm["steps"] / row["steps"])
+    steps = warm["epochs"] * sum(math.ceil(num_envs * r / mb) for r in range(1, rounds + 1))
+    steps += warm["polish_epochs"] * math.ceil(num_envs * rounds / mb)
+    return rounds * rollout + steps * step
 
 
 def schedule(durations: list[float], jobs: int, cores: int) -> float:
@@ -284,7 +322,7 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
     speeds = bench_speeds()
     tasks = [t for g in groups for t in g.tasks]
     cores = os.cpu_count() or 1
-    ppo = any(g.algorithm == "ppo" for g in groups)
+    ppo = any(g.algorithm == "ppo" and any(t.frames_left > 0 for t in g.tasks) for g in groups)  # RL to estimate
     lines = [f"source: {_rel(BENCH)} (training frames/s per method and environment count, one torch "
              f"thread, A2C update, process clock; interpolated log-log in the environment count; "
              f"{', '.join(f'{m} as {p}' for m, p in SPEED_PROXY.items())}); population K x N as one learner of "
@@ -292,8 +330,18 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
     cal = study_ppo_factors(speeds) if ppo else None
     variants = [("at the bench speed", 1.0)] + ([(f"calibrated on the PPO study (if {r} runs shared the cores)", f)
                                                  for r, f in cal[0]] if cal else [])
+    clones = clone_speeds()
+    warm_tasks = [(g, t) for g in groups for t in g.tasks if g.warm_start and t.kind != "resume"]
+    clone_cost = {id(t): len(t.seeds) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
+                  for g, t in warm_tasks} if clones and warm_tasks else {}
+    if warm_tasks:
+        lines.append(f"DAgger stage: {len(warm_tasks)} warm start(s), " + (
+            f"{sum(clone_cost.values()):,.0f} s of process time from {_rel(CLONE_BENCH)} (one round's rollout and "
+            "one cloning step per method; rounds x rollout + cloning steps x step)" if clone_cost else
+            f"not estimated: {_rel(CLONE_BENCH)} is missing (python -m benchmarks.bench clone --json "
+            f"{_rel(CLONE_BENCH)})"))
     for name, factor in variants:
-        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0)
+        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0) + clone_cost.get(id(t), 0.0)
                for g in groups for t in g.tasks]
         wall = schedule(per, args.jobs, cores)
         lines.append(f"training {name}: {sum(per):,.0f} s of process time, {wall:,.0f} s wall-clock "
@@ -315,7 +363,7 @@ def print_plan(groups: list[Group], args: argparse.Namespace) -> None:
             counts[st.status] = counts.get(st.status, 0) + 1
     print(f"[reproduce] recipe {args.recipe!r}: {RECIPES[args.recipe] or '(the default config, no overrides)'}")
     print(f"[reproduce] {len(groups)} method x scenario groups, {sum(len(g.seeds) for g in groups)} seed runs of "
-          f"{args.frames:,} frames: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+          f"{args.frames:,} RL frames: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
     for g in groups:
         mode = ("population" if not g.population_refused else
                 f"one process per seed (train.learners refuses {', '.join(g.population_refused)})")
@@ -379,7 +427,9 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
             if frames < args.frames:
                 continue
             reward = state.get("reward_mean")
+            history = (state.get("warm_start") or {}).get("history") or [{}]
             record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
+                      "clone_loss": history[-1].get("loss"),
                       "recipe": recipe_signature(state["cfg"], frames, state.get("warm_start")),
                       "checkpoint": str(st.folder / "final.pt")}
             if not (st.folder / MARKER).is_file():
@@ -435,16 +485,17 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
 
 # ----------------------------------------------------------------------------------------------------- ship
 def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespace, out_root: Path) -> list[str]:
-    """pretrained/{method}-{scenario}.pt: the seed with the best training return; pretrained/seeds/: every final.
+    """pretrained/{method}-{scenario}.pt: the seed with the best training return (a clone without RL: the lowest
+    final cloning loss); pretrained/seeds/: every final.
     Returns the shipped files left alone because they differ (without --replace-shipped)."""
     from dobnet_trl import files
-    from dobnet_trl.reproduction import select_best
+    from dobnet_trl.reproduction import select_seed
 
     kept, selection = [], {}
     recipe_tag = out_root.name
     for (method, scenario), seeds in sorted(finals.items()):
-        chosen = select_best({s: r["reward"] for s, r in seeds.items()})
-        selection.setdefault(scenario, {})[method] = {"chosen_seed": chosen, "by": "training reward_mean",
+        chosen, by = select_seed(seeds)
+        selection.setdefault(scenario, {})[method] = {"chosen_seed": chosen, "by": by,
                                                       "seeds": list(seeds.values())}
         copies = [(Path(seeds[chosen]["checkpoint"]), PRETRAINED / f"{method}-{scenario}.pt")]
         copies += [(Path(r["checkpoint"]), PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt")
@@ -627,7 +678,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--methods", nargs="+", default=METHODS, metavar="M", help=f"default: {' '.join(METHODS)}")
     p.add_argument("--scenarios", nargs="+", default=SCENARIOS, metavar="S", help="training scenarios (small large)")
     p.add_argument("--seeds", nargs="+", type=int, default=SEEDS)
-    p.add_argument("--frames", type=int, default=FRAMES, help="frames per seed (default: the paper's 50 M)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="RL frames per seed (default: the recipe's, RECIPE_FRAMES: 0 after the default recipe's "
+                        "clone, the paper's 50 M for the RL recipes)")
     p.add_argument("--envs", type=int, default=None, help="env.num_envs per learner (default: the recipe's)")
     p.add_argument("--jobs", type=int, default=1, help="training processes at a time (one torch thread each)")
     p.add_argument("--recipe", default="default", help=f"one of {', '.join(RECIPES)} (RECIPES in this script)")
@@ -645,14 +698,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         errors.append(f"--scenarios {' '.join(bad)}: train on {' or '.join(SCENARIOS)} (collected is evaluation only)")
     if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
         errors.append(f"--seeds {args.seeds}: distinct non-negative integers")
-    for name in ("frames", "jobs", "envs"):
+    for name in ("jobs", "envs"):
         value = getattr(args, name)
         if value is not None and value < 1:
             errors.append(f"--{name} {value}: must be at least 1")
+    if args.frames is not None and args.frames < 0:
+        errors.append(f"--frames {args.frames}: must be at least 0")
     if args.dry_run and args.report_only:
         errors.append("--dry-run and --report-only: choose one")
     if errors:
         p.error("; ".join(errors))
+    if args.frames is None and args.recipe in RECIPES:
+        args.frames = RECIPE_FRAMES[args.recipe]
     args.methods = list(dict.fromkeys(args.methods))
     args.scenarios = list(dict.fromkeys(args.scenarios))
     return args

@@ -47,7 +47,9 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     text = out.stdout
-    assert "14 method x scenario groups, 42 seed runs of 50,000,000 frames" in text
+    # the default recipe: the clone, no RL frames (RECIPE_FRAMES), and the DAgger stage in the estimate
+    assert "14 method x scenario groups, 42 seed runs of 0 RL frames" in text
+    assert "DAgger stage: 42 warm start(s)" in text
     for method in ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"):
         assert f"{method}-small [" in text and f"{method}-large [" in text
     assert "dobnet_trl.train" in text and "[reproduce] estimate:" in text
@@ -137,6 +139,37 @@ def test_selection_is_by_training_return_not_by_evaluation(rp, tmp_path, monkeyp
     assert (tmp_path / "pretrained" / "a2c-large.pt").read_bytes() == b"older model"
     rp.ship(finals, rp.parse_args(["--methods", "a2c", "--replace-shipped"]), out_root)
     assert (tmp_path / "pretrained" / "a2c-large.pt").read_bytes() == b"seed 1"
+
+
+def test_clones_without_rl_are_chosen_by_their_cloning_loss():
+    # no training return (no RL episodes): the lowest final cloning loss on the clone's own pool decides
+    records = {0: {"reward": float("nan"), "clone_loss": 0.031}, 1: {"reward": None, "clone_loss": 0.029},
+               2: {"reward": float("nan"), "clone_loss": 0.030}}
+    assert R.select_seed(records) == (1, "final cloning loss (no RL frames)")
+    # a finite training return wins over the loss, as select_best
+    records[2]["reward"] = -40.0
+    assert R.select_seed(records) == (2, "training reward_mean")
+    with pytest.raises(ValueError):
+        R.select_seed({0: {"reward": None, "clone_loss": None}})
+
+
+def test_default_recipe_frames_follow_the_config_and_the_clone_cost_formula(rp):
+    from dobnet_trl.config import compose
+
+    # the default recipe trains what conf/config.yaml trains: the clone, train.total_frames RL frames after it
+    assert rp.RECIPE_FRAMES["default"] == int(compose([]).train.total_frames) == 0
+    assert rp.parse_args([]).frames == 0 and rp.parse_args(["--recipe", "ppo"]).frames == rp.FRAMES
+    with pytest.raises(SystemExit, match="--frames 0 trains nothing"):
+        rp.plan(rp.parse_args(["--recipe", "ppo", "--frames", "0", "--methods", "a2c", "--scenarios", "large"]))
+    # 2 rounds of 4 envs in minibatches of 2, 1 epoch each, 3 polish epochs: (2 + 4) + 3 x 4 = 18 steps
+    speeds = {"a2c": {"rollout_s_per_round": 10.0, "num_envs": 8, "steps": 200, "cloning_step_s": 0.5,
+                      "minibatch_envs": 2}}
+    warm = {"rounds": 2, "epochs": 1, "minibatch_envs": 2, "polish_epochs": 3, "steps": 100}
+    # rollout: 10 s x (4/8 envs) x (100/200 steps) = 2.5 s per round; a step: 0.5 s x (100/200) = 0.25 s
+    assert rp.clone_seconds("a2c", 4, warm, speeds) == pytest.approx(2 * 2.5 + 18 * 0.25)
+    assert R.recipe_signature({"train": {"warm_start": "predictive_mpc"}, "env": {"num_envs": 64}}, 0,
+                              {"teacher": "predictive_mpc", "rounds": 60, "polish_epochs": 30}) == \
+        "DAgger clone of predictive_mpc (60 rounds + 30 polish epochs) x 64 envs, no RL"
 
 
 def test_claim_verdict_rule():
