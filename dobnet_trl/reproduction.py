@@ -420,7 +420,11 @@ def recipe_signature(cfg: Mapping[str, Any], frames: int, warm: Any) -> str:
     train.algorithm: they trained with A2C."""
     train = cfg.get("train", {})
     warm_start = bool(warm) or bool(train.get("warm_start")) or bool(train.get("warm_start_from"))
-    if warm_start and frames == 0:  # the default recipe: the clone is the final policy
+    # the default recipe: the clone is the final policy. Also when the RL frames after it fed only the first
+    # train.warm_start_critic_updates updates, which train the critic alone: the actor is still the clone's
+    critic_only = (int(train.get("warm_start_critic_updates", 0)) * int(train.get("frames_per_env", 0))
+                   * int(cfg.get("env", {}).get("num_envs") or 0))
+    if warm_start and not train.get("warm_start_from") and (frames == 0 or frames <= critic_only):
         warm = warm or {}
         return (f"DAgger clone of {warm.get('teacher', train.get('warm_start'))} "
                 f"({warm.get('rounds', train.get('warm_start_rounds'))} rounds + "

@@ -170,6 +170,12 @@ def test_default_recipe_frames_follow_the_config_and_the_clone_cost_formula(rp):
     assert R.recipe_signature({"train": {"warm_start": "predictive_mpc"}, "env": {"num_envs": 64}}, 0,
                               {"teacher": "predictive_mpc", "rounds": 60, "polish_epochs": 30}) == \
         "DAgger clone of predictive_mpc (60 rounds + 30 polish epochs) x 64 envs, no RL"
+    # RL frames that fed only critic-only updates leave the actor the clone's; one more update changes it
+    cfg = {"train": {"warm_start": "predictive_mpc", "warm_start_critic_updates": 200, "frames_per_env": 20,
+                     "algorithm": "ppo"}, "env": {"num_envs": 64}}
+    assert R.recipe_signature(cfg, 1280, {"teacher": "predictive_mpc", "rounds": 40, "polish_epochs": 30}) == \
+        "DAgger clone of predictive_mpc (40 rounds + 30 polish epochs) x 64 envs, no RL"
+    assert R.recipe_signature(cfg, 201 * 1280, None) == "PPO 0.257 M frames x 64 envs after a warm start"
 
 
 def test_claim_verdict_rule():
