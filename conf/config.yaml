@@ -16,12 +16,13 @@ seed: 0
 threads: 1
 
 # The default recipe is the one the training-recipe study measured best (docs/warm-start.md,
-# results/study/table.md): a warm start, DAgger from the causal predictive MPC, 40 rounds (512 k frames at 64
+# results/study/table.md): a warm start, DAgger from the causal predictive MPC, 60 rounds (768 k frames at 64
 # environments) and 30 polish epochs (train.warm_start*), and no RL frames after it (train.total_frames: 0).
-# Measured (DOB-Net n=64, seed 0, 100 seeded episodes, median distance over steps 101-200): the clone holds
-# 0.158 m on `large` and 0.009 m on `small` (RISE 0.175 / 0.013 m); 1 M frames of the gentle PPO stage below
-# after it gave 0.167 / 0.049 m, and its steady error under a 0.5 u_max push grew from 0.85 / 0.08 cm to 5.4 /
-# 1.1 cm: the paper's return barely moved (-51.6 -> -50.8, -24.0 -> -23.9) while the distance got worse.
+# Measured (DOB-Net n=64, seeds 0-2, 100 seeded episodes, median distance over steps 101-200): on `large`
+# 0.116-0.121 m (RISE 0.175 m; 40 rounds + the same polish: 0.158-0.162 m). 1 M frames of the gentle PPO stage
+# below after a 40-round clone gave 0.158 -> 0.167 m on `large` and 0.009 -> 0.049 m on `small`, and its steady
+# error under a 0.5 u_max push grew from 0.85 / 0.08 cm to 5.4 / 1.1 cm: the paper's return barely moved
+# (-51.6 -> -50.8, -24.0 -> -23.9) while the distance got worse.
 # train.total_frames=N runs that PPO stage for N frames after the clone (the keys below are the gentle settings
 # it needs). preset=ppo: PPO from scratch for 5 M frames (the default before the warm start; 0.287 m on
 # `large`); preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe
@@ -62,7 +63,7 @@ train:
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
   # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: predictive_mpc    # null (RL from scratch) | predictive_mpc | dobc | rise
-  warm_start_rounds: 40         # DAgger rounds, each one episode (env.max_steps) per environment
+  warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)
   warm_start_epochs: 2          # passes over all rounds' data after each round
   warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
   warm_start_polish_epochs: 30  # after the last round: passes over all data, learning rate annealed to 0

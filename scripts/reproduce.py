@@ -311,11 +311,17 @@ def schedule(durations: list[float], jobs: int, cores: int) -> float:
     return max(slots, default=0.0) * max(1.0, jobs / cores)
 
 
+# Measured: `python -m dobnet_trl.evaluate +method=dobnet_n64 disturbance=large episodes=100 seed=1000 ...` took
+# 4.0 s of wall-clock, of which the policy's 200 batch-100 control steps are 0.4 s: the rest is the process's
+# start (imports, hydra, the environment) and the metrics.
+EVALUATION_OVERHEAD_S = 3.6
+
+
 def evaluation_seconds(count: int) -> float:
     """One 100-episode evaluation of a learned model: 200 steps at the measured batch-100 control step of
-    DOB-Net n=64 (results/bench/control_cost.json; the others are smaller networks)."""
+    DOB-Net n=64 (results/bench/control_cost.json; the others are smaller networks) plus the process's start."""
     cost = json.loads(CONTROL_COST.read_text())["dobnet_n64"]["100"]["ms_per_step_mean"]
-    return count * 200 * cost / 1000.0
+    return count * (200 * cost / 1000.0 + EVALUATION_OVERHEAD_S)
 
 
 def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
@@ -352,7 +358,7 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
                      + (f"; calibration: {cal[1]}" if cal else ""))
     evals = sum(len(g.seeds) * (1 + len(ALSO_EVALUATED_ON.get(g.scenario, []))) for g in groups)
     lines.append(f"evaluation: {evals} evaluations, about {evaluation_seconds(evals):,.0f} s "
-                 f"(from {_rel(CONTROL_COST)})")
+                 f"(from {_rel(CONTROL_COST)} and a measured {EVALUATION_OVERHEAD_S:g} s per evaluation process)")
     return lines
 
 

@@ -78,16 +78,16 @@ CLONES: dict[str, dict[str, str]] = {
     "r60": {"train.warm_start_rounds": "60"},
     # fewer rounds, then 30 passes over all rounds' data with the learning rate annealed to 0 (the 60-round clone's
     # loss was still falling: under-fitted), at a linear instead of quadratic training cost
-    "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},  # = the default recipe
+    "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},
     # more rounds before the same polish: 60 rounds alone gave 0.140 m on large s0 (r40p30: 0.158-0.162 m)
-    "r60p30": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30"},
+    "r60p30": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30"},  # = the default recipe
     # and a steady push in the DAgger episodes (a constant offset per episode, U(-b, b) x u_max): the teacher's
     # observer cancels it, so the clone is taught an integral-like action
     "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
                     "disturbance.bias": "0.5"},
 }
 CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
-DEFAULT_CLONE = "r40p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)
+DEFAULT_CLONE = "r60p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)
 
 
 NUM_ENVS = 64  # set by --envs: every arm of a stage trains with the same environment count
@@ -457,7 +457,7 @@ def cmd_table(args: argparse.Namespace) -> None:
             "",
             "The warm start alone: `python scripts/study.py clone --tags TAG --scenario S --seeds 0 1 2` (recipes in "
             f"`CLONES`, on top of preset=warm_mpc; `{DEFAULT_CLONE}` is the default recipe of conf/config.yaml: "
-            "DAgger from the causal predictive MPC, 40 rounds and 30 polish epochs, 64 environments, no RL). "
+            "DAgger from the causal predictive MPC, 60 rounds and 30 polish epochs, 64 environments, no RL). "
             "`TAG_rlFM`: then F M frames of the default config's gentle PPO stage (`python scripts/study.py "
             "finetune --tags TAG --frames F --scenario S --seeds ...`, i.e. `train.total_frames=F`). Same evaluation; "
             "`collected`: the `large` model on the measured records (RISE 0.006 m, DOBC 0.007 m); push: steady "
