@@ -34,8 +34,8 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     assert listed == shipped
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/dobnet_n64-large.pt`"))
     # the default recipe's clone, trained with one critic-only update after it (train.total_frames=1)
-    assert "| 1,280 | 64 | 2 | ppo |" in row and "large 0.162 m" in row and "sha256" in row
-    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large train.total_frames=1 seed=2` |")
+    assert "| 1,280 | 64 | 0 | ppo |" in row and "large 0.118 m" in row and "sha256" in row
+    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large train.total_frames=1 seed=0` |")
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/seeds/dobnet_n64-large-s2-warm_mpc"))
     # fine-tuned from a clone (train.warm_start_from, a local path): shown as the one run that does both stages
     assert "large 0.170 m" in row
