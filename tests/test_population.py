@@ -371,7 +371,9 @@ def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_
     from dobnet_trl.evaluate import evaluate
 
     seeds, n, updates = [0, 1, 2], 8, 12
-    source = Path(__file__).resolve().parent.parent / "pretrained" / "dobnet_n64-large.pt"
+    # a fixed clone (the 40-round default's seed 2, shipped until session 6), not whichever model is shipped now:
+    # the band below was sized on its regime (a better clone can land nearer to where the updates pull it)
+    source = Path(__file__).resolve().parent.parent / "pretrained" / "seeds" / "dobnet_n64-large-s2-dagger.pt"
     base = ["+method=dobnet_n64", f"env.num_envs={n}", f"train.total_frames={n * 20 * updates}", "logger=none",
             "train.progress_bar=false", "train.lr=1e-3", "train.lr_schedule=constant",
             f"train.warm_start_from={source}", "train.warm_start_critic_updates=2"]
