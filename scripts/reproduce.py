@@ -668,10 +668,17 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
             f"# Reproduction: {out_root.name}\n\n" + tables_markdown(view) + "\n"))
         for f in figures(view, out_root):
             print(f"[reproduce] figure -> {_rel(f)}")
-        # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results
-        full = set(args.methods) == set(METHODS) and set(args.scenarios) == set(SCENARIOS)
+        # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results, and
+        # while the reproduction is partial (its training.json lacks a method or scenario) the page keeps judging
+        # the shipped models
+        selection = json.loads((out_root / "training.json").read_text())
+        covered = {(m, s) for s, per in selection.items() for m in per}
+        full = (set(args.methods) == set(METHODS) and set(args.scenarios) == set(SCENARIOS)
+                and {(m, s) for m in METHODS for s in SCENARIOS} <= covered)
         write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),
                          CLAIMS_DOC if full else out_root / "claims.md")
+        if not full:
+            write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
     else:
         print(f"[reproduce] no reproduction results in {_rel(out_root)} yet: the claims from the "
               "shipped models")

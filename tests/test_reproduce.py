@@ -200,3 +200,22 @@ def test_claim_verdict_rule():
     assert rise.verdict == "reproduced"
     assert len(R.claims()) >= 20 and "| 1 | V.B |" in R.claims_markdown(
         {"metrics": {}, "training": {}, "single_seed": True})
+
+
+def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp, tmp_path, monkeypatch):
+    # results of one method and scenario only (as after `--methods a2c --scenarios small`): the page keeps
+    # judging the shipped models, the subset's claims go beside its results
+    monkeypatch.setattr(rp, "RESULTS", tmp_path)
+    args = rp.parse_args(["--report-only"])
+    out_root = rp.results_dir(args, rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "small"])))
+    out_root.mkdir(parents=True)
+    (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"chosen_seed": 0, "seeds": []}}}))
+    written = []
+    monkeypatch.setattr(rp, "reproduction_view", lambda root: {"source": "subset"})
+    monkeypatch.setattr(rp, "shipped_view", lambda: {"source": "shipped"})
+    monkeypatch.setattr(rp, "tables_markdown", lambda view: "")
+    monkeypatch.setattr(rp, "figures", lambda view, root: [])
+    monkeypatch.setattr(rp, "write_claims_doc", lambda view, command, path=rp.CLAIMS_DOC:
+                        written.append((view["source"], path)))
+    rp.report(args, rp.plan(args))
+    assert written == [("subset", out_root / "claims.md"), ("shipped", rp.CLAIMS_DOC)]
