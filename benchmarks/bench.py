@@ -876,7 +876,7 @@ def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, c
     from torchrl.modules.utils import get_primers_from_module
 
     from dobnet_trl.plain_actor import FastPolicy
-    from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std
+    from dobnet_trl.warm_start import TeacherMix, cloning_step, make_teacher, set_log_std
 
     timer = CLOCKS[clock]
     rows = []
@@ -904,11 +904,7 @@ def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, c
         times = []
         for i in range(steps_timed + 1):  # the first is a warm-up
             start = timer()
-            loss = cloning_loss(actor, batch, u_max)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(actor.parameters(), float(cfg.train.warm_start_max_grad_norm))
-            optimizer.step()
+            cloning_step(actor, optimizer, batch, u_max, float(cfg.train.warm_start_max_grad_norm))
             if i:
                 times.append(timer() - start)
         env.close()

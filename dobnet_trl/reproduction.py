@@ -424,7 +424,7 @@ def recipe_signature(cfg: Mapping[str, Any], frames: int, warm: Any) -> str:
     # train.warm_start_critic_updates updates, which train the critic alone: the actor is still the clone's
     critic_only = (int(train.get("warm_start_critic_updates", 0)) * int(train.get("frames_per_env", 0))
                    * int(cfg.get("env", {}).get("num_envs") or 0))
-    if warm_start and not train.get("warm_start_from") and (frames == 0 or frames <= critic_only):
+    if warm_start and not train.get("warm_start_from") and frames <= critic_only:
         warm = warm or {}
         return (f"DAgger clone of {warm.get('teacher', train.get('warm_start'))} "
                 f"({warm.get('rounds', train.get('warm_start_rounds'))} rounds + "

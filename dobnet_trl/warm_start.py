@@ -46,7 +46,7 @@ from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_loss",
-           "warm_start", "warm_start_source"]
+           "cloning_step", "warm_start", "warm_start_source"]
 
 # Teachers: classical controllers that read only what the learned actor reads (observation, previous applied
 # action, own state). The oracle (trajopt) reads the future disturbance: cloning it would teach a causal network
@@ -125,6 +125,20 @@ def cloning_loss(actor, batch: TensorDictBase, u_max: torch.Tensor) -> torch.Ten
     return ((mean - batch["teacher_action"]) / u_max).pow(2).mean()
 
 
+def cloning_step(actor, optimizer: torch.optim.Optimizer, batch: TensorDictBase, u_max: torch.Tensor,
+                 max_grad_norm: float, stage: str = "step") -> float:
+    """One gradient step of `cloning_loss` on `batch` (gradient norm clipped); the loss. A non-finite loss raises
+    before any update, naming `stage`."""
+    loss = cloning_loss(actor, batch, u_max)
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start {stage}")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(actor.parameters(), max_grad_norm)
+    optimizer.step()
+    return loss.item()
+
+
 # Inputs of the learned actors that are observations (everything else they read is a recurrent state)
 _INPUT_KEYS = ("observation", "prev_action", "observation_history", "prev_action_history", "is_init")
 
@@ -184,14 +198,7 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
             batch = pool[idx]
             for key, shape in hidden_shapes.items():
                 batch.set(key, torch.zeros(*batch.shape, *shape))
-            loss = cloning_loss(actor, batch, u_max)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start {stage}")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(actor.parameters(), float(t.warm_start_max_grad_norm))
-            optimizer.step()
-            losses.append(loss.item())
+            losses.append(cloning_step(actor, optimizer, batch, u_max, float(t.warm_start_max_grad_norm), stage))
         return sum(losses) / len(losses)
 
     start = time.perf_counter()

@@ -338,16 +338,20 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
                                                  for r, f in cal[0]] if cal else [])
     clones = clone_speeds()
     warm_tasks = [(g, t) for g in groups for t in g.tasks if g.warm_start and t.kind != "resume"]
-    clone_cost = {id(t): len(t.seeds) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
-                  for g, t in warm_tasks} if clones and warm_tasks else {}
+
+    def dagger_seconds(g: Group, t: Task) -> float:  # a resumed run is past its warm start
+        if not (clones and g.warm_start and t.kind != "resume"):
+            return 0.0
+        return len(t.seeds) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
+
     if warm_tasks:
         lines.append(f"DAgger stage: {len(warm_tasks)} warm start(s), " + (
-            f"{sum(clone_cost.values()):,.0f} s of process time from {_rel(CLONE_BENCH)} (one round's rollout and "
-            "one cloning step per method; rounds x rollout + cloning steps x step)" if clone_cost else
-            f"not estimated: {_rel(CLONE_BENCH)} is missing (python -m benchmarks.bench clone --json "
-            f"{_rel(CLONE_BENCH)})"))
+            f"{sum(dagger_seconds(g, t) for g, t in warm_tasks):,.0f} s of process time from {_rel(CLONE_BENCH)} "
+            "(one round's rollout and one cloning step per method; rounds x rollout + cloning steps x step)"
+            if clones else f"not estimated: {_rel(CLONE_BENCH)} is missing (python -m benchmarks.bench clone "
+            f"--json {_rel(CLONE_BENCH)})"))
     for name, factor in variants:
-        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0) + clone_cost.get(id(t), 0.0)
+        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0) + dagger_seconds(g, t)
                for g in groups for t in g.tasks]
         wall = schedule(per, args.jobs, cores)
         lines.append(f"training {name}: {sum(per):,.0f} s of process time, {wall:,.0f} s wall-clock "
@@ -671,8 +675,7 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
         # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results, and
         # while the reproduction is partial (its training.json lacks a method or scenario) the page keeps judging
         # the shipped models
-        selection = json.loads((out_root / "training.json").read_text())
-        covered = {(m, s) for s, per in selection.items() for m in per}
+        covered = {(m, s) for s, per in view["training"].items() for m in per}
         full = (set(args.methods) == set(METHODS) and set(args.scenarios) == set(SCENARIOS)
                 and {(m, s) for m in METHODS for s in SCENARIOS} <= covered)
         write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),

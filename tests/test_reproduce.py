@@ -211,7 +211,7 @@ def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp,
     out_root.mkdir(parents=True)
     (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"chosen_seed": 0, "seeds": []}}}))
     written = []
-    monkeypatch.setattr(rp, "reproduction_view", lambda root: {"source": "subset"})
+    monkeypatch.setattr(rp, "reproduction_view", lambda root: {"source": "subset", "training": {"small": {"a2c": []}}})
     monkeypatch.setattr(rp, "shipped_view", lambda: {"source": "shipped"})
     monkeypatch.setattr(rp, "tables_markdown", lambda view: "")
     monkeypatch.setattr(rp, "figures", lambda view, root: [])
