@@ -210,10 +210,16 @@ def results_folder_table(folder: Path) -> str:
     return results_table({m: load_metrics(found[m]) for m in LABELS if m in found})
 
 
-def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = None) -> Path:
+REWARD_NOTE = "band: min-max over seeds; smoothed; training returns sample the stochastic policy (evaluate: its mean)"
+
+
+def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = None,
+               ylabel: str = "episode reward (training, stochastic policy)", note: str = REWARD_NOTE,
+               log_y: bool = False) -> Path:
     """Learning curves of one's own runs (dobnet_trl.runs.RunRecord): one panel per disturbance, one line per
     method; several seeds of a method draw their median with the seeds' min-max as a band. `fmt`: the file
-    format where the name does not say it (a staging file)."""
+    format where the name does not say it (a staging file); `ylabel`, `note`, `log_y`: for curves that are not
+    training rewards (a DAgger student's distance per round)."""
     from dobnet_trl.runs import group_runs, seed_band, smooth
 
     groups = {k: [r for r in rs if len(r.curve[0])] for k, rs in group_runs(list(runs)).items()}
@@ -238,11 +244,12 @@ def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = No
             (line,) = ax.plot(grid, med, label=f"{_label(method)} (median of {len(rs)} seeds{where})")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_xlabel("frames (environment steps)")
-        ax.set_ylabel("episode reward (training, stochastic policy)")
+        ax.set_ylabel(ylabel)
+        if log_y:
+            ax.set_yscale("log")
         ax.set_title(f"disturbance '{scenario}'")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    note = "band: min-max over seeds; smoothed; training returns sample the stochastic policy (evaluate: its mean)"
     fig.suptitle(title or "Training curves", fontsize=11)
     fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=7, color="0.35")
     fig.tight_layout(rect=(0, 0.03, 1, 1))

@@ -88,6 +88,14 @@ class SeedState:
     folder: Path | None      # where its checkpoints are (None: nothing yet)
     status: str              # "done" (verified), "final" (final.pt, frames read at run time), "partial", "missing"
     frames: int = 0          # frames reached (done / partial)
+    checkpoint: Path | None = None  # the final checkpoint when it is not folder/final.pt (a committed seed file)
+
+    @property
+    def final(self) -> Path | None:
+        """The seed's final checkpoint: its run's final.pt, or the committed pretrained/seeds/ file."""
+        if self.checkpoint is not None:
+            return self.checkpoint
+        return None if self.folder is None else self.folder / "final.pt"
 
 
 @dataclass
@@ -153,13 +161,26 @@ def population_dirs(group: Path) -> list[tuple[Path, list[int]]]:
     return found
 
 
+def seed_file(group: Path, seed: int) -> Path:
+    """The committed copy of a seed's final checkpoint (ship): pretrained/seeds/{method}-{scenario}-s{seed}-{tag}.pt,
+    for the group folder runs/reproduce/{tag}/{method}-{scenario}."""
+    return PRETRAINED / "seeds" / f"{group.name}-s{seed}-{group.parent.name}.pt"
+
+
 def locate(group: Path, seed: int, frames: int) -> SeedState:
-    """The seed's most advanced folder: its own run (s<seed>/) or a population's learner_k/."""
+    """The seed's most advanced folder: its own run (s<seed>/) or a population's learner_k/; else its committed seed
+    file. Why the latter: runs/ is not in git, so on a fresh clone (or after the run folders were deleted) the seeds
+    shipped by an earlier invocation are the reproduction's record, and must not be trained again. The file's name
+    carries the tag, i.e. the recipe, the frames and the environment count it was trained with."""
     candidates = [group / f"s{seed}"] + [pop / f"learner_{k}" for pop, seeds in population_dirs(group)
                                          for k, s in enumerate(seeds) if s == seed]
     rank = {"done": 3, "final": 2, "partial": 1, "missing": 0}
     states = [seed_state(c, seed, frames) for c in candidates if c.is_dir()]
-    return max(states, key=lambda s: (rank[s.status], s.frames), default=SeedState(seed, None, "missing"))
+    best = max(states, key=lambda s: (rank[s.status], s.frames), default=SeedState(seed, None, "missing"))
+    committed = seed_file(group, seed)
+    if best.status != "done" and committed.is_file():
+        return SeedState(seed, None, "done", frames, checkpoint=committed)
+    return best
 
 
 def train_command(method: str, scenario: str, recipe: list[str], args: argparse.Namespace, extra: list[str]
@@ -426,13 +447,14 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
     from dobnet_trl.reproduction import recipe_signature
 
     finals: dict[tuple[str, str], dict[int, dict]] = {}
+    adopted = read_adopted(results_dir(args, groups))
     for g in groups:
         gdir = group_dir(args, g.method, g.scenario, g.num_envs)
         for seed in args.seeds:
             st = locate(gdir, seed, args.frames)
-            if st.folder is None or not (st.folder / "final.pt").is_file():
+            if st.final is None or not st.final.is_file():
                 continue
-            state = load_checkpoint(st.folder / "final.pt")
+            state = load_checkpoint(st.final)
             frames = int(state["frames"])
             if frames < args.frames:
                 continue
@@ -441,11 +463,106 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
             record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
                       "clone_loss": history[-1].get("loss"),
                       "recipe": recipe_signature(state["cfg"], frames, state.get("warm_start")),
-                      "checkpoint": str(st.folder / "final.pt")}
-            if not (st.folder / MARKER).is_file():
+                      "checkpoint": str(st.final)}
+            if _rel(st.final) in adopted:
+                record["adopted_from"] = adopted[_rel(st.final)]["from"]
+            if st.checkpoint is None and not (st.folder / MARKER).is_file():
                 files.write_atomic(st.folder / MARKER, files.json_writer({"frames": frames, "reward": record["reward"]}))
             finals.setdefault((g.method, g.scenario), {})[seed] = record
     return finals
+
+
+# ---------------------------------------------------------------------------------------------------- adopt
+ADOPTED = "adopted.json"  # results/reproduce/<tag>/: committed seed file -> where it was adopted from
+# Config keys that change nothing a checkpoint holds (display, logging, run-folder bookkeeping): adoption ignores them
+NON_BEHAVIOURAL = {"logger", "threads", "train.progress_bar", "train.log_every_updates", "train.run_dir",
+                   "train.resume", "train.overwrite", "train.checkpoint_every_frames"}
+
+
+def read_adopted(out_root: Path) -> dict[str, dict]:
+    path = out_root / ADOPTED
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(tree, dict):
+        return {k: v for key, sub in tree.items() for k, v in _flat(sub, f"{prefix}{key}.").items()}
+    return {prefix[:-1]: tree}
+
+
+def adoption_mismatches(state: dict, expected: dict, frames: int) -> list[str]:
+    """Why a checkpoint is not the final of the run this reproduction would train (empty: it is).
+
+    Every config key must equal the reproduction's (resolved), except the ones that change nothing trained
+    (NON_BEHAVIOURAL) and train.total_frames: for the clone recipe (0 RL frames) the checkpoint may have run up to
+    train.warm_start_critic_updates critic-only updates after the clone (the study's clones ran one), which leave the
+    actor, i.e. the policy that is evaluated and shipped, the clone's; an RL recipe's checkpoint must hold exactly
+    `frames` frames."""
+    got, want = _flat(state["cfg"]), _flat(expected)
+    skip = NON_BEHAVIOURAL | {"train.total_frames"}
+    reasons = [f"{k}: {got.get(k, '<absent>')!r} (reproduction: {want.get(k, '<absent>')!r})"
+               for k in sorted(set(got) | set(want)) if k not in skip and k.split(".")[0] not in ("hydra",)
+               and not any(k.startswith(n + ".") for n in NON_BEHAVIOURAL) and got.get(k) != want.get(k)]
+    held = int(state["frames"])
+    if frames == 0:
+        t = expected["train"]
+        critic_only = int(t["warm_start_critic_updates"]) * int(expected["env"]["num_envs"]) * int(t["frames_per_env"])
+        if not t.get("warm_start"):
+            reasons.append("the recipe has no warm start: only a clone (0 RL frames) can be adopted this way")
+        elif held > critic_only:
+            reasons.append(f"{held:,} RL frames after the clone: more than the {critic_only:,} of the critic-only "
+                           "updates, so the actor is no longer the clone's")
+    elif held != frames:
+        reasons.append(f"{held:,} frames (reproduction: {frames:,})")
+    return reasons
+
+
+def adopt(paths: list[Path], args: argparse.Namespace) -> None:
+    """Take finished checkpoints trained elsewhere (e.g. scripts/study.py's clones) as this reproduction's seeds:
+    each must be exactly the run the reproduction would train (adoption_mismatches); it is copied to its committed
+    seed file (pretrained/seeds/, as ship names it) and recorded in results/reproduce/<tag>/adopted.json. Refused
+    with the reasons otherwise; an existing different seed file is never replaced."""
+    from omegaconf import OmegaConf
+
+    from dobnet_trl import files
+    from dobnet_trl.checkpoints import load_checkpoint
+    from dobnet_trl.config import compose
+
+    recipe = RECIPES[args.recipe]
+    errors, todo = [], []
+    for path in paths:
+        state = load_checkpoint(path)
+        cfg = state["cfg"]
+        method, scenario, seed = cfg["method"]["name"], cfg["disturbance"]["name"], int(cfg["seed"])
+        where = f"--adopt {path} ({method}-{scenario} s{seed})"
+        if method not in args.methods or scenario not in args.scenarios or seed not in args.seeds:
+            errors.append(f"{where}: not among this invocation's --methods / --scenarios / --seeds")
+            continue
+        expected = OmegaConf.to_container(compose(
+            [f"+method={method}", f"disturbance={scenario}", *recipe, *TRAIN_BASE,
+             *([f"env.num_envs={args.envs}"] if args.envs else []), f"train.total_frames={args.frames}",
+             f"seed={seed}"]), resolve=True)
+        if reasons := adoption_mismatches(state, expected, args.frames):
+            errors.append(f"{where}: not the reproduction's run: " + "; ".join(reasons))
+            continue
+        group = group_dir(args, method, scenario, int(expected["env"]["num_envs"]))
+        dst = seed_file(group, seed)
+        if dst.is_file() and dst.read_bytes() != Path(path).read_bytes():
+            errors.append(f"{where}: {_rel(dst)} exists and differs (delete it first to adopt)")
+            continue
+        todo.append((Path(path), dst, group))
+    if errors:
+        raise SystemExit("reproduce.py: nothing adopted:\n  " + "\n  ".join(errors))
+    for src, dst, group in todo:
+        out_root = RESULTS / group.parent.name
+        record = read_adopted(out_root)
+        record[_rel(dst)] = {"from": _rel(src), "frames": int(load_checkpoint(src)["frames"])}
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if not dst.is_file():
+            files.write_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
+        out_root.mkdir(parents=True, exist_ok=True)
+        files.write_atomic(out_root / ADOPTED, files.json_writer(record))
+        print(f"[reproduce] adopted {_rel(src)} -> {_rel(dst)}", flush=True)
 
 
 # ------------------------------------------------------------------------------------------------- evaluate
@@ -501,15 +618,19 @@ def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespac
     from dobnet_trl import files
     from dobnet_trl.reproduction import select_seed
 
-    kept, selection = [], {}
+    kept = []
+    # training.json keeps the groups this invocation did not see (`--methods a2c` must not drop hwa2c_x's record)
+    selection = json.loads((out_root / "training.json").read_text()) if (out_root / "training.json").is_file() else {}
     recipe_tag = out_root.name
     for (method, scenario), seeds in sorted(finals.items()):
         chosen, by = select_seed(seeds)
-        selection.setdefault(scenario, {})[method] = {"chosen_seed": chosen, "by": by,
-                                                      "seeds": list(seeds.values())}
+        committed = {s: PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt" for s in seeds}
+        # the record names the committed seed file (what a clone of the repository can load), not the run folder
+        selection.setdefault(scenario, {})[method] = {
+            "chosen_seed": chosen, "by": by,
+            "seeds": [{**r, "checkpoint": _rel(committed[s])} for s, r in seeds.items()]}
         copies = [(Path(seeds[chosen]["checkpoint"]), PRETRAINED / f"{method}-{scenario}.pt")]
-        copies += [(Path(r["checkpoint"]), PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt")
-                   for s, r in seeds.items()]
+        copies += [(Path(r["checkpoint"]), committed[s]) for s, r in seeds.items()]
         for src, dst in copies:
             if dst.is_file() and dst.read_bytes() == src.read_bytes():
                 continue
@@ -536,6 +657,8 @@ def export_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path
     for (method, scenario), seeds in finals.items():
         for seed, rec in seeds.items():
             folder = Path(rec["checkpoint"]).parent
+            if Path(rec["checkpoint"]).name != "final.pt":
+                continue  # a committed seed file (no run folder here): its curve was exported when it trained
             rows = []
             if folder.name.startswith("learner_"):
                 for csv in folder.parent.glob(f"*/scalars/{folder.name}/train/episode_reward.csv"):
@@ -547,6 +670,29 @@ def export_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path
             table = np.array(sorted(set(rows))) if rows else np.zeros((0, 2))
             out = out_root / "curves" / f"{method}-{scenario}-s{seed}.csv"
             out.parent.mkdir(parents=True, exist_ok=True)
+            files.write_atomic(out, lambda tmp, t=table: np.savetxt(tmp, t, delimiter=",", fmt="%.6g"))
+
+
+def export_clone_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path) -> None:
+    """Each DAgger seed's curve, from its checkpoint's warm-start record (so also for a committed seed file): the
+    student's median distance over steps 101-200 after each round, against the frames so far, as
+    clone_curves/{method}-{scenario}-s{seed}.csv (frames,distance). A clone has no RL episodes, so this is its
+    learning curve."""
+    import numpy as np
+
+    from dobnet_trl import files
+    from dobnet_trl.checkpoints import load_checkpoint
+
+    for (method, scenario), seeds in finals.items():
+        for seed, rec in seeds.items():
+            history = (load_checkpoint(rec["checkpoint"]).get("warm_start") or {}).get("history") or []
+            rows = [(h["frames"], h["student_distance_101_200"]) for h in history
+                    if "round" in h and h.get("student_distance_101_200") == h.get("student_distance_101_200")]
+            if not rows:
+                continue
+            out = out_root / "clone_curves" / f"{method}-{scenario}-s{seed}.csv"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            table = np.array(rows, dtype=float)
             files.write_atomic(out, lambda tmp, t=table: np.savetxt(tmp, t, delimiter=",", fmt="%.6g"))
 
 
@@ -606,17 +752,27 @@ def figures(view: dict, out_root: Path) -> list[Path]:
     from dobnet_trl.config import compose
     from dobnet_trl.runs import RunRecord
 
+    def curves(folder: Path) -> list:
+        records = []
+        for csv in sorted(folder.glob("*.csv")):
+            method, scenario, seed = re.fullmatch(r"(\w+)-(small|large)-s(\d+)", csv.stem).groups()
+            data = np.loadtxt(csv, delimiter=",", ndmin=2) if csv.stat().st_size else np.zeros((0, 2))
+            if data.size:
+                records.append(RunRecord(path=csv, method=method, disturbance=scenario, seed=int(seed),
+                                         kind="learned", num_envs=None, curve=(data[:, 0], data[:, 1]),
+                                         curve_source="csv"))
+        return records
+
     made = []
-    records = []
-    for csv in sorted((out_root / "curves").glob("*.csv")):
-        method, scenario, seed = re.fullmatch(r"(\w+)-(small|large)-s(\d+)", csv.stem).groups()
-        data = np.loadtxt(csv, delimiter=",", ndmin=2)
-        if data.size:
-            records.append(RunRecord(path=csv, method=method, disturbance=scenario, seed=int(seed), kind="learned",
-                                     num_envs=None, curve=(data[:, 0], data[:, 1]), curve_source="csv"))
-    if records:
+    if records := curves(out_root / "curves"):
         made.append(plotting.run_curves(records, out_root / "training_reward.png", "Training reward, median and "
                                         "min-max over seeds (Fig. 3: small, large)"))
+    if records := curves(out_root / "clone_curves"):  # the clone recipe's learning curve (no RL episodes)
+        made.append(plotting.run_curves(
+            records, out_root / "dagger_student_distance.png", "DAgger: the student's median distance 101-200 "
+            "per round, median and min-max over seeds", ylabel="student's distance 101-200 [m]",
+            note="band: min-max over seeds; each round's student episodes sample the clone's exploration "
+                 "noise (evaluate: its mean); the polish epochs after the last round are not shown", log_y=True))
     selection = json.loads((out_root / "training.json").read_text())
     episode = int(compose([], config_name="compare").example_episode)
     for ev in view["metrics"]:
@@ -702,6 +858,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--recipe", default="default", help=f"one of {', '.join(RECIPES)} (RECIPES in this script)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and the estimate; write nothing")
     p.add_argument("--report-only", action="store_true", help="no training or evaluation: tables, figures, claims")
+    p.add_argument("--adopt", nargs="+", type=Path, default=[], metavar="CKPT",
+                   help="take these finished checkpoints (trained elsewhere with exactly this recipe, e.g. "
+                        "scripts/study.py's clones) as seeds instead of training them; refused with the reasons "
+                        "where a checkpoint differs from the run the reproduction would train")
     p.add_argument("--replace-shipped", action="store_true",
                    help="replace pretrained/ files that differ from the reproduction's (default: keep them)")
     args = p.parse_args(argv)
@@ -722,6 +882,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         errors.append(f"--frames {args.frames}: must be at least 0")
     if args.dry_run and args.report_only:
         errors.append("--dry-run and --report-only: choose one")
+    if args.adopt and (args.dry_run or args.report_only):
+        errors.append("--adopt writes seed files: not with --dry-run or --report-only")
+    if missing := [str(a) for a in args.adopt if not a.is_file()]:
+        errors.append(f"--adopt {' '.join(missing)}: no such file")
     if errors:
         p.error("; ".join(errors))
     if args.frames is None and args.recipe in RECIPES:
@@ -733,6 +897,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.adopt:
+        adopt(args.adopt, args)
     groups = plan(args)
     print_plan(groups, args)
     if args.dry_run:
@@ -745,6 +911,7 @@ def main(argv: list[str] | None = None) -> int:
         evaluate_finals(finals, out_root)
         kept = ship(finals, args, out_root) if finals else []
         export_curves(finals, out_root)
+        export_clone_curves(finals, out_root)
         if kept:
             print("[reproduce] kept (they differ; --replace-shipped replaces them): " + ", ".join(kept))
     report(args, groups)

@@ -405,6 +405,106 @@ def seed_rows(folders: list[tuple[str, str, Path]]) -> list[str]:
     return rows
 
 
+# The paper's A2C at its 16 agents (preset=paper), with the stabiliser this study found (issue 10's stability test):
+# advantage normalisation and per-network gradient clipping (without them the 16-env runs collapse to 9-10 m after
+# 5-6 M frames; with them they swung 0.32-0.88 m between checkpoints up to 8 M, one seed), the learning rate
+# annealed linearly to 0 (what stopped PPO's collapse after 4.4 M) and the asymmetric critic (PREVIEW: the
+# return's spread explained by the future push, so the advantages are less noisy). Everything else is the paper's.
+STABILISED_PAPER = ["preset=paper", "train.normalize_advantage=true", "train.clip_grad=separate",
+                    "train.lr_schedule=linear", "train.critic_preview_steps=[0,5,10,20,40]"]
+STABILITY_RUNS, STABILITY_RESULTS = RUNS / "stability", RESULTS / "stability"
+STABILITY_AFTER = 10_000_000  # the test: after this many frames, no checkpoint worse than `STABILITY_FACTOR` x best
+STABILITY_FACTOR = 2.0
+
+
+def stability_command(name: str, seeds: list[int], frames: int) -> list[str]:
+    """One population process (train.learners: K seeds of 16 environments in one process, docs/population.md)."""
+    return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, "disturbance=large",
+            f"seed={seeds[0]}", f"train.learners={len(seeds)}", f"train.learners_seeds=[{','.join(map(str, seeds))}]",
+            f"train.total_frames={frames}", f"hydra.run.dir={STABILITY_RUNS / name}"]
+
+
+def stability_verdict(curve: dict[int, float], after: int = STABILITY_AFTER, factor: float = STABILITY_FACTOR
+                      ) -> dict:
+    """curve: frames -> median distance 101-200 of one learner's checkpoints. Best over the whole run; the worst
+    checkpoint after `after` frames; passed when that worst is at most `factor` x the best."""
+    best_frames = min(curve, key=curve.get)
+    late = {f: d for f, d in curve.items() if f > after}
+    worst_frames = max(late, key=late.get) if late else None
+    worst = late[worst_frames] if late else float("nan")
+    return {"best": curve[best_frames], "best_frames": best_frames, "worst_after": worst,
+            "worst_after_frames": worst_frames, "ratio": worst / curve[best_frames] if late else float("nan"),
+            "passed": bool(late) and worst <= factor * curve[best_frames], "checkpoints_after": len(late)}
+
+
+def cmd_stability(args: argparse.Namespace) -> None:
+    """Train (unless --evaluate-only) the stabilised paper A2C at 16 envs as one population, evaluate every
+    checkpoint of every learner (each once), write results/study/stability/<name>.{json,md} with the verdict."""
+    from dobnet_trl import files
+
+    folder = Path(args.run_dir) if args.run_dir else STABILITY_RUNS / args.name
+    if not args.evaluate_only:
+        folder.mkdir(parents=True, exist_ok=True)
+        cmd = stability_command(args.name, args.seeds, args.frames)
+        if args.run_dir:
+            cmd[-1] = f"hydra.run.dir={folder}"
+        print(f"[study] stability run: {' '.join(cmd[2:])}", flush=True)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+        start = time.time()
+        with open(folder / "study.log", "a") as log:
+            subprocess.run(cmd, cwd=REPO, env=env, stdout=log, stderr=log, check=True)
+        (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
+    out = STABILITY_RESULTS / f"{args.name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = json.loads(out.read_text()) if out.is_file() else {}
+    for k, seed in enumerate(args.seeds):
+        record = done.setdefault(f"s{seed}", {})
+        for ckpt in sorted((folder / f"learner_{k}").glob("checkpoint_*.pt")) + sorted(
+                (folder / f"learner_{k}").glob("final.pt")):
+            if ckpt.name in record:
+                continue
+            import torch
+
+            metrics = comparison_metrics(ckpt, "large")
+            state = torch.load(ckpt, map_location="cpu", weights_only=True)
+            record[ckpt.name] = {"frames": int(state["frames"]),
+                                 "median_distance_101_200": metrics["distance"]["steps_101_200"]["median"],
+                                 "converged_radius": metrics["converged_radius"]["median"],
+                                 "return_mean": metrics["return_mean"], "train_reward": state.get("reward_mean")}
+            print(f"[study] s{seed} {ckpt.name}: {record[ckpt.name]['median_distance_101_200']:.3f} m", flush=True)
+        files.write_atomic(out, files.json_writer(done))
+    lines = [f"# Stability at 16 environments: {args.name}", "",
+             "The paper's A2C (preset=paper: 16 agents, 20-step returns, RMSprop 7e-4, entropy 0.01, gamma 0.99) with "
+             "the stabiliser `" + " ".join(STABILISED_PAPER[1:]) + "` (scripts/study.py `STABILISED_PAPER`), DOB-Net "
+             "n=64 on `large`, one population process of the seeds below (`python scripts/study.py stability "
+             f"--name {args.name} --seeds {' '.join(map(str, args.seeds))} --frames {args.frames}`). Every "
+             "checkpoint (every 2 M frames) evaluated as the comparison is: 100 episodes, seed 1000, deterministic "
+             f"policy, median distance over steps 101-200. Test: after {STABILITY_AFTER / 1e6:g} M frames no "
+             f"checkpoint worse than {STABILITY_FACTOR:g} x the run's best. For scale: RISE 0.175 m, DOBC 0.199 m.",
+             ""]
+    curves = {s: {int(v["frames"]): v["median_distance_101_200"] for v in r.values()} for s, r in done.items() if r}
+    all_frames = sorted({f for c in curves.values() for f in c})
+    lines += ["| frames | " + " | ".join(curves) + " |", "|---|" + "---|" * len(curves)]
+    lines += [f"| {f / 1e6:g} M | " + " | ".join(f"{c[f]:.3f}" if f in c else "-" for c in curves.values()) + " |"
+              for f in all_frames]
+    lines += ["", "| seed | best (at) | worst after 10 M (at) | worst / best | checkpoints after 10 M | verdict |",
+              "|---|---|---|---|---|---|"]
+    for s, c in curves.items():
+        v = stability_verdict(c)
+        at = (f"{v['worst_after']:.3f} m ({v['worst_after_frames'] / 1e6:g} M)" if v["worst_after_frames"]
+              else "-")
+        reached = max(c)
+        verdict = ("passed" if v["passed"] else "FAILED") if reached >= args.frames else (
+            f"pending ({reached / 1e6:g} of {args.frames / 1e6:g} M frames)")
+        lines.append(f"| {s} | {v['best']:.3f} m ({v['best_frames'] / 1e6:g} M) | {at} | {v['ratio']:.2f} | "
+                     f"{v['checkpoints_after']} | {verdict} |")
+    wall = folder / "wall_s.txt"
+    if wall.is_file():
+        lines += ["", f"Wall-clock: {float(wall.read_text()):,.0f} s for the whole population process."]
+    files.write_atomic(out.with_suffix(".md"), files.text_writer("\n".join(lines) + "\n"))
+    print("\n".join(lines))
+
+
 def cmd_table(args: argparse.Namespace) -> None:
     rows = []
     for budget_dir in sorted((RESULTS / "evals").glob("*")):
@@ -497,11 +597,18 @@ def main() -> None:
     finetune.add_argument("--scenario", default="large", choices=["large", "small"])
     finetune.add_argument("--envs", type=int, default=64)
     finetune.add_argument("--jobs", type=int, default=1)
+    stab = sub.add_parser("stability", help="the paper's A2C at 16 envs + the stabiliser, K seeds in one process: "
+                                            "train, evaluate every checkpoint, the verdict")
+    stab.add_argument("--name", default="paper16-stabilised-50M")
+    stab.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    stab.add_argument("--frames", type=int, default=50_000_000)
+    stab.add_argument("--run-dir", default=None, help="the population's run folder (default runs/study/stability/NAME)")
+    stab.add_argument("--evaluate-only", action="store_true", help="evaluate the checkpoints found; no training")
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")
     sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
     args = parser.parse_args()
     {"run": cmd_run, "clone": cmd_clone, "finetune": cmd_finetune, "table": cmd_table,
-     "push": cmd_push}[args.command](args)
+     "push": cmd_push, "stability": cmd_stability}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,15 @@ def rp():
     spec.loader.exec_module(module)
     yield module
     sys.modules.pop(spec.name, None)
+
+
+@pytest.fixture
+def sandbox(rp, tmp_path, monkeypatch):
+    """reproduce.py writing into tmp_path: runs/, results/reproduce/, pretrained/."""
+    for name, sub in (("RUNS", "runs"), ("RESULTS", "results"), ("PRETRAINED", "pretrained")):
+        monkeypatch.setattr(rp, name, tmp_path / sub)
+    monkeypatch.setattr(rp, "REPO", tmp_path)
+    return tmp_path
 
 
 def _metrics(d_early: float, d_late: float, r: float = 0.3, ratio: float | None = 2.0, ret: float = -40.0) -> dict:
@@ -49,7 +59,9 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
     text = out.stdout
     # the default recipe: the clone, no RL frames (RECIPE_FRAMES), and the DAgger stage in the estimate
     assert "14 method x scenario groups, 42 seed runs of 0 RL frames" in text
-    assert "DAgger stage: 42 warm start(s)" in text
+    # every seed not done yet (the committed seed files count as done) is one warm start to run
+    states = re.findall(r"s\d (done|missing|partial|final)", text)
+    assert len(states) == 42 and f"DAgger stage: {states.count('missing')} warm start(s)" in text
     for method in ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"):
         assert f"{method}-small [" in text and f"{method}-large [" in text
     assert "dobnet_trl.train" in text and "[reproduce] estimate:" in text
@@ -58,7 +70,7 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
     assert _snapshot(*watched) == before  # nothing created, changed or removed
 
 
-def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp):
+def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, sandbox):
     ppo = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000", "--recipe", "ppo"]))[0]
     assert [t.kind for t in ppo.tasks] == ["population"] and ppo.tasks[0].seeds == [0, 1, 2]
     assert "train.learners=3" in ppo.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in ppo.tasks[0].cmd
@@ -219,3 +231,90 @@ def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp,
                         written.append((view["source"], path)))
     rp.report(args, rp.plan(args))
     assert written == [("subset", out_root / "claims.md"), ("shipped", rp.CLAIMS_DOC)]
+
+
+def _checkpoint(path: Path, cfg: dict, frames: int, loss: float = 0.02) -> Path:
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"cfg": cfg, "frames": frames, "reward_mean": None,
+                "warm_start": {"frames": 768_000, "history": [{"polish_epoch": 30, "loss": loss}]}}, path)
+    return path
+
+
+def _reproduction_cfg(method: str = "a2c", scenario: str = "small", seed: int = 0) -> dict:
+    from omegaconf import OmegaConf
+
+    from dobnet_trl.config import compose
+
+    return OmegaConf.to_container(compose([f"+method={method}", f"disturbance={scenario}", "logger=csv",
+                                           "train.progress_bar=false", "train.total_frames=0", f"seed={seed}"]),
+                                  resolve=True)
+
+
+def test_a_fresh_clone_finds_the_committed_seed_files_instead_of_training_again(rp, sandbox):
+    # runs/ is not in git: a seed shipped to pretrained/seeds/ by an earlier invocation is done on a fresh clone
+    args = rp.parse_args(["--methods", "a2c", "--scenarios", "small"])
+    gdir = rp.group_dir(args, "a2c", "small", 64)
+    committed = rp.seed_file(gdir, 1)
+    assert committed == sandbox / "pretrained" / "seeds" / "a2c-small-s1-default-0M-64envs.pt"
+    _checkpoint(committed, _reproduction_cfg(seed=1), 0)
+    group = rp.plan(args)[0]
+    assert [s.status for s in group.seeds] == ["missing", "done", "missing"]
+    assert group.seeds[1].final == committed and [t.seeds for t in group.tasks] == [[0], [2]]
+    finals = rp.verify_finals([group], args)
+    assert list(finals[("a2c", "small")]) == [1] and finals[("a2c", "small")][1]["checkpoint"] == str(committed)
+    # a run folder that is done takes precedence (it has the curves); the committed copy is the same file
+    run = gdir / "s1"
+    run.mkdir(parents=True)
+    (run / "final.pt").write_bytes(committed.read_bytes())
+    (run / rp.MARKER).write_text(json.dumps({"frames": 0, "reward": None}))
+    assert rp.locate(gdir, 1, 0).final == run / "final.pt"
+
+
+def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox):
+    out_root = sandbox / "results" / "default-0M-64envs"
+    out_root.mkdir(parents=True)
+    earlier = {"small": {"hwa2c_x": {"chosen_seed": 0, "by": "x", "seeds": [{"seed": 0}]}}}
+    (out_root / "training.json").write_text(json.dumps(earlier))
+    ckpt = sandbox / "runs" / "s0" / "final.pt"
+    ckpt.parent.mkdir(parents=True)
+    ckpt.write_bytes(b"a2c seed 0")
+    finals = {("a2c", "small"): {0: {"seed": 0, "reward": None, "clone_loss": 0.04, "frames": 0, "recipe": "r",
+                                     "checkpoint": str(ckpt)}}}
+    rp.ship(finals, rp.parse_args(["--methods", "a2c"]), out_root)
+    record = json.loads((out_root / "training.json").read_text())
+    assert record["small"]["hwa2c_x"] == earlier["small"]["hwa2c_x"]
+    # the record names the committed seed file (loadable from a clone), not the run folder
+    assert record["small"]["a2c"]["seeds"][0]["checkpoint"] == "pretrained/seeds/a2c-small-s0-default-0M-64envs.pt"
+
+
+def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
+    cfg = _reproduction_cfg("a2c", "small", 2)
+    assert rp.adoption_mismatches({"cfg": cfg, "frames": 1280}, cfg, 0) == []  # one critic-only update: the clone
+    other = json.loads(json.dumps(cfg))
+    other["train"]["warm_start_rounds"] = 40
+    other["train"]["progress_bar"] = True  # display only: ignored
+    reasons = rp.adoption_mismatches({"cfg": other, "frames": 0}, cfg, 0)
+    assert reasons == ["train.warm_start_rounds: 40 (reproduction: 60)"]
+    assert "no longer the clone's" in rp.adoption_mismatches({"cfg": cfg, "frames": 10_000_000}, cfg, 0)[0]
+    # adopt: copied to the seed file, recorded, then found as done; a different existing seed file is never replaced
+    src = _checkpoint(sandbox / "elsewhere" / "final.pt", cfg, 1280)
+    bad = _checkpoint(sandbox / "elsewhere" / "r40.pt", other, 0)
+    args = rp.parse_args(["--methods", "a2c", "--scenarios", "small"])
+    with pytest.raises(SystemExit, match="warm_start_rounds: 40"):
+        rp.adopt([src, bad], args)
+    assert not (sandbox / "pretrained").exists()  # nothing adopted when any one is refused
+    rp.adopt([src], args)
+    dst = sandbox / "pretrained" / "seeds" / "a2c-small-s2-default-0M-64envs.pt"
+    assert dst.read_bytes() == src.read_bytes()
+    adopted = json.loads((sandbox / "results" / "default-0M-64envs" / rp.ADOPTED).read_text())
+    assert adopted == {"pretrained/seeds/a2c-small-s2-default-0M-64envs.pt": {"from": "elsewhere/final.pt",
+                                                                              "frames": 1280}}
+    group = rp.plan(args)[0]
+    assert group.seeds[2].status == "done"
+    assert rp.verify_finals([group], args)[("a2c", "small")][2]["adopted_from"] == "elsewhere/final.pt"
+    dst.write_bytes(b"another model")
+    with pytest.raises(SystemExit, match="exists and differs"):
+        rp.adopt([src], args)
+    assert dst.read_bytes() == b"another model"

@@ -294,3 +294,18 @@ def test_zero_rl_frames_without_a_warm_start_are_refused(tmp_path):
         train(compose(["+method=dobnet_n64", *TINY, *NO_WARM, "train.total_frames=0",
                        f"train.run_dir={tmp_path / 'run'}"]))
     assert not (tmp_path / "run").exists()
+
+
+def test_the_stability_verdict_reads_the_checkpoints_after_10M_against_the_best():
+    study = _study()
+    curve = {2_000_000: 0.60, 6_000_000: 0.30, 12_000_000: 0.55, 20_000_000: 0.40}
+    v = study.stability_verdict(curve)
+    assert (v["best"], v["best_frames"], v["worst_after"], v["worst_after_frames"]) == (0.30, 6_000_000, 0.55,
+                                                                                       12_000_000)
+    assert v["passed"] and v["checkpoints_after"] == 2 and v["ratio"] == pytest.approx(0.55 / 0.30)
+    assert not study.stability_verdict({**curve, 30_000_000: 0.61})["passed"]  # 0.61 > 2 x 0.30
+    assert not study.stability_verdict({2_000_000: 0.5})["passed"]  # nothing after 10 M yet: not passed
+    # the run is the paper's A2C at its 16 agents plus the stabiliser, as one population of the seeds
+    cmd = study.stability_command("x", [0, 1, 2], 50_000_000)
+    assert "preset=paper" in cmd and "train.learners=3" in cmd and "train.learners_seeds=[0,1,2]" in cmd
+    assert not any(a.startswith("env.num_envs=") for a in cmd)  # preset=paper's 16
