@@ -622,7 +622,12 @@ def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespac
     # training.json keeps the groups this invocation did not see (`--methods a2c` must not drop hwa2c_x's record)
     selection = json.loads((out_root / "training.json").read_text()) if (out_root / "training.json").is_file() else {}
     recipe_tag = out_root.name
-    for (method, scenario), seeds in sorted(finals.items()):
+    for (method, scenario), found in sorted(finals.items()):
+        # seeds recorded earlier and not seen now (`--seeds 0`) stay in, while their committed file exists
+        earlier = selection.get(scenario, {}).get(method, {}).get("seeds", [])
+        seeds = {int(r["seed"]): {**r, "checkpoint": str(REPO / r["checkpoint"])} for r in earlier
+                 if int(r["seed"]) not in found and (REPO / r["checkpoint"]).is_file()}
+        seeds = dict(sorted({**seeds, **found}.items()))
         chosen, by = select_seed(seeds)
         committed = {s: PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt" for s in seeds}
         # the record names the committed seed file (what a clone of the repository can load), not the run folder
@@ -858,6 +863,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--recipe", default="default", help=f"one of {', '.join(RECIPES)} (RECIPES in this script)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and the estimate; write nothing")
     p.add_argument("--report-only", action="store_true", help="no training or evaluation: tables, figures, claims")
+    p.add_argument("--no-train", action="store_true",
+                   help="train nothing: evaluate, ship and report the seeds that are done (e.g. while the rest "
+                        "trains elsewhere)")
     p.add_argument("--adopt", nargs="+", type=Path, default=[], metavar="CKPT",
                    help="take these finished checkpoints (trained elsewhere with exactly this recipe, e.g. "
                         "scripts/study.py's clones) as seeds instead of training them; refused with the reasons "
@@ -882,6 +890,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         errors.append(f"--frames {args.frames}: must be at least 0")
     if args.dry_run and args.report_only:
         errors.append("--dry-run and --report-only: choose one")
+    if args.no_train and (args.dry_run or args.report_only):
+        errors.append("--no-train evaluates and ships: not with --dry-run or --report-only")
     if args.adopt and (args.dry_run or args.report_only):
         errors.append("--adopt writes seed files: not with --dry-run or --report-only")
     if missing := [str(a) for a in args.adopt if not a.is_file()]:
@@ -903,7 +913,7 @@ def main(argv: list[str] | None = None) -> int:
     print_plan(groups, args)
     if args.dry_run:
         return 0
-    failures = [] if args.report_only else run_tasks(groups, args)
+    failures = [] if args.report_only or args.no_train else run_tasks(groups, args)
     if not args.report_only:
         groups = plan(args)  # what the runs left: a failed task's seeds stay out of the tables
         finals = verify_finals(groups, args)

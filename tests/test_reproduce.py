@@ -101,7 +101,8 @@ def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeyp
 
 @pytest.mark.parametrize("argv", [["--methods", "rise"], ["--scenarios", "collected"], ["--jobs", "0"],
                                   ["--seeds", "1", "1"], ["--recipe", "nope"], ["--frames", "-5"],
-                                  ["--dry-run", "--report-only"]])
+                                  ["--dry-run", "--report-only"], ["--no-train", "--dry-run"],
+                                  ["--adopt", "no-such.pt"]])
 def test_bad_options_are_refused(rp, argv, capsys):
     with pytest.raises(SystemExit) as err:
         rp.parse_args(argv)
@@ -287,6 +288,16 @@ def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox)
     assert record["small"]["hwa2c_x"] == earlier["small"]["hwa2c_x"]
     # the record names the committed seed file (loadable from a clone), not the run folder
     assert record["small"]["a2c"]["seeds"][0]["checkpoint"] == "pretrained/seeds/a2c-small-s0-default-0M-64envs.pt"
+    # a later `--seeds 1` adds seed 1 and keeps seed 0 (its committed file exists); the choice is over both
+    ckpt1 = sandbox / "runs" / "s1" / "final.pt"
+    ckpt1.parent.mkdir(parents=True)
+    ckpt1.write_bytes(b"a2c seed 1")
+    finals = {("a2c", "small"): {1: {"seed": 1, "reward": None, "clone_loss": 0.03, "frames": 0, "recipe": "r",
+                                     "checkpoint": str(ckpt1)}}}
+    rp.ship(finals, rp.parse_args(["--methods", "a2c", "--seeds", "1", "--replace-shipped"]), out_root)
+    a2c = json.loads((out_root / "training.json").read_text())["small"]["a2c"]
+    assert [r["seed"] for r in a2c["seeds"]] == [0, 1] and a2c["chosen_seed"] == 1  # the lower cloning loss
+    assert (sandbox / "pretrained" / "a2c-small.pt").read_bytes() == b"a2c seed 1"
 
 
 def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
