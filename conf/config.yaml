@@ -26,7 +26,8 @@ threads: 1
 # train.total_frames=N runs that PPO stage for N frames after the clone (the keys below are the gentle settings
 # it needs). preset=ppo: PPO from scratch for 5 M frames (the default before the warm start; 0.287 m on
 # `large`); preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe
-# from before the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames).
+# from before the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames);
+# preset=paper_stable: preset=paper plus the stabiliser that keeps its 16 agents from collapsing here.
 train:
   total_frames: 0               # RL frames after the warm start: 0 = the clone (preset=paper: 16 agents x 43.4 h ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)

@@ -405,21 +405,19 @@ def seed_rows(folders: list[tuple[str, str, Path]]) -> list[str]:
     return rows
 
 
-# The paper's A2C at its 16 agents (preset=paper), with the stabiliser this study found (issue 10's stability test):
-# advantage normalisation and per-network gradient clipping (without them the 16-env runs collapse to 9-10 m after
-# 5-6 M frames; with them they swung 0.32-0.88 m between checkpoints up to 8 M, one seed), the learning rate
-# annealed linearly to 0 (what stopped PPO's collapse after 4.4 M) and the asymmetric critic (PREVIEW: the
-# return's spread explained by the future push, so the advantages are less noisy). Everything else is the paper's.
-STABILISED_PAPER = ["preset=paper", "train.normalize_advantage=true", "train.clip_grad=separate",
-                    "train.lr_schedule=linear", "train.critic_preview_steps=[0,5,10,20,40]"]
+# The paper's A2C at its 16 agents with the stabiliser (issue 10's stability test): preset=paper_stable, i.e.
+# preset=paper plus advantage normalisation, per-network clipping, the learning rate annealed linearly to 0, the
+# asymmetric critic and the actor at 0.1 x the paper's rate (conf/preset/paper_stable.yaml says what each measured).
+# The first attempt had all but the last: `--extra train.actor_lr_scale=1.0`.
+STABILISED_PAPER = ["preset=paper_stable"]
 STABILITY_RUNS, STABILITY_RESULTS = RUNS / "stability", RESULTS / "stability"
 STABILITY_AFTER = 10_000_000  # the test: after this many frames, no checkpoint worse than `STABILITY_FACTOR` x best
 STABILITY_FACTOR = 2.0
 
 
-def stability_command(name: str, seeds: list[int], frames: int) -> list[str]:
+def stability_command(name: str, seeds: list[int], frames: int, extra: list[str] = ()) -> list[str]:
     """One population process (train.learners: K seeds of 16 environments in one process, docs/population.md)."""
-    return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, "disturbance=large",
+    return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, *extra, "disturbance=large",
             f"seed={seeds[0]}", f"train.learners={len(seeds)}", f"train.learners_seeds=[{','.join(map(str, seeds))}]",
             f"train.total_frames={frames}", f"hydra.run.dir={STABILITY_RUNS / name}"]
 
@@ -445,7 +443,7 @@ def cmd_stability(args: argparse.Namespace) -> None:
     folder = Path(args.run_dir) if args.run_dir else STABILITY_RUNS / args.name
     if not args.evaluate_only:
         folder.mkdir(parents=True, exist_ok=True)
-        cmd = stability_command(args.name, args.seeds, args.frames)
+        cmd = stability_command(args.name, args.seeds, args.frames, args.extra)
         if args.run_dir:
             cmd[-1] = f"hydra.run.dir={folder}"
         print(f"[study] stability run: {' '.join(cmd[2:])}", flush=True)
@@ -475,28 +473,31 @@ def cmd_stability(args: argparse.Namespace) -> None:
         files.write_atomic(out, files.json_writer(done))
     lines = [f"# Stability at 16 environments: {args.name}", "",
              "The paper's A2C (preset=paper: 16 agents, 20-step returns, RMSprop 7e-4, entropy 0.01, gamma 0.99) with "
-             "the stabiliser `" + " ".join(STABILISED_PAPER[1:]) + "` (scripts/study.py `STABILISED_PAPER`), DOB-Net "
-             "n=64 on `large`, one population process of the seeds below (`python scripts/study.py stability "
-             f"--name {args.name} --seeds {' '.join(map(str, args.seeds))} --frames {args.frames}`). Every "
+             "the stabiliser of `" + " ".join(STABILISED_PAPER + list(args.extra)) + "` (conf/preset/"
+             "paper_stable.yaml" + (", then `--extra`" if args.extra else "") + "), DOB-Net n=64 on `large`, one "
+             "population process of the seeds below (`python scripts/study.py stability "
+             f"--name {args.name} --seeds {' '.join(map(str, args.seeds))} --frames {args.frames}"
+             + (f" --extra {' '.join(args.extra)}" if args.extra else "") + "`). Every "
              "checkpoint (every 2 M frames) evaluated as the comparison is: 100 episodes, seed 1000, deterministic "
-             f"policy, median distance over steps 101-200. Test: after {STABILITY_AFTER / 1e6:g} M frames no "
+             f"policy, median distance over steps 101-200. Test: after {STABILITY_AFTER / 1e6:.3g} M frames no "
              f"checkpoint worse than {STABILITY_FACTOR:g} x the run's best. For scale: RISE 0.175 m, DOBC 0.199 m.",
              ""]
     curves = {s: {int(v["frames"]): v["median_distance_101_200"] for v in r.values()} for s, r in done.items() if r}
     all_frames = sorted({f for c in curves.values() for f in c})
     lines += ["| frames | " + " | ".join(curves) + " |", "|---|" + "---|" * len(curves)]
-    lines += [f"| {f / 1e6:g} M | " + " | ".join(f"{c[f]:.3f}" if f in c else "-" for c in curves.values()) + " |"
+    lines += [f"| {f / 1e6:.3g} M | " + " | ".join(f"{c[f]:.3f}" if f in c else "-" for c in curves.values()) + " |"
               for f in all_frames]
     lines += ["", "| seed | best (at) | worst after 10 M (at) | worst / best | checkpoints after 10 M | verdict |",
               "|---|---|---|---|---|---|"]
     for s, c in curves.items():
         v = stability_verdict(c)
-        at = (f"{v['worst_after']:.3f} m ({v['worst_after_frames'] / 1e6:g} M)" if v["worst_after_frames"]
+        at = (f"{v['worst_after']:.3f} m ({v['worst_after_frames'] / 1e6:.3g} M)" if v["worst_after_frames"]
               else "-")
         reached = max(c)
-        verdict = ("passed" if v["passed"] else "FAILED") if reached >= args.frames else (
-            f"pending ({reached / 1e6:g} of {args.frames / 1e6:g} M frames)")
-        lines.append(f"| {s} | {v['best']:.3f} m ({v['best_frames'] / 1e6:g} M) | {at} | {v['ratio']:.2f} | "
+        # a violation is final (a later, better best only raises the ratio); a pass needs the whole budget
+        verdict = ("FAILED" if v["checkpoints_after"] and not v["passed"] else "passed" if reached >= args.frames
+                   else f"pending ({reached / 1e6:.3g} of {args.frames / 1e6:.3g} M frames)")
+        lines.append(f"| {s} | {v['best']:.3f} m ({v['best_frames'] / 1e6:.3g} M) | {at} | {v['ratio']:.2f} | "
                      f"{v['checkpoints_after']} | {verdict} |")
     wall = folder / "wall_s.txt"
     if wall.is_file():
@@ -599,11 +600,12 @@ def main() -> None:
     finetune.add_argument("--jobs", type=int, default=1)
     stab = sub.add_parser("stability", help="the paper's A2C at 16 envs + the stabiliser, K seeds in one process: "
                                             "train, evaluate every checkpoint, the verdict")
-    stab.add_argument("--name", default="paper16-stabilised-50M")
+    stab.add_argument("--name", default="paper16-stable")
     stab.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     stab.add_argument("--frames", type=int, default=50_000_000)
     stab.add_argument("--run-dir", default=None, help="the population's run folder (default runs/study/stability/NAME)")
     stab.add_argument("--evaluate-only", action="store_true", help="evaluate the checkpoints found; no training")
+    stab.add_argument("--extra", nargs="*", default=[], help="more overrides, e.g. train.actor_lr_scale=0.1")
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")
     sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
     args = parser.parse_args()

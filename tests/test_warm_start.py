@@ -307,5 +307,17 @@ def test_the_stability_verdict_reads_the_checkpoints_after_10M_against_the_best(
     assert not study.stability_verdict({2_000_000: 0.5})["passed"]  # nothing after 10 M yet: not passed
     # the run is the paper's A2C at its 16 agents plus the stabiliser, as one population of the seeds
     cmd = study.stability_command("x", [0, 1, 2], 50_000_000)
-    assert "preset=paper" in cmd and "train.learners=3" in cmd and "train.learners_seeds=[0,1,2]" in cmd
+    assert "preset=paper_stable" in cmd and "train.learners=3" in cmd and "train.learners_seeds=[0,1,2]" in cmd
     assert not any(a.startswith("env.num_envs=") for a in cmd)  # preset=paper's 16
+
+
+def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
+    from dobnet_trl.config import compose
+
+    paper = compose(["+method=dobnet_n64", "preset=paper"])
+    stable = compose(["+method=dobnet_n64", "preset=paper_stable"])
+    changed = {k: stable.train[k] for k in stable.train if stable.train[k] != paper.train[k]}
+    assert changed == {"normalize_advantage": True, "clip_grad": "separate", "lr_schedule": "linear",
+                       "critic_preview_steps": [0, 5, 10, 20, 40], "actor_lr_scale": 0.1}
+    assert stable.env == paper.env and stable.env.num_envs == 16
+    assert (paper.train.optimizer, paper.train.lr, paper.train.entropy_coeff) == ("rmsprop", 7e-4, 0.01)
