@@ -550,13 +550,13 @@ def adopt(paths: list[Path], args: argparse.Namespace) -> None:
         if dst.is_file() and dst.read_bytes() != Path(path).read_bytes():
             errors.append(f"{where}: {_rel(dst)} exists and differs (delete it first to adopt)")
             continue
-        todo.append((Path(path), dst, group))
+        todo.append((Path(path), dst, group, int(state["frames"])))
     if errors:
         raise SystemExit("reproduce.py: nothing adopted:\n  " + "\n  ".join(errors))
-    for src, dst, group in todo:
+    for src, dst, group, frames in todo:
         out_root = RESULTS / group.parent.name
         record = read_adopted(out_root)
-        record[_rel(dst)] = {"from": _rel(src), "frames": int(load_checkpoint(src)["frames"])}
+        record[_rel(dst)] = {"from": _rel(src), "frames": frames}
         dst.parent.mkdir(parents=True, exist_ok=True)
         if not dst.is_file():
             files.write_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
@@ -629,7 +629,7 @@ def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespac
                  if int(r["seed"]) not in found and (REPO / r["checkpoint"]).is_file()}
         seeds = dict(sorted({**seeds, **found}.items()))
         chosen, by = select_seed(seeds)
-        committed = {s: PRETRAINED / "seeds" / f"{method}-{scenario}-s{s}-{recipe_tag}.pt" for s in seeds}
+        committed = {s: seed_file(RUNS / recipe_tag / f"{method}-{scenario}", s) for s in seeds}
         # the record names the committed seed file (what a clone of the repository can load), not the run folder
         selection.setdefault(scenario, {})[method] = {
             "chosen_seed": chosen, "by": by,

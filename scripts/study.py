@@ -137,6 +137,24 @@ def comparison_metrics(ckpt: Path, scenario: str) -> dict:
     return metrics
 
 
+def checkpoint_record(ckpt: Path, scenario: str) -> dict:
+    """One checkpoint's study record: its comparison metrics on `scenario` and its training frames and reward."""
+    import torch
+
+    metrics = comparison_metrics(ckpt, scenario)
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    return {
+        "frames": int(state["frames"]),
+        "median_distance_101_200": metrics["distance"]["steps_101_200"]["median"],
+        "converged_radius": metrics["converged_radius"]["median"],
+        "ratio_to_oracle": metrics.get("median_ratio_to_oracle"),
+        "return_mean": metrics["return_mean"],
+        "train_reward": state.get("reward_mean"),
+        # env frames of the warm start before RL (train.warm_start), not counted in "frames"
+        "warm_start_frames": int((state.get("warm_start") or {}).get("frames", 0)),
+    }
+
+
 def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     """Evaluate every checkpoint of one run not evaluated yet; returns {checkpoint name: metrics}."""
     import torch
@@ -149,18 +167,7 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
         if ckpt.name in done:
             continue
-        metrics = comparison_metrics(ckpt, SCENARIO)
-        state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        done[ckpt.name] = {
-            "frames": int(state["frames"]),
-            "median_distance_101_200": metrics["distance"]["steps_101_200"]["median"],
-            "converged_radius": metrics["converged_radius"]["median"],
-            "ratio_to_oracle": metrics.get("median_ratio_to_oracle"),
-            "return_mean": metrics["return_mean"],
-            "train_reward": state.get("reward_mean"),
-            # env frames of the warm start before RL (train.warm_start), not counted in "frames"
-            "warm_start_frames": int((state.get("warm_start") or {}).get("frames", 0)),
-        }
+        done[ckpt.name] = checkpoint_record(ckpt, SCENARIO)
     out.parent.mkdir(parents=True, exist_ok=True)
     files.write_atomic(out, files.json_writer(done))
     return done
@@ -415,11 +422,11 @@ STABILITY_AFTER = 10_000_000  # the test: after this many frames, no checkpoint 
 STABILITY_FACTOR = 2.0
 
 
-def stability_command(name: str, seeds: list[int], frames: int, extra: list[str] = ()) -> list[str]:
+def stability_command(folder: Path, seeds: list[int], frames: int, extra: list[str] = ()) -> list[str]:
     """One population process (train.learners: K seeds of 16 environments in one process, docs/population.md)."""
     return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, *extra, "disturbance=large",
             f"seed={seeds[0]}", f"train.learners={len(seeds)}", f"train.learners_seeds=[{','.join(map(str, seeds))}]",
-            f"train.total_frames={frames}", f"hydra.run.dir={STABILITY_RUNS / name}"]
+            f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
 
 
 def stability_verdict(curve: dict[int, float], after: int = STABILITY_AFTER, factor: float = STABILITY_FACTOR
@@ -443,9 +450,7 @@ def cmd_stability(args: argparse.Namespace) -> None:
     folder = Path(args.run_dir) if args.run_dir else STABILITY_RUNS / args.name
     if not args.evaluate_only:
         folder.mkdir(parents=True, exist_ok=True)
-        cmd = stability_command(args.name, args.seeds, args.frames, args.extra)
-        if args.run_dir:
-            cmd[-1] = f"hydra.run.dir={folder}"
+        cmd = stability_command(folder, args.seeds, args.frames, args.extra)
         print(f"[study] stability run: {' '.join(cmd[2:])}", flush=True)
         env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
         start = time.time()
@@ -461,14 +466,7 @@ def cmd_stability(args: argparse.Namespace) -> None:
                 (folder / f"learner_{k}").glob("final.pt")):
             if ckpt.name in record:
                 continue
-            import torch
-
-            metrics = comparison_metrics(ckpt, "large")
-            state = torch.load(ckpt, map_location="cpu", weights_only=True)
-            record[ckpt.name] = {"frames": int(state["frames"]),
-                                 "median_distance_101_200": metrics["distance"]["steps_101_200"]["median"],
-                                 "converged_radius": metrics["converged_radius"]["median"],
-                                 "return_mean": metrics["return_mean"], "train_reward": state.get("reward_mean")}
+            record[ckpt.name] = checkpoint_record(ckpt, "large")
             print(f"[study] s{seed} {ckpt.name}: {record[ckpt.name]['median_distance_101_200']:.3f} m", flush=True)
         files.write_atomic(out, files.json_writer(done))
     lines = [f"# Stability at 16 environments: {args.name}", "",
@@ -487,7 +485,8 @@ def cmd_stability(args: argparse.Namespace) -> None:
     lines += ["| frames | " + " | ".join(curves) + " |", "|---|" + "---|" * len(curves)]
     lines += [f"| {f / 1e6:.3g} M | " + " | ".join(f"{c[f]:.3f}" if f in c else "-" for c in curves.values()) + " |"
               for f in all_frames]
-    lines += ["", "| seed | best (at) | worst after 10 M (at) | worst / best | checkpoints after 10 M | verdict |",
+    after = f"{STABILITY_AFTER / 1e6:.3g} M"
+    lines += ["", f"| seed | best (at) | worst after {after} (at) | worst / best | checkpoints after {after} | verdict |",
               "|---|---|---|---|---|---|"]
     for s, c in curves.items():
         v = stability_verdict(c)

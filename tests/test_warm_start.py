@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -306,9 +308,10 @@ def test_the_stability_verdict_reads_the_checkpoints_after_10M_against_the_best(
     assert not study.stability_verdict({**curve, 30_000_000: 0.61})["passed"]  # 0.61 > 2 x 0.30
     assert not study.stability_verdict({2_000_000: 0.5})["passed"]  # nothing after 10 M yet: not passed
     # the run is the paper's A2C at its 16 agents plus the stabiliser, as one population of the seeds
-    cmd = study.stability_command("x", [0, 1, 2], 50_000_000)
+    cmd = study.stability_command(Path("runs/x"), [0, 1, 2], 50_000_000)
     assert "preset=paper_stable" in cmd and "train.learners=3" in cmd and "train.learners_seeds=[0,1,2]" in cmd
     assert not any(a.startswith("env.num_envs=") for a in cmd)  # preset=paper's 16
+    assert cmd[-1] == "hydra.run.dir=runs/x"
 
 
 def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
