@@ -95,7 +95,6 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     torch, so that a planner (scripts/reproduce.py) can tell before it starts whether K seeds fit one process."""
     t = cfg.train
     unsupported = {
-        "train.resume": t.get("resume"),  # one env and RNG for all learners: a learner alone cannot replay it
         # DAgger runs per learner are not written for K learners; train.warm_start_from (which replaces it) is
         # supported: every learner loads that actor
         "train.warm_start": t.get("warm_start") and not t.get("warm_start_from"),

@@ -40,10 +40,11 @@ from dobnet_trl.config import population_unsupported
 from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
-from dobnet_trl.train import (FINAL_NAME, NonFiniteError, TrainingError, TrainingInterrupted, _finish_wandb, _say,
-                              _StopOnSignal, checkpoint_interval, compute_advantages, learner_learning_rates,
-                              learning_rate, make_env, make_logger, make_loss, make_models, make_optimizer,
-                              save_checkpoint, start_run, zero_hidden_at_episode_starts)
+from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, CheckpointError, NonFiniteError, ResetRNGRecorder,
+                              TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
+                              _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
+                              learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
+                              make_optimizer, save_checkpoint, start_run, zero_hidden_at_episode_starts)
 from dobnet_trl.warm_start import warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
@@ -653,6 +654,31 @@ class Population:
             group["lr"] = pop_group["lr"] * factor  # the schedule's current rate, the learner's own
         return out
 
+    @torch.no_grad()
+    def load_learner_optimizer_state(self, k: int, state_dict: dict) -> None:
+        """The inverse of learner_optimizer_state: write an ordinary optimizer state_dict (learner k's) into the
+        population optimizer's slices of learner k. Per-parameter tensors go to the learner's slice; the rest (the
+        step count) is one value for the whole optimizer, equal for learners resumed at the same update."""
+        actor, critic = self.singles[k]
+        single = make_optimizer(self.cfg, make_loss(self.cfg, actor, critic))
+        index = {id(p): i for i, p in enumerate(p for g in single.param_groups for p in g["params"])}
+        saved = {int(i): entry for i, entry in state_dict["state"].items()}
+        for stacked, param, transposed in parameter_pairs(self.actor, self.critic, actor, critic):
+            entry = saved.get(index[id(param)])
+            if not entry:
+                continue
+            target = self.optimizer.state[stacked]
+            for key, value in entry.items():
+                if torch.is_tensor(value) and value.shape == param.shape:
+                    if key not in target:
+                        target[key] = torch.zeros_like(stacked)
+                    learner_slice(target[key], k, transposed).copy_(value)
+                else:
+                    target[key] = value.clone() if torch.is_tensor(value) else value
+        if k == 0:  # the optimizer runs at learner 0's rate (the others scale its steps): take its current rate
+            for pop_group, group in zip(self.optimizer.param_groups, state_dict["param_groups"]):
+                pop_group["lr"] = float(group["lr"])
+
 
 # ---------------------------------------------------------------------------------------------------- training
 LEARNER_DIR = "learner_{}"
@@ -678,11 +704,90 @@ def learner_config(cfg, seed: int, lr: float) -> dict:
     return out
 
 
+def population_resume_paths(resume) -> list[Path] | None:
+    """The K learner checkpoints a train.resume names, when it names a population: a list of checkpoint files
+    (learner k resumes from the k-th), or a population's run folder (learner_0/ ... learner_{K-1}/ inside it, no
+    checkpoint of its own): each learner's checkpoint of the latest frame count that all learners reached
+    (after a kill during the K writes, the folders' latest files can differ). None: an ordinary resume."""
+    if not resume:
+        return None
+    if OmegaConf.is_list(resume) or isinstance(resume, (list, tuple)):
+        return [Path(str(p)) for p in resume]
+    folder = Path(str(resume))
+    if not folder.is_dir() or _checkpoints(folder) or not (folder / LEARNER_DIR.format(0)).is_dir():
+        return None
+    dirs = []
+    while (folder / LEARNER_DIR.format(len(dirs))).is_dir():
+        dirs.append(folder / LEARNER_DIR.format(len(dirs)))
+    names = [{p.name for p in _checkpoints(d)} for d in dirs]
+    common = set.intersection(*names)
+    if not common:
+        raise TrainingError(f"train.resume={folder}: its learner folders hold no checkpoint of the same name "
+                            f"({', '.join(f'{d.name}: {len(n)} checkpoints' for d, n in zip(dirs, names))}); "
+                            "name the K checkpoints to resume as train.resume=[PATH_0,PATH_1,...]")
+    latest = next(p.name for p in reversed(_checkpoints(dirs[0])) if p.name in common)  # final.pt sorts last
+    return [d / latest for d in dirs]
+
+
+def load_population_resume(cfg) -> tuple[dict | None, list[Path]]:
+    """The population train.resume names (population_resume_paths): its K checkpoints, loaded and checked to be
+    one run's learners at one point, as {"cfg": the population's config, "frames", "learners": the states,
+    "paths", "exact"}. They must hold cfg.method, equal frames and updates, and configs that differ in the seed
+    and the learning rate only. "exact": they are one population's checkpoints in their order, with the shared
+    env's RNG state, so the resumed run continues it (at an episode boundary: equal to an uninterrupted run)."""
+    paths = population_resume_paths(cfg.train.get("resume"))
+    if paths is None:
+        return None, []
+    if len(paths) < 2:
+        raise TrainingError(f"train.resume={[str(p) for p in paths]} names one checkpoint: resume a single run "
+                            "with train.resume=PATH (a population needs one checkpoint per learner)")
+    states = [load_checkpoint(p) for p in paths]
+    for path, state in zip(paths, states):
+        if state.get("method") != cfg.method.name:
+            raise TrainingError(f"train.resume checkpoint {path} is for method {state.get('method')!r}, "
+                                f"not {cfg.method.name!r}")
+        if not isinstance(state.get("cfg"), dict):
+            raise CheckpointError(f"checkpoint {path} holds no training config: it cannot be resumed")
+    def behaviour(state: dict) -> dict:
+        flat = _flatten(state["cfg"])
+        return {k: v for k, v in flat.items() if k not in ("seed", "train.lr", "train.learners_seeds")
+                and not _under(k, RESUME_MAY_CHANGE)}
+
+    reference = behaviour(states[0])
+    for path, state in zip(paths[1:], states[1:]):
+        other = behaviour(state)
+        differ = sorted(k for k in reference.keys() | other.keys() if reference.get(k) != other.get(k))
+        if differ:
+            shown = ", ".join(f"{k}: {other.get(k)!r} ({paths[0].name}: {reference.get(k)!r})" for k in differ[:8])
+            raise TrainingError(f"train.resume: {path} is not a learner of the same run as {paths[0]}: its config "
+                                f"differs in {shown}{' ...' if len(differ) > 8 else ''} (learners may differ in "
+                                "their seed and learning rate only)")
+    points = [(int(s["frames"]), int(s["updates"])) for s in states]
+    if len(set(points)) != 1:
+        shown = ", ".join(f"{p} ({f:,} frames, {u} updates)" for p, (f, u) in zip(paths, points))
+        raise TrainingError(f"train.resume: the learners' checkpoints are at different points ({shown}); a "
+                            "population resumes its learners from one point: pick checkpoints of equal frames")
+
+    seeds = [int(s["cfg"]["seed"]) for s in states]
+    if len(set(seeds)) != len(seeds):
+        raise TrainingError(f"train.resume: the checkpoints' seeds repeat ({seeds}): the learners would be copies")
+    lrs = [float(s["cfg"]["train"]["lr"]) for s in states]
+    records = [s.get("population") or {} for s in states]
+    exact = (all(r.get("learner") == k and r.get("seeds") == seeds and r.get("learners") == len(states)
+                 for k, r in enumerate(records)) and records[0].get("env_rng") is not None)
+    pop_cfg = copy.deepcopy(states[0]["cfg"])
+    pop_cfg["seed"] = int(records[0].get("seed", seeds[0])) if exact else seeds[0]
+    pop_cfg["train"].update(learners=len(states), learners_seeds=seeds, lr=lrs[0] if len(set(lrs)) == 1 else lrs)
+    return ({"cfg": pop_cfg, "frames": points[0][0], "learners": states, "paths": paths, "exact": exact}, paths)
+
+
 def _check_population_config(cfg) -> None:
     t = cfg.train
     if int(t.learners) < 1:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
     given = population_unsupported(cfg)
+    if t.get("resume"):  # a resume never runs the warm start again (K clones may go on with RL as one population)
+        given = [name for name in given if name != "train.warm_start"]
     if given:
         hint = (" (the default recipe's DAgger stage: pass train.warm_start=null for RL from scratch, or "
                 "train.warm_start_from=CLONE.pt to fine-tune one clone with K learners)"
@@ -695,29 +800,57 @@ def train_population(cfg) -> float:
     """`python -m dobnet_trl.train +method=NAME train.learners=K`: K learners of cfg.method in one process
     (train.train dispatches here). Returns the learners' mean of their recent mean episode rewards."""
     _check_population_config(cfg)
-    seeds = learner_seeds(cfg)
-    lrs = [float(r) for r in learner_learning_rates(cfg.train)]  # checked (validate_config) before any folder
-    run = start_run(cfg)
+    if not cfg.train.get("resume"):  # checked before any folder (a resume takes them from its checkpoints)
+        learner_seeds(cfg)
+        learner_learning_rates(cfg.train)
+    run = start_run(cfg, population=True)
     try:
+        _check_population_config(run.cfg)
+        seeds = learner_seeds(run.cfg)
+        lrs = [float(r) for r in learner_learning_rates(run.cfg.train)]
         with _StopOnSignal() as stop:
-            return _train_population(run.cfg, run.run_dir, seeds, lrs, stop)
+            return _train_population(run.cfg, run.run_dir, seeds, lrs, stop, run.resume, run.start_note)
     finally:
         run.close()
 
 
-def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], stop) -> float:
+def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], stop, resume: dict | None = None,
+                      start_note: str = "") -> float:
     t = cfg.train
     k_count, num_envs = len(seeds), int(cfg.env.num_envs)
-    dirs = [Path(run_dir) / LEARNER_DIR.format(k) for k in range(k_count)]
-    taken = [d for d in dirs if any(d.glob("*.pt"))]
-    if taken and not bool(t.get("overwrite", False)):
-        raise TrainingError(f"{taken[0]} already holds checkpoints: choose another train.run_dir or pass "
-                            "train.overwrite=true")
+    dirs = [Path(run_dir) / LEARNER_DIR.format(k) for k in range(k_count)]  # start_run refused taken ones
     for d in dirs:
         d.mkdir(parents=True, exist_ok=True)
-    pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=int(cfg.seed), lrs=lrs)
+    frames, updates = 0, 0
+    env_seed = int(cfg.seed)
+    if resume is not None:
+        frames, updates = int(resume["frames"]), int(resume["learners"][0]["updates"])
+        if not resume["exact"]:
+            # no shared env state to continue: seed it anew, but not with the seed whose episodes it began with
+            env_seed += updates
+            _say("note: these checkpoints hold no shared env state to continue (they are not one population's "
+                 "learners in order, or were written before populations recorded it): the resumed run draws other "
+                 "episodes than an uninterrupted one would, from the same distribution")
+        elif not resume["learners"][0].get("at_episode_boundary", False):
+            _say(f"note: resuming from checkpoints taken mid-episode ({frames:,} frames): the episodes in flight "
+                 "restart, so the run will not match an uninterrupted one exactly.")
+    pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=env_seed, lrs=lrs)
+    recorder = next(tr for tr in pop.env.transform if isinstance(tr, ResetRNGRecorder))
     warm = None
-    if t.get("warm_start_from"):
+    recent: list[list[float]] = [[] for _ in range(k_count)]
+    if resume is not None:
+        for k, state in enumerate(resume["learners"]):
+            pop.load_learner(k, actor_state=state["actor"], critic_state=state["critic"])
+            pop.load_learner_optimizer_state(k, state["optimizer"])
+            generator = (state.get("population") or {}).get("generator")
+            if resume["exact"] and generator is not None:
+                pop.generators[k].set_state(generator)
+            recent[k] = list(state.get("recent_rewards", []))
+        warm = resume["learners"][0].get("warm_start")
+        record = resume["learners"][0].get("population") or {}
+        if resume["exact"]:
+            pop.env.base_env.set_rng_state(record["env_rng"])
+    elif t.get("warm_start_from"):
         # RL from an earlier run's actor, as train._train does, for every learner: the seeds then differ in the
         # critics, the minibatches and the episodes only (a fine-tuning recipe over seeds from one clone)
         actor_state, warm = warm_start_source(t.warm_start_from, cfg.method.name)
@@ -727,22 +860,24 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
-    batches = -(-total // per_batch)
+    batches = -(-max(0, total - frames) // per_batch)
     torch.manual_seed(int(cfg.seed))  # the collection's draws (one global RNG for the whole population env)
-    collector = pop.collector(total_frames=batches * pop.frames_per_batch)
+    collector = pop.collector(total_frames=batches * pop.frames_per_batch) if batches else None
+    if resume is not None:
+        torch.set_rng_state(resume["learners"][0]["torch_rng"])  # after the collector's construction, as at first
     logger = make_logger(cfg, run_dir)
     configs = [learner_config(cfg, s, lr) for s, lr in zip(seeds, lrs)]
     every = checkpoint_interval(cfg, num_envs)
     log_every = max(1, int(t.log_every_updates))
     schedule_lr = str(t.get("lr_schedule", "constant")) != "constant"
-    recent: list[list[float]] = [[] for _ in range(k_count)]
-    frames, updates = 0, 0
     rates = f"train.lr {lrs[0]:g}" if len(set(lrs)) == 1 else f"train.lr {', '.join(f'{r:g}' for r in lrs)}"
     _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}; {rates}) x "
-         f"{num_envs} envs x {t.frames_per_env} steps per update, {total:,} frames each, run dir {run_dir}")
+         f"{num_envs} envs x {t.frames_per_env} steps per update, {total:,} frames each, run dir {run_dir}"
+         f"{start_note}")
 
     def checkpoint(name: str, at_boundary: bool) -> list[Path]:
         paths = []
+        env_rng = recorder.state_before_reset if at_boundary else pop.env.base_env.get_rng_state()
         for k in range(k_count):
             actor, critic = pop.learner(k)
             rewards = recent[k]
@@ -754,7 +889,11 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
                 "env_rng": None, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
                 "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"),
                 "recent_rewards": list(rewards), "warm_start": warm,
-                "population": {"learners": k_count, "learner": k, "seeds": seeds, "lrs": lrs},
+                # what a population resume restores (load_population_resume): the shared env's RNG state (at an
+                # episode boundary the one before the collector's reset, which redraws the next episodes), the
+                # population's seed and this learner's minibatch generator
+                "population": {"learners": k_count, "learner": k, "seeds": seeds, "lrs": lrs, "seed": int(cfg.seed),
+                               "env_rng": env_rng, "generator": pop.generators[k].get_state()},
             }
             save_checkpoint(dirs[k] / name, state)
             paths.append(dirs[k] / name)
@@ -762,7 +901,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
 
     start = time.perf_counter()
     try:
-        for data in collector:
+        for data in (collector if collector is not None else ()):
             if schedule_lr:
                 for group in pop.optimizer.param_groups:  # lr_scale: train.actor_lr_scale's actor group
                     group["lr"] = learning_rate(pop.cfg, frames) * group.get("lr_scale", 1.0)
@@ -802,13 +941,14 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         if stop.signum is not None and frames < total:
             paths = checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=at_boundary)
             message = (f"interrupted by {signal.Signals(stop.signum).name} at {frames:,} frames per learner; "
-                       f"checkpoints {paths[0].parent.parent}/learner_*/{paths[0].name} (a population does not "
-                       "resume yet: each is an ordinary checkpoint that evaluate reads)")
+                       f"checkpoints {paths[0].parent.parent}/learner_*/{paths[0].name}. Resume with: python -m "
+                       f"dobnet_trl.train +method={cfg.method.name} train.resume={paths[0].parent.parent}")
             _say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=paths[0])
         paths = checkpoint(FINAL_NAME, at_boundary=at_boundary)
     finally:
-        collector.shutdown()
+        if collector is not None:
+            collector.shutdown()
         if logger is not None and cfg.logger.backend == "wandb":
             _finish_wandb(logger, sys.exc_info()[1])
     means = [sum(r) / len(r) for r in recent if r]

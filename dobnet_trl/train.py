@@ -334,7 +334,10 @@ def train(cfg: DictConfig) -> float:
         raise
     if method_kind(cfg.method.name) != "learned":
         return _run_evaluation_instead(cfg)
-    if int(cfg.train.get("learners", 1)) != 1:  # K learners in one process (issue 15)
+    from dobnet_trl.population import population_resume_paths
+
+    # K learners in one process (issue 15); train.resume naming a population's folder or K checkpoints resumes one
+    if int(cfg.train.get("learners", 1)) != 1 or population_resume_paths(cfg.train.get("resume")) is not None:
         from dobnet_trl.population import train_population
 
         return train_population(cfg)
@@ -612,21 +615,36 @@ class Run:
             self._log_handler = None
 
 
-def start_run(cfg: DictConfig) -> Run:
+def start_run(cfg: DictConfig, population: bool = False) -> Run:
     """Everything before the first update that can refuse a run, in an order that writes nothing when it does:
     load the checkpoint to resume (clear errors naming the file), take its config (refusing conflicting
     overrides), choose the folder (a resume continues in the run's own folder unless told otherwise), refuse or
     set aside existing checkpoints, and only then create the folder, its train.log and its .hydra/ files. A
-    failed start leaves no empty folder behind (hydra creates its run folder before train is called)."""
+    failed start leaves no empty folder behind (hydra creates its run folder before train is called).
+
+    population: a run of train.learners learners (dobnet_trl/population.py), whose checkpoints live in
+    <run dir>/learner_k/; a resume then loads one checkpoint per learner (population.load_population_resume) and
+    run.resume is {"cfg": the population's config, "frames", "learners": the K states, "paths": their files}."""
     hydra_dir = _hydra_output_dir()
     try:
-        resume, resume_path = _load_resume(cfg)
+        if population:
+            from dobnet_trl.population import load_population_resume
+
+            resume, resume_paths = load_population_resume(cfg)
+        else:
+            resume, resume_path = _load_resume(cfg)
+            resume_paths = [resume_path] if resume_path is not None else []
         if resume is not None:
-            cfg = resume_config(cfg, resume, resume_path)
+            cfg = resume_config(cfg, resume, resume_paths[0] if len(resume_paths) == 1 else
+                                f"the learners' checkpoints {', '.join(map(str, resume_paths))}")
         torch.set_num_threads(resolve_threads(cfg))
-        run_dir = _run_dir(cfg, resume_path)
-        in_place = resume_path is not None and _same_dir(resume_path.parent, run_dir)
-        _refuse_existing(run_dir, resume_path, in_place, overwrite=bool(cfg.train.overwrite))
+        home = _resume_home(resume_paths, population)
+        run_dir = _run_dir(cfg, home)
+        in_place = home is not None and _same_dir(home, run_dir)
+        folders = _checkpoint_folders(cfg, run_dir, population)
+        for folder in folders:
+            _refuse_existing(folder, resume_paths[0] if resume_paths else None, in_place,
+                             overwrite=bool(cfg.train.overwrite), home=run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
         try:
@@ -643,14 +661,17 @@ def start_run(cfg: DictConfig) -> Run:
     run = Run(cfg, run_dir, resume, "", handler)
     try:
         if in_place:
-            run.start_note = f"; resuming {resume_path.name} ({int(resume['frames']):,} frames) in place"
-            _prepare_in_place_resume(cfg, run_dir, resume_path, int(resume["frames"]))
+            run.start_note = f"; resuming {resume_paths[0].name} ({int(resume['frames']):,} frames) in place"
+            for folder, path in zip(folders, resume_paths):
+                _prepare_in_place_resume(cfg, folder, path, int(resume["frames"]))
         else:
             if bool(cfg.train.overwrite):
-                old = _checkpoints(run_dir) + [p for p in [run_dir / HYDRA_SUBDIR] if p.is_dir()]
-                _set_aside(run_dir, old, "train.overwrite=true")
-            if resume_path is not None:
-                run.start_note = f"; resuming {resume_path} ({int(resume['frames']):,} frames)"
+                for folder in folders:
+                    old = _checkpoints(folder) + [p for p in [folder / HYDRA_SUBDIR] if p.is_dir()]
+                    _set_aside(folder, old, "train.overwrite=true")
+            if resume_paths:
+                run.start_note = (f"; resuming {', '.join(map(str, resume_paths))} "
+                                  f"({int(resume['frames']):,} frames)")
         remove_stale_checkpoint_temporaries(run_dir)
         _write_hydra_files(run_dir, cfg)
     except BaseException:
@@ -686,17 +707,41 @@ def _same_dir(a: Path, b: Path) -> bool:
     return os.path.abspath(a) == os.path.abspath(b)
 
 
-def _run_dir(cfg: DictConfig, resume_path: Path | None = None) -> Path:
-    """train.run_dir, else (for a resume of a run folder's checkpoint, unless hydra.run.dir is given) the run's
-    own folder, else hydra's run folder (or runs/<timestamp> outside hydra). Does not create it."""
+def _run_dir(cfg: DictConfig, home: Path | None = None) -> Path:
+    """train.run_dir, else (for a resume of a run folder's checkpoints, unless hydra.run.dir is given) the run's
+    own folder `home`, else hydra's run folder (or runs/<timestamp> outside hydra). Does not create it."""
     if cfg.train.get("run_dir"):
         return Path(cfg.train.run_dir)
-    if resume_path is not None and _is_run_checkpoint(resume_path) and not _hydra_run_dir_given():
-        return resume_path.parent
+    if home is not None and not _hydra_run_dir_given():
+        return home
     hydra_dir = _hydra_output_dir()
     if hydra_dir is not None:
         return hydra_dir
     return Path("runs") / time.strftime("%Y-%m-%d_%H-%M-%S")
+
+
+def _resume_home(paths: list[Path], population: bool) -> Path | None:
+    """The run folder a resume of `paths` continues in place: a checkpoint's own folder when this writer named
+    it; for a population, the folder above learner_0/ ... learner_{K-1}/ when path k is in learner_k/. Else None."""
+    if not paths or not all(_is_run_checkpoint(p) for p in paths):
+        return None
+    if not population:
+        return paths[0].parent
+    from dobnet_trl.population import LEARNER_DIR
+
+    homes = {os.path.abspath(p.parent.parent) for p in paths}
+    if len(homes) != 1 or any(p.parent.name != LEARNER_DIR.format(k) for k, p in enumerate(paths)):
+        return None
+    return paths[0].parent.parent
+
+
+def _checkpoint_folders(cfg: DictConfig, run_dir: Path, population: bool) -> list[Path]:
+    """Where the run writes its checkpoints: the run folder, or a population's learner_k/ folders in it."""
+    if not population:
+        return [run_dir]
+    from dobnet_trl.population import LEARNER_DIR
+
+    return [run_dir / LEARNER_DIR.format(k) for k in range(int(cfg.train.learners))]
 
 
 def _is_run_checkpoint(path: Path) -> bool:
@@ -711,14 +756,17 @@ def _checkpoints(run_dir: Path) -> list[Path]:
     return periodic + [p for p in [run_dir / FINAL_NAME] if p.is_file()]
 
 
-def _refuse_existing(run_dir: Path, resume_path: Path | None, in_place: bool, overwrite: bool) -> None:
+def _refuse_existing(run_dir: Path, resume_path: Path | None, in_place: bool, overwrite: bool,
+                     home: Path | None = None) -> None:
+    """Refuse to write into run_dir when it holds another run's checkpoints. home: the folder a resume of that
+    run names (a population's run folder when run_dir is one of its learner_k/ folders; default run_dir)."""
     existing = _checkpoints(run_dir) if run_dir.is_dir() else []
     if not existing or overwrite or in_place:
         return
     if resume_path is None:
         raise TrainingError(
             f"{run_dir} already holds checkpoints ({existing[-1].name}, ...): refusing to overwrite them. "
-            f"Continue that run with train.resume={run_dir}, choose another hydra.run.dir, "
+            f"Continue that run with train.resume={home or run_dir}, choose another hydra.run.dir, "
             "or pass train.overwrite=true (the old checkpoints are then moved to a replaced-<time>/ folder).")
     raise TrainingError(
         f"{run_dir} already holds checkpoints of another run ({existing[-1].name}, ...): refusing to resume "

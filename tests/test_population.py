@@ -281,10 +281,96 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
 
 def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
     base = ["+method=dobnet_n64", "env.num_envs=2", "train.learners=2", "logger=none", f"train.run_dir={tmp_path}"]
-    with pytest.raises(T.TrainingError, match="train.resume"):
-        T.train(make_cfg(*base, f"train.resume={tmp_path}"))
+    with pytest.raises(T.TrainingError, match="collector=multi"):
+        T.train(make_cfg(*base, "collector=multi"))
     with pytest.raises(T.TrainingError, match="learners_seeds"):
         T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
+
+
+# A population run of 2 learners small enough for a test: 4 envs each, 20-step episodes, checkpoints every 2 updates
+RESUMABLE = ["+method=dobnet_n64", "env.num_envs=4", "env.max_steps=20", "train.checkpoint_every_frames=160",
+             "train.progress_bar=false", "logger=none", "train.learners=2", "train.learners_seeds=[3,11]"]
+
+
+def _learner_states(run_dir: Path, name: str = T.FINAL_NAME) -> list[dict]:
+    return [T.load_checkpoint(run_dir / f"learner_{k}" / name) for k in range(2)]
+
+
+def _assert_same_learners(a: list[dict], b: list[dict]) -> None:
+    for x, y in zip(a, b):
+        assert x["frames"] == y["frames"] and x["updates"] == y["updates"]
+        for part in ("actor", "critic"):
+            for name, value in x[part].items():
+                torch.testing.assert_close(y[part][name], value, atol=1e-6, rtol=1e-6, msg=f"{part} {name}")
+        for i, entry in x["optimizer"]["state"].items():
+            for key, value in entry.items():
+                torch.testing.assert_close(y["optimizer"]["state"][i][key], value, atol=1e-6, rtol=1e-5)
+        assert x["optimizer"]["param_groups"][0]["lr"] == pytest.approx(y["optimizer"]["param_groups"][0]["lr"])
+        torch.testing.assert_close(x["population"]["env_rng"], y["population"]["env_rng"])
+        assert x["recent_rewards"] == pytest.approx(y["recent_rewards"])
+
+
+@pytest.mark.parametrize("recipe", [[], ["preset=paper_stable"]], ids=["ppo-adam", "a2c-rmsprop-lr-factors"])
+def test_population_resumed_from_its_checkpoints_matches_the_uninterrupted_run(make_cfg, tmp_path, recipe):
+    """K learners stopped at a checkpoint and resumed (train.resume=[their K checkpoints], into a new folder)
+    end with the weights, optimizer state, shared env RNG and recent returns of the run that went on: weights,
+    optimizer slices, minibatch generators, the shared env and torch RNG, and the step count all come back. The
+    A2C case has two learning rates (the stepped rate factors) and the linear schedule."""
+    extra = recipe + (["train.lr=[7e-4,2.1e-3]", "train.frames_per_env=20"] if recipe else [])
+    T.train(make_cfg(*RESUMABLE, *extra, "train.total_frames=480", f"train.run_dir={tmp_path / 'a'}"))
+    middle = [tmp_path / "a" / f"learner_{k}" / "checkpoint_000000000160.pt" for k in range(2)]
+    T.train(make_cfg(*RESUMABLE, *extra, "train.total_frames=480", f"train.run_dir={tmp_path / 'b'}",
+                     f"train.resume=[{middle[0]},{middle[1]}]"))
+    _assert_same_learners(_learner_states(tmp_path / "a"), _learner_states(tmp_path / "b"))
+    state = T.load_checkpoint(tmp_path / "b" / "learner_1")
+    assert state["cfg"]["train"]["lr"] == (2.1e-3 if recipe else state["cfg"]["train"]["lr"])
+    assert state["cfg"]["seed"] == 11 and state["population"]["seeds"] == [3, 11]
+
+
+def test_population_folder_resumes_in_place_and_an_extension_keeps_every_checkpoint(make_cfg, tmp_path, capsys):
+    """train.resume=<population run folder> without train.learners: each learner continues from its latest
+    checkpoint in its own learner_k/; extending a finished run turns each final.pt into checkpoint_<frames>.pt, so
+    nothing written before is lost."""
+    run = tmp_path / "run"
+    T.train(make_cfg(*RESUMABLE, "train.total_frames=160", f"train.run_dir={run}"))
+    first = _learner_states(run)
+    T.train(make_cfg("+method=dobnet_n64", "train.warm_start=null", *PLAIN_RL[:2], "train.total_frames=320",
+                     "logger=none", "train.progress_bar=false", f"train.resume={run}"))
+    assert "in place" in capsys.readouterr().out
+    for k in range(2):
+        names = sorted(p.name for p in (run / f"learner_{k}").glob("*.pt"))
+        assert names == ["checkpoint_000000000160.pt", "final.pt"]
+        kept = T.load_checkpoint(run / f"learner_{k}" / "checkpoint_000000000160.pt")
+        assert all(torch.equal(kept["actor"][n], v) for n, v in first[k]["actor"].items())
+    final = _learner_states(run)
+    assert [s["frames"] for s in final] == [320, 320] and [s["cfg"]["seed"] for s in final] == [3, 11]
+
+
+def test_population_resume_refuses_checkpoints_that_are_not_one_runs_learners(make_cfg, tmp_path):
+    """Learners from different points or runs are refused with the files named, before any folder is written;
+    K ordinary runs of one config resume as one population (their own episodes are not replayed)."""
+    ordinary = []
+    for seed, frames in [(0, 160), (1, 160), (2, 80)]:
+        folder = tmp_path / f"s{seed}"
+        T.train(make_cfg(*RESUMABLE[:-2], f"seed={seed}", f"train.total_frames={frames}",
+                         f"train.run_dir={folder}"))
+        ordinary.append(folder / T.FINAL_NAME)
+    out = tmp_path / "out"
+    with pytest.raises(T.TrainingError, match=r"different points .*s2/final.pt \(80 frames"):
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{ordinary[2]}]",
+                         f"train.run_dir={out}"))
+    T.train(make_cfg(*RESUMABLE[:-2], "env.num_envs=2", "seed=5", "train.total_frames=160",
+                     f"train.run_dir={tmp_path / 'other'}"))
+    with pytest.raises(T.TrainingError, match=r"not a learner of the same run .*env.num_envs: 2"):
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{tmp_path / 'other' / T.FINAL_NAME}]",
+                         f"train.run_dir={out}"))
+    with pytest.raises(T.TrainingError, match="names one checkpoint"):
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]}]", f"train.run_dir={out}"))
+    assert not out.exists()
+    T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{ordinary[1]}]", "train.total_frames=240",
+                     f"train.run_dir={out}"))
+    final = _learner_states(out)
+    assert [s["frames"] for s in final] == [240, 240] and [s["cfg"]["seed"] for s in final] == [0, 1]
 
 
 @pytest.mark.parametrize("overrides,pattern", [
