@@ -666,7 +666,7 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
                 _prepare_in_place_resume(cfg, folder, path, int(resume["frames"]))
         else:
             if bool(cfg.train.overwrite):
-                for folder in folders:
+                for folder in dict.fromkeys([*folders, run_dir]):  # a population's .hydra/ is in run_dir
                     old = _checkpoints(folder) + [p for p in [folder / HYDRA_SUBDIR] if p.is_dir()]
                     _set_aside(folder, old, "train.overwrite=true")
             if resume_paths:

@@ -429,6 +429,17 @@ def stability_command(folder: Path, seeds: list[int], frames: int, extra: list[s
             f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
 
 
+def stability_resume_command(folder: Path, frames: int) -> list[str] | None:
+    """The command that continues an interrupted stability run in its folder (a population resumes all its
+    learners, docs/population.md), or None: nothing to resume (no checkpoints yet, or every learner finished)."""
+    learners = sorted(folder.glob("learner_*"))
+    if not learners or not any(d.glob("checkpoint_*.pt") for d in learners):
+        return None
+    if all((d / "final.pt").is_file() for d in learners):
+        return None
+    return [sys.executable, "-m", "dobnet_trl.train", *BASE, f"train.resume={folder}", f"train.total_frames={frames}"]
+
+
 def stability_verdict(curve: dict[int, float], after: int = STABILITY_AFTER, factor: float = STABILITY_FACTOR
                       ) -> dict:
     """curve: frames -> median distance 101-200 of one learner's checkpoints. Best over the whole run; the worst
@@ -448,15 +459,21 @@ def cmd_stability(args: argparse.Namespace) -> None:
     from dobnet_trl import files
 
     folder = Path(args.run_dir) if args.run_dir else STABILITY_RUNS / args.name
-    if not args.evaluate_only:
+    finished = folder.is_dir() and all((folder / f"learner_{k}" / "final.pt").is_file()
+                                        for k in range(len(args.seeds)))
+    if not args.evaluate_only and not finished:
         folder.mkdir(parents=True, exist_ok=True)
-        cmd = stability_command(folder, args.seeds, args.frames, args.extra)
+        # an interrupted run (its learners' checkpoints, no final.pt) continues where it stopped
+        cmd = (stability_resume_command(folder, args.frames)
+               or stability_command(folder, args.seeds, args.frames, args.extra))
         print(f"[study] stability run: {' '.join(cmd[2:])}", flush=True)
         env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
         start = time.time()
         with open(folder / "study.log", "a") as log:
             subprocess.run(cmd, cwd=REPO, env=env, stdout=log, stderr=log, check=True)
-        (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
+        wall = folder / "wall_s.txt"  # summed over the run's starts
+        before = float(wall.read_text()) if wall.is_file() else 0.0
+        wall.write_text(f"{before + time.time() - start:.0f}")
     out = STABILITY_RESULTS / f"{args.name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     done = json.loads(out.read_text()) if out.is_file() else {}

@@ -344,6 +344,15 @@ def test_population_folder_resumes_in_place_and_an_extension_keeps_every_checkpo
         assert all(torch.equal(kept["actor"][n], v) for n, v in first[k]["actor"].items())
     final = _learner_states(run)
     assert [s["frames"] for s in final] == [320, 320] and [s["cfg"]["seed"] for s in final] == [3, 11]
+    # a new run over it with train.overwrite=true moves every learner's checkpoints and the .hydra/ aside first
+    (run / ".hydra").mkdir()  # what a CLI run writes there (in-process runs write none)
+    (run / ".hydra" / "config.yaml").write_text("the first run's config")
+    T.train(make_cfg(*RESUMABLE, "train.total_frames=160", "train.overwrite=true", f"train.run_dir={run}"))
+    for k in range(2):
+        (aside,) = (run / f"learner_{k}").glob("replaced-*")
+        assert sorted(p.name for p in aside.iterdir()) == ["checkpoint_000000000160.pt", "final.pt"]
+        assert T.load_checkpoint(aside / "final.pt")["frames"] == 320
+    assert any((aside / ".hydra").is_dir() for aside in run.glob("replaced-*"))
 
 
 def test_population_resume_refuses_checkpoints_that_are_not_one_runs_learners(make_cfg, tmp_path):

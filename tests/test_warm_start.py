@@ -314,6 +314,22 @@ def test_the_stability_verdict_reads_the_checkpoints_after_10M_against_the_best(
     assert cmd[-1] == "hydra.run.dir=runs/x"
 
 
+def test_an_interrupted_stability_run_resumes_as_one_population(tmp_path):
+    """study.py stability continues an interrupted population in its folder (train.resume=<folder>), starts one
+    where there is none, and trains nothing once every learner has its final.pt."""
+    study = _study()
+    assert study.stability_resume_command(tmp_path, 50_000_000) is None  # nothing there: a fresh run
+    for k in range(3):
+        (tmp_path / f"learner_{k}").mkdir()
+        (tmp_path / f"learner_{k}" / "checkpoint_000032088000.pt").write_bytes(b"x")
+    cmd = study.stability_resume_command(tmp_path, 50_000_000)
+    assert f"train.resume={tmp_path}" in cmd and "train.total_frames=50000000" in cmd
+    assert not any(a.startswith(("train.learners", "preset=")) for a in cmd)  # from the checkpoints
+    for k in range(3):
+        (tmp_path / f"learner_{k}" / "final.pt").write_bytes(b"x")
+    assert study.stability_resume_command(tmp_path, 50_000_000) is None
+
+
 def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
     from dobnet_trl.config import compose
 
@@ -324,3 +340,25 @@ def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
                        "critic_preview_steps": [0, 5, 10, 20, 40], "actor_lr_scale": 0.1}
     assert stable.env == paper.env and stable.env.num_envs == 16
     assert (paper.train.optimizer, paper.train.lr, paper.train.entropy_coeff) == ("rmsprop", 7e-4, 0.01)
+
+
+def test_clones_of_two_seeds_go_on_with_rl_as_one_population(tmp_path, capsys):
+    """K finished clones (0 RL frames) resume as one population (train.resume=[K clones]): no second warm start,
+    each learner starts from its own clone and keeps its warm-start record, and the critic-only first updates
+    of an ordinary run come with it (the recipe's 200: after one update the actor is still exactly the clone)."""
+    clones = []
+    for seed in (0, 1):
+        train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=0", f"seed={seed}",
+                       f"train.run_dir={tmp_path / f's{seed}'}"]))
+        clones.append(tmp_path / f"s{seed}" / "final.pt")
+    capsys.readouterr()
+    train(compose(["+method=dobnet_n64", f"train.resume=[{clones[0]},{clones[1]}]", "train.total_frames=80",
+                   "train.progress_bar=false", "logger=none",
+                   f"train.run_dir={tmp_path / 'rl'}"]))
+    out = capsys.readouterr().out
+    assert "warm start round" not in out and "2 learners (seeds [0, 1]" in out
+    for k, clone in enumerate(clones):
+        source, state = load_checkpoint(clone), load_checkpoint(tmp_path / "rl" / f"learner_{k}")
+        assert state["frames"] == 80 and state["warm_start"]["teacher"] == "dobc"
+        assert all(torch.equal(state["actor"][n], v) for n, v in source["actor"].items())
+        assert any(not torch.equal(state["critic"][n], v) for n, v in source["critic"].items())
