@@ -322,6 +322,20 @@ def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict
     return rounds * rollout + steps * step
 
 
+def measured_clone_seconds(out_root: Path) -> dict[str, list[float]]:
+    """method -> the DAgger wall-clock of its finished clones of this recipe, as training.json records them
+    (each run measured its own, on the machine and under the load it had), for the estimate's calibration."""
+    path = out_root / "training.json"
+    if not path.is_file():
+        return {}
+    found: dict[str, list[float]] = {}
+    for per_method in json.loads(path.read_text()).values():
+        for method, record in per_method.items():
+            found.setdefault(method, []).extend(float(r["dagger_seconds"]) for r in record.get("seeds", [])
+                                                if r.get("dagger_seconds"))
+    return {m: v for m, v in found.items() if v}
+
+
 def schedule(durations: list[float], jobs: int, cores: int) -> float:
     """Wall-clock of running these one-thread processes `jobs` at a time, longest first (LPT); more jobs than
     cores share them."""
@@ -365,14 +379,40 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
             return 0.0
         return len(t.seeds) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
 
+    # Calibration on this recipe's finished clones: a method's own median wall-clock where it has finished seeds,
+    # else the bench's estimate times the median ratio (measured / bench) over the methods that have
+    measured = measured_clone_seconds(results_dir(args, groups)) if clones and warm_tasks else {}
+    median = lambda values: sorted(values)[len(values) // 2]  # noqa: E731 (upper median: no numpy here)
+    bench_of = {g.method: clone_seconds(g.method, g.num_envs, g.warm_start, clones)
+                for g in groups if g.warm_start and clones}
+    ratios = [median(v) / bench_of[m] for m, v in measured.items() if m in bench_of]
+    ratio = median(ratios) if ratios else None
+
+    def measured_dagger_seconds(g: Group, t: Task) -> float:
+        if not dagger_seconds(g, t):
+            return 0.0
+        own = measured.get(t.method)
+        return len(t.seeds) * (median(own) if own else bench_of[t.method] * ratio)
+
     if warm_tasks:
         lines.append(f"DAgger stage: {len(warm_tasks)} warm start(s), " + (
             f"{sum(dagger_seconds(g, t) for g, t in warm_tasks):,.0f} s of process time from {_rel(CLONE_BENCH)} "
             "(one round's rollout and one cloning step per method; rounds x rollout + cloning steps x step)"
             if clones else f"not estimated: {_rel(CLONE_BENCH)} is missing (python -m benchmarks.bench clone "
             f"--json {_rel(CLONE_BENCH)})"))
-    for name, factor in variants:
-        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0) + dagger_seconds(g, t)
+        if ratio is not None:
+            runs = sum(len(v) for v in measured.values())
+            lines.append(
+                f"  measured: {runs} finished clone(s) of this recipe took "
+                + ", ".join(f"{m} {median(v):,.0f} s" for m, v in sorted(measured.items()))
+                + f" (median per method; training.json), {ratio:.2f}x the bench's estimate (median over methods): "
+                f"{sum(measured_dagger_seconds(g, t) for g, t in warm_tasks):,.0f} s for the missing ones (a "
+                "method's own median where it has one, else the bench x that ratio)")
+    rows = [(name, factor, dagger_seconds) for name, factor in variants]
+    if ratio is not None:
+        rows.append(("calibrated on the finished clones", 1.0, measured_dagger_seconds))
+    for name, factor, dagger in rows:
+        per = [task_seconds(t, speeds, factor if g.algorithm == "ppo" else 1.0) + dagger(g, t)
                for g in groups for t in g.tasks]
         wall = schedule(per, args.jobs, cores)
         lines.append(f"training {name}: {sum(per):,.0f} s of process time, {wall:,.0f} s wall-clock "
@@ -460,8 +500,11 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
                 continue
             reward = state.get("reward_mean")
             history = (state.get("warm_start") or {}).get("history") or [{}]
+            seconds = (state.get("warm_start") or {}).get("seconds")
             record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
                       "clone_loss": history[-1].get("loss"),
+                      # the DAgger stage's wall-clock as the run measured it: what calibrates the estimate
+                      "dagger_seconds": None if seconds is None else round(float(seconds), 1),
                       "recipe": recipe_signature(state["cfg"], frames, state.get("warm_start")),
                       "checkpoint": str(st.final)}
             if _rel(st.final) in adopted:

@@ -329,3 +329,26 @@ def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
     with pytest.raises(SystemExit, match="exists and differs"):
         rp.adopt([src], args)
     assert dst.read_bytes() == b"another model"
+
+
+def test_the_estimate_is_calibrated_on_the_recipes_finished_clones(rp, sandbox):
+    """training.json's recorded DAgger wall-clock calibrates the estimate: a method with finished clones costs its
+    own median per missing seed, the others the bench's estimate times the median measured / bench ratio."""
+    args = rp.parse_args(["--methods", "a2c", "ra2c_x", "--scenarios", "small", "large"])
+    groups = rp.plan(args)
+    out_root = rp.results_dir(args, groups)
+    out_root.mkdir(parents=True)
+    bench = rp.clone_seconds("a2c", 64, groups[0].warm_start, rp.clone_speeds())
+    seeds = [{"seed": s, "dagger_seconds": 2.0 * bench + s} for s in (0, 1, 2)]
+    (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"seeds": seeds}}}))
+    assert rp.measured_clone_seconds(out_root) == {"a2c": [2.0 * bench, 2.0 * bench + 1, 2.0 * bench + 2]}
+    lines = rp.estimate(groups, args)
+    measured = next(line for line in lines if line.strip().startswith("measured:"))
+    assert "3 finished clone(s)" in measured and "2.00x the bench's estimate" in measured
+    # the 12 missing runs (no seed file in the sandbox): 6 of a2c at its own median, 6 of ra2c_x at the bench's
+    # estimate times a2c's measured / bench ratio
+    ra2c = rp.clone_seconds("ra2c_x", 64, groups[0].warm_start, rp.clone_speeds())
+    own = 2.0 * bench + 1
+    expected = 6 * own + 6 * ra2c * own / bench
+    assert f"{expected:,.0f} s for the missing ones" in measured
+    assert any(line.startswith("training calibrated on the finished clones") for line in lines)
