@@ -788,7 +788,36 @@ def tables_markdown(view: dict) -> str:
     for s in ("large", "small", "collected"):
         if s in view["metrics"]:
             parts += [f"### {names[s]}", "", seed_table(view["metrics"][s]), ""]
-    return "\n".join(parts)
+    compute = compute_markdown(view["training"])
+    return "\n".join(parts + ([compute, ""] if compute else []))
+
+
+def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
+    """The compute the finished runs recorded: per method and scenario the DAgger stage's wall-clock per seed
+    (median, min-max) and summed, and the total. Seeds without a record (trained before it existed) are counted."""
+    import statistics
+
+    from dobnet_trl.plotting import LABELS
+
+    rows, total, unrecorded = [], 0.0, 0
+    for scenario in SCENARIOS:
+        for method in METHODS:
+            seeds = training.get(scenario, {}).get(method, [])
+            times = sorted(float(r["dagger_seconds"]) for r in seeds if r.get("dagger_seconds"))
+            unrecorded += len(seeds) - len(times)
+            if times:
+                total += sum(times)
+                rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(times)} | {statistics.median(times):,.0f} "
+                            f"[{times[0]:,.0f}-{times[-1]:,.0f}] | {sum(times) / 3600:.2f} |")
+    if not rows:
+        return ""
+    return "\n".join([
+        "### Compute", "",
+        "Wall-clock of each seed's training as the run measured it (the DAgger stage; one process, one torch thread, "
+        "on the 2-core machine with other jobs beside it, so the spread is mostly load)." +
+        (f" {unrecorded} finished seed(s) carry no record." if unrecorded else ""), "",
+        "| scenario | method | seeds | per seed [s], median [min-max] | sum [h] |", "|---|---|---|---|---|",
+        *rows, f"| all | | {sum(int(r.split('|')[3]) for r in rows)} | | {total / 3600:.2f} |"])
 
 
 def figures(view: dict, out_root: Path) -> list[Path]:

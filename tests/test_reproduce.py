@@ -352,3 +352,14 @@ def test_the_estimate_is_calibrated_on_the_recipes_finished_clones(rp, sandbox):
     expected = 6 * own + 6 * ra2c * own / bench
     assert f"{expected:,.0f} s for the missing ones" in measured
     assert any(line.startswith("training calibrated on the finished clones") for line in lines)
+
+
+def test_the_compute_table_sums_the_recorded_wall_clock(rp):
+    training = {"small": {"a2c": [{"seed": 0, "dagger_seconds": 1000.0}, {"seed": 1, "dagger_seconds": 1400.0},
+                                  {"seed": 2}]},
+                "large": {"dobnet_n64": [{"seed": 0, "dagger_seconds": 3600.0}]}}
+    text = rp.compute_markdown(training)
+    assert "| small | A2C | 2 | 1,200 [1,000-1,400] | 0.67 |" in text
+    assert "| large | DOB-Net n=64 | 1 | 3,600 [3,600-3,600] | 1.00 |" in text
+    assert "| all | | 3 | | 1.67 |" in text and "1 finished seed(s) carry no record" in text
+    assert rp.compute_markdown({"small": {"a2c": [{"seed": 0}]}}) == ""
