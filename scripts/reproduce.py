@@ -381,8 +381,9 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
 
     # Calibration on this recipe's finished clones: a method's own median wall-clock where it has finished seeds,
     # else the bench's estimate times the median ratio (measured / bench) over the methods that have
+    from statistics import median
+
     measured = measured_clone_seconds(results_dir(args, groups)) if clones and warm_tasks else {}
-    median = lambda values: sorted(values)[len(values) // 2]  # noqa: E731 (upper median: no numpy here)
     bench_of = {g.method: clone_seconds(g.method, g.num_envs, g.warm_start, clones)
                 for g in groups if g.warm_start and clones}
     ratios = [median(v) / bench_of[m] for m, v in measured.items() if m in bench_of]
