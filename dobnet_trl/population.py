@@ -899,7 +899,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
             paths.append(dirs[k] / name)
         return paths
 
-    start = time.perf_counter()
+    start, frames_start = time.perf_counter(), frames  # the speed counts this process's frames (not a resume's)
     try:
         for data in (collector if collector is not None else ()):
             if schedule_lr:
@@ -931,7 +931,8 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
                 for k in range(k_count):
                     for key, v in values.items():
                         logger.log_scalar(f"{LEARNER_DIR.format(k)}/train/{key}", v[k], step=frames)
-                logger.log_scalar("train/frames_per_s", k_count * frames / max(time.perf_counter() - start, 1e-9),
+                logger.log_scalar("train/frames_per_s",
+                                  k_count * (frames - frames_start) / max(time.perf_counter() - start, 1e-9),
                                   step=frames)
             if frames % every == 0 and frames < total:
                 checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=True)
@@ -952,7 +953,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         if logger is not None and cfg.logger.backend == "wandb":
             _finish_wandb(logger, sys.exc_info()[1])
     means = [sum(r) / len(r) for r in recent if r]
-    fps = k_count * frames / max(time.perf_counter() - start, 1e-9)
+    fps = k_count * (frames - frames_start) / max(time.perf_counter() - start, 1e-9)
     result = sum(means) / len(means) if means else float("nan")
     _say(f"done: {k_count} learners x {frames:,} frames ({fps:,.0f} frames/s in all), mean episode reward "
          f"{result:.2f}; checkpoints {paths[0].parent.parent}/learner_*/{FINAL_NAME}")

@@ -1,10 +1,11 @@
 # @package _global_
 # The paper's A2C at its 16 agents (preset=paper, every paper hyperparameter unchanged) plus the stabiliser that
 # keeps it from collapsing here (docs/training-recipe.md, "Stability at the paper's 16 environments"). Measured on
-# DOB-Net n=64, `large`, seeds 0-2 in one population (python scripts/study.py stability --extra
-# train.actor_lr_scale=0.1): 0.541/0.542/0.549 m at 2 M frames, 0.232-0.242 m at 12 M, every checkpoint within
-# 1.2x of the best so far; without the actor's 0.1 x rate (the other four keys alone) seed 0 collapsed from
-# 0.25 to 9.3 m at 9.4 M frames and seed 2 swung 0.24 -> 2.2 m.
+# DOB-Net n=64, `large`, seeds 0-2 in one population (python scripts/study.py stability), 50 M frames: no
+# collapse, 0.54 m at 2 M frames -> 0.185-0.188 m at best; after 10 M the worst checkpoint was 1.67x / 2.06x /
+# 1.71x of its seed's best (seed 1's 0.381 m at 18 M fails the 2x test by one checkpoint). Without the actor's
+# 0.1 x rate (the other four keys alone) seed 0 collapsed from 0.25 to 9.3 m at 9.4 M frames and seed 2 swung
+# 0.24 -> 2.2 m.
 defaults:
   - paper
 train:
