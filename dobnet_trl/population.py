@@ -748,6 +748,7 @@ def load_population_resume(cfg) -> tuple[dict | None, list[Path]]:
                                 f"not {cfg.method.name!r}")
         if not isinstance(state.get("cfg"), dict):
             raise CheckpointError(f"checkpoint {path} holds no training config: it cannot be resumed")
+
     def behaviour(state: dict) -> dict:
         flat = _flatten(state["cfg"])
         return {k: v for k, v in flat.items() if k not in ("seed", "train.lr", "train.learners_seeds")
@@ -847,6 +848,8 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
                 pop.generators[k].set_state(generator)
             recent[k] = list(state.get("recent_rewards", []))
         warm = resume["learners"][0].get("warm_start")
+        # each learner keeps its own warm-start record (K clones of K seeds each have their own DAgger history)
+        warms = [state.get("warm_start") for state in resume["learners"]]
         record = resume["learners"][0].get("population") or {}
         if resume["exact"]:
             pop.env.base_env.set_rng_state(record["env_rng"])
@@ -858,6 +861,8 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
             pop.load_learner(k, actor_state=actor_state)
         _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({warm['from_frames']:,} RL frames)")
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
+    if resume is None:
+        warms = [warm] * k_count  # none, or the one actor every learner started from (train.warm_start_from)
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
     batches = -(-max(0, total - frames) // per_batch)
@@ -888,7 +893,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
                 # the population's env and RNG are shared: no state that would replay this learner's episodes
                 "env_rng": None, "torch_rng": torch.get_rng_state(), "at_episode_boundary": at_boundary,
                 "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"),
-                "recent_rewards": list(rewards), "warm_start": warm,
+                "recent_rewards": list(rewards), "warm_start": warms[k],
                 # what a population resume restores (load_population_resume): the shared env's RNG state (at an
                 # episode boundary the one before the collector's reset, which redraws the next episodes), the
                 # population's seed and this learner's minibatch generator

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -359,6 +360,7 @@ def test_clones_of_two_seeds_go_on_with_rl_as_one_population(tmp_path, capsys):
     assert "warm start round" not in out and "2 learners (seeds [0, 1]" in out
     for k, clone in enumerate(clones):
         source, state = load_checkpoint(clone), load_checkpoint(tmp_path / "rl" / f"learner_{k}")
-        assert state["frames"] == 80 and state["warm_start"]["teacher"] == "dobc"
+        assert state["frames"] == 80  # and its own DAgger record (json: the records hold NaN distances)
+        assert json.dumps(state["warm_start"], sort_keys=True) == json.dumps(source["warm_start"], sort_keys=True)
         assert all(torch.equal(state["actor"][n], v) for n, v in source["actor"].items())
         assert any(not torch.equal(state["critic"][n], v) for n, v in source["critic"].items())
