@@ -847,9 +847,9 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
             if resume["exact"] and generator is not None:
                 pop.generators[k].set_state(generator)
             recent[k] = list(state.get("recent_rewards", []))
-        warm = resume["learners"][0].get("warm_start")
         # each learner keeps its own warm-start record (K clones of K seeds each have their own DAgger history)
         warms = [state.get("warm_start") for state in resume["learners"]]
+        warm = warms[0]
         record = resume["learners"][0].get("population") or {}
         if resume["exact"]:
             pop.env.base_env.set_rng_state(record["env_rng"])

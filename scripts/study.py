@@ -155,19 +155,25 @@ def checkpoint_record(ckpt: Path, scenario: str) -> dict:
     }
 
 
+def record_new_checkpoints(folder: Path, record: dict, scenario: str, label: str | None = None) -> dict:
+    """Add to `record` ({checkpoint name: checkpoint_record}) every checkpoint of `folder` not in it yet, in frame
+    order, final.pt last; with `label`, print each one's distance."""
+    for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
+        if ckpt.name in record:
+            continue
+        record[ckpt.name] = checkpoint_record(ckpt, scenario)
+        if label is not None:
+            print(f"[study] {label} {ckpt.name}: {record[ckpt.name]['median_distance_101_200']:.3f} m", flush=True)
+    return record
+
+
 def evaluate_run(arm: str, seed: int, frames: int) -> dict:
     """Evaluate every checkpoint of one run not evaluated yet; returns {checkpoint name: metrics}."""
-    import torch
-
     from dobnet_trl import files
 
     out = RESULTS / "evals" / budget_name(frames) / f"{arm}-s{seed}.json"
     done = json.loads(out.read_text()) if out.is_file() else {}
-    folder = run_dir(arm, seed, frames)
-    for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
-        if ckpt.name in done:
-            continue
-        done[ckpt.name] = checkpoint_record(ckpt, SCENARIO)
+    record_new_checkpoints(run_dir(arm, seed, frames), done, SCENARIO)
     out.parent.mkdir(parents=True, exist_ok=True)
     files.write_atomic(out, files.json_writer(done))
     return done
@@ -479,12 +485,7 @@ def cmd_stability(args: argparse.Namespace) -> None:
     done = json.loads(out.read_text()) if out.is_file() else {}
     for k, seed in enumerate(args.seeds):
         record = done.setdefault(f"s{seed}", {})
-        for ckpt in sorted((folder / f"learner_{k}").glob("checkpoint_*.pt")) + sorted(
-                (folder / f"learner_{k}").glob("final.pt")):
-            if ckpt.name in record:
-                continue
-            record[ckpt.name] = checkpoint_record(ckpt, "large")
-            print(f"[study] s{seed} {ckpt.name}: {record[ckpt.name]['median_distance_101_200']:.3f} m", flush=True)
+        record_new_checkpoints(folder / f"learner_{k}", record, "large", label=f"s{seed}")
         files.write_atomic(out, files.json_writer(done))
     lines = [f"# Stability at 16 environments: {args.name}", "",
              "The paper's A2C (preset=paper: 16 agents, 20-step returns, RMSprop 7e-4, entropy 0.01, gamma 0.99) with "
