@@ -1152,6 +1152,16 @@ def _hydra_main():
             return train(cfg)
         except TrainingInterrupted as err:  # already said (one line, with the resume command): no traceback
             raise SystemExit(err.exit_code) from None
+        except TrainingError as err:  # a refused config or run folder: the message names the problem; hydra
+            # would print a traceback of our own raise before it. A sweep's job re-raises: its launcher (joblib,
+            # submitit) reports a job's exception, where a SystemExit would take down the worker
+            from hydra.core.hydra_config import HydraConfig
+            from hydra.types import RunMode
+
+            if HydraConfig.get().mode == RunMode.MULTIRUN:
+                raise
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(1) from None
 
     return main
 
@@ -1166,7 +1176,7 @@ def cli(argv: list[str] | None = None) -> None:
         sys.exit(2)
     try:
         _hydra_main()()
-    except TrainingError as err:  # only reached with HYDRA_FULL_ERROR=1; hydra prints it otherwise
+    except TrainingError as err:  # raised outside the job (main prints and exits for those inside)
         print(f"error: {err}", file=sys.stderr)
         sys.exit(1)
     except KeyboardInterrupt:  # before training started, or a second Ctrl-C: no checkpoint, no traceback

@@ -75,3 +75,13 @@ def test_the_shipped_configs_pass_without_a_warning(recwarn):
     for extra in ([], ["preset=paper"], ["train.lr=2.1e-3", "train.gae_lambda=0.95", "train.gamma=1"]):
         validate_config(compose(["+method=dobnet_n64", *extra]))
     assert not [w for w in recwarn if "train." in str(w.message)]
+
+
+def test_cli_refused_config_value_is_one_error_line_without_a_traceback(tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=a2c", "train.frames_per_env=0",
+                           "logger=none", f"hydra.run.dir={run}"], cwd=REPO, env=ENV, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 1
+    assert "error: train.frames_per_env must be >= 1, got 0" in proc.stderr
+    assert "Traceback" not in proc.stderr and "HYDRA_FULL_ERROR" not in proc.stderr, proc.stderr
