@@ -93,11 +93,7 @@ def compose(overrides: Iterable[str] = (), config_name: str = "config") -> DictC
 def population_unsupported(cfg: DictConfig) -> list[str]:
     """The options of `cfg` that `train.learners` > 1 refuses (dobnet_trl/population.py), by name. Here, free of
     torch, so that a planner (scripts/reproduce.py) can tell before it starts whether K seeds fit one process."""
-    t = cfg.train
     unsupported = {
-        # DAgger runs per learner are not written for K learners; train.warm_start_from (which replaces it) is
-        # supported: every learner loads that actor
-        "train.warm_start": t.get("warm_start") and not t.get("warm_start_from"),
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
     }

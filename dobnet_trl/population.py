@@ -21,6 +21,7 @@ and at every "is_init" step), outside it (collection) one step per element with 
 from __future__ import annotations
 
 import copy
+import math
 import signal
 import sys
 import time
@@ -45,11 +46,11 @@ from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, CheckpointError, No
                               _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
                               learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
                               make_optimizer, save_checkpoint, start_run, zero_hidden_at_episode_starts)
-from dobnet_trl.warm_start import warm_start_source
+from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
-           "population_update", "clip_learner_gradients", "learner_means", "learner_rows", "train_population",
+           "population_update", "clip_learner_gradients", "clip_per_learner", "population_cloning_step", "learner_means", "learner_rows", "train_population",
            "learner_seeds", "learner_config", "scaled_step"]
 
 
@@ -434,6 +435,34 @@ def learner_grad_norms(params: Sequence[nn.Parameter], num_learners: int) -> tor
     return torch.linalg.vector_norm(torch.stack(norms, 1), dim=1)
 
 
+def clip_per_learner(params: Sequence[nn.Parameter], num_learners: int, max_norm: float) -> torch.Tensor:
+    """clip_grad_norm_(learner k's slices of `params`, max_norm) for every k at once; the [K] norms before it."""
+    norm = learner_grad_norms(params, num_learners)
+    coef = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+    for p in params:
+        if p.grad is not None:
+            p.grad.mul_(coef.view(-1, *[1] * (p.grad.ndim - 1)))
+    return norm
+
+
+def population_cloning_step(actor: ProbabilisticActor, optimizer: torch.optim.Optimizer, batch: TensorDictBase,
+                            u_max: torch.Tensor, max_grad_norm: float, num_learners: int,
+                            stage: str = "step") -> list[float]:
+    """warm_start.cloning_step for K learners: `batch` is [K * minibatch, T], learner k's episodes in block k.
+    Each learner's loss is the mean over its own block and the update sums them, so learner k's gradient is the
+    one cloning_step computes on its block; each is clipped by its own norm. Returns the K losses."""
+    errors = cloning_errors(actor, batch, u_max)
+    losses = errors.reshape(num_learners, -1).mean(1)
+    if not bool(torch.isfinite(losses).all()):
+        bad = [k for k, v in enumerate(losses.tolist()) if not math.isfinite(v)]
+        raise FloatingPointError(f"non-finite behaviour-cloning loss in warm-start {stage} (learners {bad})")
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()
+    clip_per_learner(list(actor.parameters()), num_learners, max_grad_norm)
+    optimizer.step()
+    return losses.tolist()
+
+
 def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tensor:
     """train.clip_gradients per learner: each learner's slices are clipped by its own norm (joint: over actor
     and critic; separate: each network on its own), with clip_grad_norm_'s arithmetic. Returns the [K] total
@@ -441,12 +470,7 @@ def clip_learner_gradients(cfg, actor, critic, num_learners: int) -> torch.Tenso
     max_norm = float(cfg.train.max_grad_norm)
 
     def clip(params: list[nn.Parameter]) -> torch.Tensor:
-        norm = learner_grad_norms(params, num_learners)
-        coef = (max_norm / (norm + 1e-6)).clamp(max=1.0)
-        for p in params:
-            if p.grad is not None:
-                p.grad.mul_(coef.view(-1, *[1] * (p.grad.ndim - 1)))
-        return norm
+        return clip_per_learner(params, num_learners, max_norm)
 
     actor_params, critic_params = list(actor.parameters()), list(critic.parameters())
     if cfg.train.clip_grad == "joint":
@@ -616,6 +640,22 @@ class Population:
         return population_update(self.cfg, data, self.loss, self.optimizer, self.actor, self.critic, self.h_keys,
                                  self.num_learners, self.num_envs, self.generators, critic_only=critic_only,
                                  lr_factors=self.lr_factors)
+
+    def warm_start(self, stop=lambda: False, say=print) -> list[WarmStartResult]:
+        """The DAgger warm start (train.warm_start) of all K learners at once (warm_start.dagger): one env of K x
+        num_envs vehicles and one teacher for them all, each learner taught on its own rows with its own teacher
+        rows, minibatches and clipping. Adam over the stacked actor equals K Adams (elementwise), as in RL."""
+        t = self.cfg.train
+        optimizer = _fast_optimizer(torch.optim.Adam(self.actor.parameters(), lr=float(t.warm_start_lr)))
+        max_norm = float(t.warm_start_max_grad_norm)
+
+        def step(batch: TensorDictBase, u_max: torch.Tensor, stage: str) -> list[float]:
+            return population_cloning_step(self.actor, optimizer, batch, u_max, max_norm, self.num_learners, stage)
+
+        cfg = copy.deepcopy(self.cfg)
+        cfg.env.num_envs = self.num_envs
+        return dagger(cfg, self.actor, PopulationPolicy(self.actor), optimizer, step, self.seeds,
+                      lambda **kw: make_env(cfg, **kw), stop, say)
 
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
@@ -787,13 +827,8 @@ def _check_population_config(cfg) -> None:
     if int(t.learners) < 1:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
     given = population_unsupported(cfg)
-    if t.get("resume"):  # a resume never runs the warm start again (K clones may go on with RL as one population)
-        given = [name for name in given if name != "train.warm_start"]
     if given:
-        hint = (" (the default recipe's DAgger stage: pass train.warm_start=null for RL from scratch, or "
-                "train.warm_start_from=CLONE.pt to fine-tune one clone with K learners)"
-                if "train.warm_start" in given else "")
-        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet{hint}; train the "
+        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
                             "learners as separate runs (train.learners=1)")
 
 
@@ -835,6 +870,10 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         elif not resume["learners"][0].get("at_episode_boundary", False):
             _say(f"note: resuming from checkpoints taken mid-episode ({frames:,} frames): the episodes in flight "
                  "restart, so the run will not match an uninterrupted one exactly.")
+    rates = f"train.lr {lrs[0]:g}" if len(set(lrs)) == 1 else f"train.lr {', '.join(f'{r:g}' for r in lrs)}"
+    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}; {rates}) x "
+         f"{num_envs} envs x {t.frames_per_env} steps per update, {int(t.total_frames):,} frames each, run dir "
+         f"{run_dir}{start_note}")
     pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=env_seed, lrs=lrs)
     recorder = next(tr for tr in pop.env.transform if isinstance(tr, ResetRNGRecorder))
     warm = None
@@ -860,8 +899,27 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         for k in range(k_count):
             pop.load_learner(k, actor_state=actor_state)
         _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({warm['from_frames']:,} RL frames)")
+    elif t.get("warm_start"):
+        # DAgger from a classical teacher for all K learners in one process (Population.warm_start): one env and
+        # one teacher for them all, each learner fitted to its own episodes. As in an ordinary run, a stop during
+        # it writes no checkpoint, and its frames are reported, not counted in train.total_frames.
+        _say(f"warm start: DAgger from {t.warm_start} for {k_count} learners ({t.warm_start_rounds} rounds of "
+             f"{num_envs} episodes each)")
+        results = pop.warm_start(stop=lambda: stop.signum is not None, say=_say)
+        # each learner its own record; "seconds" is the one process's wall-clock, shared by the K learners
+        warms = [{"teacher": str(t.warm_start), "frames": r.frames, "rounds": r.rounds,
+                  "polish_epochs": int(t.warm_start_polish_epochs), "seconds": r.seconds, "learners": k_count,
+                  "history": r.history} for r in results]
+        warm = warms[0]
+        if stop.signum is not None:
+            message = (f"interrupted by {signal.Signals(stop.signum).name} during the warm start (after round "
+                       f"{results[0].rounds} of {t.warm_start_rounds}); no checkpoint is written before the warm "
+                       "start ends, so start the run again")
+            _say(message)
+            raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
-    if resume is None:
+    cloned = resume is None and bool(t.get("warm_start")) and not t.get("warm_start_from")
+    if resume is None and not cloned:
         warms = [warm] * k_count  # none, or the one actor every learner started from (train.warm_start_from)
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
@@ -875,14 +933,12 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
     every = checkpoint_interval(cfg, num_envs)
     log_every = max(1, int(t.log_every_updates))
     schedule_lr = str(t.get("lr_schedule", "constant")) != "constant"
-    rates = f"train.lr {lrs[0]:g}" if len(set(lrs)) == 1 else f"train.lr {', '.join(f'{r:g}' for r in lrs)}"
-    _say(f"{cfg.method.name} on disturbance={cfg.disturbance.name}: {k_count} learners (seeds {seeds}; {rates}) x "
-         f"{num_envs} envs x {t.frames_per_env} steps per update, {total:,} frames each, run dir {run_dir}"
-         f"{start_note}")
 
     def checkpoint(name: str, at_boundary: bool) -> list[Path]:
         paths = []
-        env_rng = recorder.state_before_reset if at_boundary else pop.env.base_env.get_rng_state()
+        # before the first reset (a clone's checkpoint at 0 frames) the env's state is the one that reset draws from
+        env_rng = (recorder.state_before_reset if at_boundary and recorder.state_before_reset is not None
+                   else pop.env.base_env.get_rng_state())
         for k in range(k_count):
             actor, critic = pop.learner(k)
             rewards = recent[k]
@@ -904,6 +960,8 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
             paths.append(dirs[k] / name)
         return paths
 
+    if cloned:  # the clones before any RL (frames 0), as an ordinary run writes: evaluable, and resumable for RL
+        checkpoint(f"checkpoint_{0:012d}.pt", at_boundary=True)
     start, frames_start = time.perf_counter(), frames  # the speed counts this process's frames (not a resume's)
     try:
         for data in (collector if collector is not None else ()):

@@ -45,8 +45,8 @@ from dobnet_trl.config import method_config
 from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
-__all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_loss",
-           "cloning_step", "warm_start", "warm_start_source"]
+__all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_errors",
+           "cloning_loss", "cloning_step", "warm_start", "dagger", "warm_start_source"]
 
 # Teachers: classical controllers that read only what the learned actor reads (observation, previous applied
 # action, own state). The oracle (trajopt) reads the future disturbance: cloning it would teach a causal network
@@ -107,8 +107,10 @@ class TeacherMix(TensorDictModuleBase):
 
 
 def set_log_std(actor, log_std: float) -> None:
-    """Set the state-independent log std (thrust-limit units) of a learned actor."""
-    heads = [m for m in actor.modules() if isinstance(m, AddStateIndependentNormalScale)]
+    """Set the state-independent log std (thrust-limit units) of a learned actor (or of a population's K actors)."""
+    # AddStateIndependentNormalScale, or population.StackedNormalScale (K of them, the same parameter name)
+    heads = [m for m in actor.modules() if isinstance(m, AddStateIndependentNormalScale)
+             or isinstance(getattr(m, "state_independent_scale", None), torch.nn.Parameter)]
     if not heads:
         raise ValueError("the actor has no state-independent std to set (AddStateIndependentNormalScale)")
     with torch.no_grad():
@@ -116,13 +118,18 @@ def set_log_std(actor, log_std: float) -> None:
             head.state_independent_scale.fill_(float(log_std))
 
 
-def cloning_loss(actor, batch: TensorDictBase, u_max: torch.Tensor) -> torch.Tensor:
-    """Mean squared error, in thrust-limit units, between the actor's deterministic action and "teacher_action"
-    over [envs, time] sequences (recurrent mode: the GRUs run over each whole sequence from its first step)."""
+def cloning_errors(actor, batch: TensorDictBase, u_max: torch.Tensor) -> torch.Tensor:
+    """The squared error, in thrust-limit units, between the actor's deterministic action and "teacher_action" at
+    every [envs, time, axis] of `batch` (recurrent mode: the GRUs run over each whole sequence from its first step)."""
     with set_recurrent_mode(True):
         dist = actor.get_dist(batch.select(*actor.in_keys, strict=False).copy())
     mean = dist.deterministic_sample
-    return ((mean - batch["teacher_action"]) / u_max).pow(2).mean()
+    return ((mean - batch["teacher_action"]) / u_max).pow(2)
+
+
+def cloning_loss(actor, batch: TensorDictBase, u_max: torch.Tensor) -> torch.Tensor:
+    """The mean of `cloning_errors` over [envs, time] sequences."""
+    return cloning_errors(actor, batch, u_max).mean()
 
 
 def cloning_step(actor, optimizer: torch.optim.Optimizer, batch: TensorDictBase, u_max: torch.Tensor,
@@ -157,6 +164,27 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     `make_env(num_envs=..., seed=...)` builds the method's training env; the warm start uses its own env (seed
     cfg.seed + 1_000_003), so the RL phase after it draws the same episodes as a run without a warm start.
     `stop()` is polled between rounds (a signal): the rounds done so far are kept."""
+    # Adam on the actor only, its own state: the RL optimizer starts fresh after the warm start.
+    optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr))
+    max_norm = float(cfg.train.warm_start_max_grad_norm)
+
+    def step(batch: TensorDictBase, u_max: torch.Tensor, stage: str) -> list[float]:
+        return [cloning_step(actor, optimizer, batch, u_max, max_norm, stage)]
+
+    return dagger(cfg, actor, FastPolicy(actor), optimizer, step, [int(cfg.seed)], make_env, stop, say)[0]
+
+
+def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: torch.optim.Optimizer,
+           step: Callable[[TensorDictBase, torch.Tensor, str], list[float]], seeds: list[int],
+           make_env: Callable[..., object], stop: Callable[[], bool] = lambda: False,
+           say: Callable[[str], None] = print) -> list[WarmStartResult]:
+    """The DAgger rounds and the polish for K = len(seeds) learners at once (K = 1: `warm_start`; K > 1: a
+    population, dobnet_trl/population.py, whose env rows k*N .. (k+1)*N - 1 and batch rows are learner k's).
+
+    `student` acts in the rollouts (FastPolicy, or the population's policy); `step(batch, u_max, stage)` takes one
+    gradient step of `optimizer` on a [K * minibatch, T] batch (learner k's episodes in its k-th block) and returns
+    the K learners' losses. Each learner draws its teacher rows and minibatch order from its own generator (seed +
+    1_000_003) and fits only its own episodes; the env (seed cfg.seed + 1_000_003) and the teacher are shared."""
     t = cfg.train
     rounds = int(t.warm_start_rounds)
     epochs = int(t.warm_start_epochs)
@@ -170,72 +198,80 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
                          f"{rounds}, {epochs}, {minibatch}")
     if not (0.0 <= fraction <= 1.0 and 0.0 <= decay <= 1.0):
         raise ValueError(f"train.warm_start_teacher_fraction and _decay must lie in [0, 1], got {fraction}, {decay}")
-    env = make_env(seed=int(cfg.seed) + 1_000_003)
+    k_count = len(seeds)
+    sizes = {"num_envs": k_count * int(cfg.env.num_envs)} if k_count > 1 else {}
+    env = make_env(seed=int(cfg.seed) + 1_000_003, **sizes)
     teacher = make_teacher(str(t.warm_start), cfg, env)
     env.append_transform(get_primers_from_module(teacher))
-    num_envs, steps = env.batch_size[0], int(cfg.env.max_steps)
+    num_envs, steps = env.batch_size[0] // k_count, int(cfg.env.max_steps)
     u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
     set_log_std(actor, float(t.warm_start_log_std))
-    mix = TeacherMix(FastPolicy(actor), teacher)
+    mix = TeacherMix(student, teacher)
     hidden = [k for k in actor.in_keys if k not in _INPUT_KEYS]  # GRU states: zero at every sequence start
     keep = [k for k in actor.in_keys if k not in hidden] + ["teacher_action", ("next", "observation")]
-    # Adam on the actor only, its own state: the RL optimizer starts fresh after the warm start.
-    optimizer = torch.optim.Adam(actor.parameters(), lr=float(t.warm_start_lr))
-    generator = torch.Generator().manual_seed(int(cfg.seed) + 1_000_003)
-    result, dataset = WarmStartResult(), []
+    generators = [torch.Generator().manual_seed(int(s) + 1_000_003) for s in seeds]
+    results, dataset = [WarmStartResult() for _ in seeds], []
     hidden_shapes: dict = {}
 
-    def fit(pool: TensorDictBase, stage: str, lr_at: Callable[[float], float] | None = None) -> float:
-        """One pass over `pool` in random whole-episode minibatches; the mean loss. `lr_at(progress in [0, 1))`
-        sets the learning rate per step (the polish's anneal); `stage` names the pass in an error."""
+    def fit(pool: TensorDictBase, stage: str, lr_at: Callable[[float], float] | None = None) -> list[float]:
+        """One pass over `pool` ([K, episodes, T]: each learner its own) in random whole-episode minibatches;
+        each learner's mean loss. `lr_at(progress in [0, 1))` sets the learning rate per step (the polish's
+        anneal); `stage` names the pass in an error."""
         losses = []
-        order = torch.randperm(pool.shape[0], generator=generator)
-        chunks = order.split(minibatch)
-        for i, idx in enumerate(chunks):
+        chunks = [torch.randperm(pool.shape[1], generator=g).split(minibatch) for g in generators]
+        for i in range(len(chunks[0])):
             if lr_at is not None:
                 for group in optimizer.param_groups:
-                    group["lr"] = lr_at(i / len(chunks))
-            batch = pool[idx]
+                    group["lr"] = lr_at(i / len(chunks[0]))
+            batch = (pool[0][chunks[0][i]] if k_count == 1 else
+                     torch.cat([pool[k][chunks[k][i]] for k in range(k_count)], 0))
             for key, shape in hidden_shapes.items():
                 batch.set(key, torch.zeros(*batch.shape, *shape))
-            losses.append(cloning_step(actor, optimizer, batch, u_max, float(t.warm_start_max_grad_norm), stage))
-        return sum(losses) / len(losses)
+            losses.append(step(batch, u_max, stage))
+        return [sum(loss[k] for loss in losses) / len(losses) for k in range(k_count)]
+
+    def listed(values: list[float], fmt: str) -> str:  # the K learners' values, "a, b, c"
+        return ", ".join(format(v, fmt) for v in values)
 
     start = time.perf_counter()
     for r in range(rounds):
         share = fraction * decay ** r
-        mix.teacher_rows = torch.rand(num_envs, generator=generator) < share
+        mix.teacher_rows = torch.cat([torch.rand(num_envs, generator=g) < share for g in generators])
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             data = env.rollout(steps, mix, break_when_any_done=False)
-        result.frames += data.numel()
-        student_rows = ~mix.teacher_rows
         hidden_shapes = {k: data[k].shape[2:] for k in hidden}
         dataset.append(data.select(*keep, strict=False).clone())
-        pool = torch.cat(dataset, 0)
+        pool = torch.cat([d.reshape(k_count, num_envs, *d.shape[1:]) for d in dataset], 1)
         for _ in range(epochs):
-            loss = fit(pool, f"round {r + 1}")  # the last epoch's mean is reported
-        student = data[student_rows] if bool(student_rows.any()) else None
-        entry = {"round": r + 1, "frames": result.frames, "teacher_share": round(share, 4),
-                 "loss": loss,
-                 "student_distance_101_200": _median_distance(student) if student is not None else math.nan,
-                 "teacher_distance_101_200": (_median_distance(data[mix.teacher_rows])
-                                              if bool(mix.teacher_rows.any()) else math.nan)}
-        result.history.append(entry)
-        say(f"warm start round {r + 1}/{rounds}: teacher on {int(mix.teacher_rows.sum())}/{num_envs} envs, "
-            f"cloning loss {entry['loss']:.4f}, student median distance 101-200 "
-            f"{entry['student_distance_101_200']:.3f} m ({result.frames:,} frames, "
+            losses = fit(pool, f"round {r + 1}")  # the last epoch's means are reported
+        for k, result in enumerate(results):
+            own, teacher_rows = data[k * num_envs:(k + 1) * num_envs], mix.teacher_rows[k * num_envs:(k + 1) * num_envs]
+            result.frames += own.numel()
+            result.rounds = r + 1
+            result.history.append({
+                "round": r + 1, "frames": result.frames, "teacher_share": round(share, 4), "loss": losses[k],
+                "student_distance_101_200": (_median_distance(own[~teacher_rows]) if bool((~teacher_rows).any())
+                                             else math.nan),
+                "teacher_distance_101_200": (_median_distance(own[teacher_rows]) if bool(teacher_rows.any())
+                                             else math.nan)})
+        taught = [int(mix.teacher_rows[k * num_envs:(k + 1) * num_envs].sum()) for k in range(k_count)]
+        say(f"warm start round {r + 1}/{rounds}: teacher on {', '.join(map(str, taught))}/{num_envs} envs, "
+            f"cloning loss {listed(losses, '.4f')}, student median distance 101-200 "
+            f"{listed([res.history[-1]['student_distance_101_200'] for res in results], '.3f')} m "
+            f"({results[0].frames:,} frames{' per learner' if k_count > 1 else ''}, "
             f"{time.perf_counter() - start:.0f} s)")
-        result.rounds = r + 1
         if stop():
             break
     if polish > 0 and not stop():  # on the last round's pool: every round's data, no new episodes
         lr0 = float(t.warm_start_lr)
         for e in range(polish):
-            loss = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
-            result.history.append({"polish_epoch": e + 1, "loss": loss})
-            say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {loss:.4f} over {pool.shape[0]} episodes "
-                f"({time.perf_counter() - start:.0f} s)")
+            losses = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
+            for k, result in enumerate(results):
+                result.history.append({"polish_epoch": e + 1, "loss": losses[k]})
+            say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {listed(losses, '.4f')} over {pool.shape[1]} "
+                f"episodes{' per learner' if k_count > 1 else ''} ({time.perf_counter() - start:.0f} s)")
             if stop():
                 break
-    result.seconds = time.perf_counter() - start
-    return result
+    for result in results:  # one process's wall-clock, shared by its K learners
+        result.seconds = time.perf_counter() - start
+    return results

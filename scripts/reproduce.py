@@ -322,17 +322,31 @@ def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict
     return rounds * rollout + steps * step
 
 
+# K DAgger clones in one process (train.learners=K, Population.warm_start) cost 1 + 0.25 (K - 1) times one clone.
+# Measured on one thread at 16 envs per learner: the stacked cloning step of K = 3 took 1.49x (DOB-Net n=64) and
+# 1.52x (RA2C-xu) one learner's nn.GRU step, and the DAgger rollout of 3 x 64 envs 21 s against 13 s for 64.
+POPULATION_CLONE_COST_PER_EXTRA_LEARNER = 0.25
+
+
+def population_clone_factor(learners: int) -> float:
+    """The process time of `learners` DAgger clones in one process, in units of one clone's."""
+    return 1.0 + POPULATION_CLONE_COST_PER_EXTRA_LEARNER * (learners - 1)
+
+
 def measured_clone_seconds(out_root: Path) -> dict[str, list[float]]:
     """method -> the DAgger wall-clock of its finished clones of this recipe, as training.json records them
-    (each run measured its own, on the machine and under the load it had), for the estimate's calibration."""
+    (each run measured its own, on the machine and under the load it had), for the estimate's calibration. A
+    population's clones count as one clone of a process of its own (its share x K / population_clone_factor(K))."""
     path = out_root / "training.json"
     if not path.is_file():
         return {}
     found: dict[str, list[float]] = {}
     for per_method in json.loads(path.read_text()).values():
         for method, record in per_method.items():
-            found.setdefault(method, []).extend(float(r["dagger_seconds"]) for r in record.get("seeds", [])
-                                                if r.get("dagger_seconds"))
+            found.setdefault(method, []).extend(
+                float(r["dagger_seconds"]) * int(r.get("dagger_learners", 1))
+                / population_clone_factor(int(r.get("dagger_learners", 1)))
+                for r in record.get("seeds", []) if r.get("dagger_seconds"))
     return {m: v for m, v in found.items() if v}
 
 
@@ -377,7 +391,7 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
     def dagger_seconds(g: Group, t: Task) -> float:  # a resumed run is past its warm start
         if not (clones and g.warm_start and t.kind != "resume"):
             return 0.0
-        return len(t.seeds) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
+        return population_clone_factor(len(t.seeds)) * clone_seconds(t.method, t.num_envs, g.warm_start, clones)
 
     # Calibration on this recipe's finished clones: a method's own median wall-clock where it has finished seeds,
     # else the bench's estimate times the median ratio (measured / bench) over the methods that have
@@ -393,12 +407,14 @@ def estimate(groups: list[Group], args: argparse.Namespace) -> list[str]:
         if not dagger_seconds(g, t):
             return 0.0
         own = measured.get(t.method)
-        return len(t.seeds) * (median(own) if own else bench_of[t.method] * ratio)
+        return population_clone_factor(len(t.seeds)) * (median(own) if own else bench_of[t.method] * ratio)
 
     if warm_tasks:
-        lines.append(f"DAgger stage: {len(warm_tasks)} warm start(s), " + (
+        lines.append(f"DAgger stage: {sum(len(t.seeds) for _, t in warm_tasks)} warm start(s) in "
+                     f"{len(warm_tasks)} process(es), " + (
             f"{sum(dagger_seconds(g, t) for g, t in warm_tasks):,.0f} s of process time from {_rel(CLONE_BENCH)} "
-            "(one round's rollout and one cloning step per method; rounds x rollout + cloning steps x step)"
+            "(one round's rollout and one cloning step per method; rounds x rollout + cloning steps x step; K "
+            f"clones in one process {POPULATION_CLONE_COST_PER_EXTRA_LEARNER:g} more per extra learner, measured)"
             if clones else f"not estimated: {_rel(CLONE_BENCH)} is missing (python -m benchmarks.bench clone "
             f"--json {_rel(CLONE_BENCH)})"))
         if ratio is not None:
@@ -502,10 +518,13 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
             reward = state.get("reward_mean")
             history = (state.get("warm_start") or {}).get("history") or [{}]
             seconds = (state.get("warm_start") or {}).get("seconds")
+            learners = int((state.get("warm_start") or {}).get("learners", 1))
             record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
                       "clone_loss": history[-1].get("loss"),
-                      # the DAgger stage's wall-clock as the run measured it: what calibrates the estimate
-                      "dagger_seconds": None if seconds is None else round(float(seconds), 1),
+                      # the DAgger stage's wall-clock as the run measured it: what calibrates the estimate; K
+                      # clones in one process share its wall-clock, 1/K each (so the compute table's sum holds)
+                      "dagger_seconds": None if seconds is None else round(float(seconds) / learners, 1),
+                      "dagger_learners": learners,
                       "recipe": recipe_signature(state["cfg"], frames, state.get("warm_start")),
                       "checkpoint": str(st.final)}
             if _rel(st.final) in adopted:
@@ -815,7 +834,8 @@ def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
     return "\n".join([
         "### Compute", "",
         "Wall-clock of each seed's training as the run measured it (the DAgger stage; one process, one torch thread, "
-        "on the 2-core machine with other jobs beside it, so the spread is mostly load)." +
+        "on the 2-core machine with other jobs beside it, so the spread is mostly load; seeds cloned together in one "
+        "process, train.learners=K, count 1/K of its wall-clock each)." +
         (f" {unrecorded} finished seed(s) carry no record." if unrecorded else ""), "",
         "| scenario | method | seeds | per seed [s], median [min-max] | sum [h] |", "|---|---|---|---|---|",
         *rows, f"| all | | {sum(int(r.split('|')[3]) for r in rows)} | | {total / 3600:.2f} |"])

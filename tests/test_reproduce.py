@@ -74,11 +74,12 @@ def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, san
     ppo = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000", "--recipe", "ppo"]))[0]
     assert [t.kind for t in ppo.tasks] == ["population"] and ppo.tasks[0].seeds == [0, 1, 2]
     assert "train.learners=3" in ppo.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in ppo.tasks[0].cmd
-    # the default recipe and warm_mpc start with a DAgger warm start, which a population does not run
+    # the default recipe and warm_mpc start with a DAgger warm start, which a population runs for all its learners
     for recipe, marker in (("default", "+method=dobnet_n64"), ("warm_mpc", "preset=warm_mpc")):
         warm = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large", "--recipe", recipe]))[0]
-        assert warm.population_refused == ["train.warm_start"]
-        assert [t.kind for t in warm.tasks] == ["single"] * 3 and all(marker in t.cmd for t in warm.tasks)
+        assert warm.population_refused == []
+        assert [t.kind for t in warm.tasks] == ["population"] and marker in warm.tasks[0].cmd
+        assert "train.learners_seeds=[0,1,2]" in warm.tasks[0].cmd
 
 
 def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
@@ -262,7 +263,7 @@ def test_a_fresh_clone_finds_the_committed_seed_files_instead_of_training_again(
     _checkpoint(committed, _reproduction_cfg(seed=1), 0)
     group = rp.plan(args)[0]
     assert [s.status for s in group.seeds] == ["missing", "done", "missing"]
-    assert group.seeds[1].final == committed and [t.seeds for t in group.tasks] == [[0], [2]]
+    assert group.seeds[1].final == committed and [t.seeds for t in group.tasks] == [[0, 2]]  # one population
     finals = rp.verify_finals([group], args)
     assert list(finals[("a2c", "small")]) == [1] and finals[("a2c", "small")][1]["checkpoint"] == str(committed)
     # a run folder that is done takes precedence (it has the curves); the committed copy is the same file
@@ -345,13 +346,19 @@ def test_the_estimate_is_calibrated_on_the_recipes_finished_clones(rp, sandbox):
     lines = rp.estimate(groups, args)
     measured = next(line for line in lines if line.strip().startswith("measured:"))
     assert "3 finished clone(s)" in measured and "2.00x the bench's estimate" in measured
-    # the 12 missing runs (no seed file in the sandbox): 6 of a2c at its own median, 6 of ra2c_x at the bench's
-    # estimate times a2c's measured / bench ratio
+    # the 12 missing runs (no seed file in the sandbox) are 4 populations of 3 seeds, each 1.5 clones' time: 2 of
+    # a2c at its own median, 2 of ra2c_x at the bench's estimate times a2c's measured / bench ratio
+    assert rp.population_clone_factor(1) == 1.0 and rp.population_clone_factor(3) == 1.5
     ra2c = rp.clone_seconds("ra2c_x", 64, groups[0].warm_start, rp.clone_speeds())
     own = 2.0 * bench + 1
-    expected = 6 * own + 6 * ra2c * own / bench
+    expected = 2 * 1.5 * own + 2 * 1.5 * ra2c * own / bench
     assert f"{expected:,.0f} s for the missing ones" in measured
+    assert "12 warm start(s) in 4 process(es)" in next(line for line in lines if "DAgger stage" in line)
     assert any(line.startswith("training calibrated on the finished clones") for line in lines)
+    # a population's clones record their 1/K share of its wall-clock: one clone alone would take K / factor(K) x it
+    seeds = [{"seed": s, "dagger_seconds": 500.0, "dagger_learners": 3} for s in (0, 1, 2)]
+    (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"seeds": seeds}}}))
+    assert rp.measured_clone_seconds(out_root) == {"a2c": [1000.0] * 3}
 
 
 def test_the_compute_table_sums_the_recorded_wall_clock(rp):
