@@ -44,7 +44,7 @@ import json
 import math
 import sys
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import torch
 from tensordict import TensorDict
@@ -866,53 +866,79 @@ def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
 
 # -------------------------------------------------------------------------------------------------- clone
 def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, clock: str = "process",
-                log: Callable[[str], None] = print) -> list[dict]:
+                log: Callable[[str], None] = print, learners: Sequence[int] = (1,)) -> list[dict]:
     """Per method: the two costs of a DAgger warm start (dobnet_trl/warm_start.py) at the config's env count,
     measured with warm_start's own pieces: one round's rollout (env.max_steps steps of every environment with the
     student and the teacher both evaluated: TeacherMix runs both on every step) and one cloning step (loss over
     `warm_start_minibatch_envs` whole episodes, backward, clip, Adam), the median of `steps_timed`.
     A warm start costs rounds x rollout + (epochs x sum over rounds r of ceil(num_envs r / minibatch) + polish x
-    ceil(num_envs rounds / minibatch)) x step: scripts/reproduce.py's estimate of the DAgger stage."""
+    ceil(num_envs rounds / minibatch)) x step: scripts/reproduce.py's estimate of the DAgger stage.
+    `learners`: also K learners in one process (train.learners=K, Population.warm_start): K x num_envs vehicles
+    under one teacher, the stacked cloning step over K minibatches; "vs_one" is its cost over K = 1's."""
     from torchrl.modules.utils import get_primers_from_module
 
     from dobnet_trl.plain_actor import FastPolicy
+    from dobnet_trl.population import PopulationPolicy, make_population, population_cloning_step
     from dobnet_trl.warm_start import TeacherMix, cloning_step, make_teacher, set_log_std
 
     timer = CLOCKS[clock]
     rows = []
     for method in methods:
         cfg = make_cfg(method)
-        torch.manual_seed(0)
-        env = make_method_env(cfg)
-        actor, _ = make_models(cfg, env)
-        teacher = make_teacher(str(cfg.train.warm_start), cfg, env)
-        env.append_transform(get_primers_from_module(teacher))
-        set_log_std(actor, float(cfg.train.warm_start_log_std))
-        mix = TeacherMix(FastPolicy(actor), teacher)
-        num_envs, steps = env.batch_size[0], int(cfg.env.max_steps)
-        mix.teacher_rows = torch.arange(num_envs) % 2 == 0  # half each: both actors run on every row anyway
-        start = timer()
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            data = env.rollout(steps, mix, break_when_any_done=False)
-        rollout_s = timer() - start
-        minibatch = min(int(cfg.train.warm_start_minibatch_envs), num_envs)
-        batch = data[:minibatch].clone()
-        for key in hidden_keys(cfg.method):  # zero at every sequence start, as warm_start fits
-            batch.set(key, torch.zeros_like(batch[key]))
-        u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
-        optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr))
-        times = []
-        for i in range(steps_timed + 1):  # the first is a warm-up
+        one: dict | None = None
+        for k_count in learners:
+            torch.manual_seed(0)
+            num_envs = int(cfg.env.num_envs)
+            env = make_method_env(cfg, num_envs=k_count * num_envs)
+            pairs = [make_models(cfg, env) for _ in range(k_count)]
+            if k_count == 1:
+                actor = pairs[0][0]
+                student = FastPolicy(actor)
+            else:
+                actor, _ = make_population([a for a, _ in pairs], [c for _, c in pairs], env.action_spec)
+                student = PopulationPolicy(actor)
+            teacher = make_teacher(str(cfg.train.warm_start), cfg, env)
+            env.append_transform(get_primers_from_module(teacher))
+            set_log_std(actor, float(cfg.train.warm_start_log_std))
+            mix = TeacherMix(student, teacher)
+            steps = int(cfg.env.max_steps)
+            mix.teacher_rows = torch.arange(k_count * num_envs) % 2 == 0  # half each: both actors run anyway
             start = timer()
-            cloning_step(actor, optimizer, batch, u_max, float(cfg.train.warm_start_max_grad_norm))
-            if i:
-                times.append(timer() - start)
-        env.close()
-        step_s = sorted(times)[len(times) // 2]
-        row = {"method": method, "num_envs": num_envs, "steps": steps, "teacher": str(cfg.train.warm_start),
-               "rollout_s_per_round": rollout_s, "minibatch_envs": minibatch, "cloning_step_s": step_s}
-        rows.append(row)
-        log(f"| {method} | {num_envs} | {steps} | {rollout_s:.2f} | {minibatch} | {step_s * 1e3:.1f} |")
+            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                data = env.rollout(steps, mix, break_when_any_done=False)
+            rollout_s = timer() - start
+            minibatch = min(int(cfg.train.warm_start_minibatch_envs), num_envs)
+            batch = torch.cat([data[k * num_envs:k * num_envs + minibatch] for k in range(k_count)], 0).clone()
+            for key in hidden_keys(cfg.method):  # zero at every sequence start, as warm_start fits
+                batch.set(key, torch.zeros_like(batch[key]))
+            u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
+            optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr),
+                                         **({"fused": True} if k_count > 1 else {}))
+            max_norm = float(cfg.train.warm_start_max_grad_norm)
+            times = []
+            for i in range(steps_timed + 1):  # the first is a warm-up
+                start = timer()
+                if k_count == 1:
+                    cloning_step(actor, optimizer, batch, u_max, max_norm)
+                else:
+                    population_cloning_step(actor, optimizer, batch, u_max, max_norm, k_count)
+                if i:
+                    times.append(timer() - start)
+            env.close()
+            step_s = sorted(times)[len(times) // 2]
+            row = {"method": method, "learners": k_count, "num_envs": num_envs, "steps": steps,
+                   "teacher": str(cfg.train.warm_start), "rollout_s_per_round": rollout_s,
+                   "minibatch_envs": minibatch, "cloning_step_s": step_s}
+            if k_count == 1:
+                one = row
+            elif one is not None:
+                row["vs_one"] = {"rollout": rollout_s / one["rollout_s_per_round"],
+                                 "cloning_step": step_s / one["cloning_step_s"]}
+            rows.append(row)
+            ratio = (f" | {row['vs_one']['rollout']:.2f}x / {row['vs_one']['cloning_step']:.2f}x"
+                     if "vs_one" in row else " | ")
+            log(f"| {method} | {k_count} | {num_envs} | {steps} | {rollout_s:.2f} | {minibatch} | "
+                f"{step_s * 1e3:.1f}{ratio} |")
     return rows
 
 
@@ -927,9 +953,9 @@ def _cmd_clone(args: argparse.Namespace) -> int:
     print(f"# DAgger warm-start costs (teacher {base.warm_start}), disturbance={args.disturbance}, "
           f"threads={args.threads}, {args.clock} clock, cloning step = median of {args.steps}; "
           f"torch {torch.__version__}")
-    print("| method | num_envs | steps | rollout s/round | minibatch envs | cloning step (ms) |\n"
-          "|---|---|---|---|---|---|")
-    rows = bench_clone(make_cfg, args.methods, steps_timed=args.steps, clock=args.clock)
+    print("| method | learners | num_envs per learner | steps | rollout s/round | minibatch envs per learner | "
+          "cloning step (ms) | K learners vs one: rollout / step |\n|---|---|---|---|---|---|---|---|")
+    rows = bench_clone(make_cfg, args.methods, steps_timed=args.steps, clock=args.clock, learners=args.learners)
     _write_json(args, rows)
     return 0
 
@@ -941,6 +967,8 @@ def add_clone_parser(subparsers: argparse._SubParsersAction) -> None:
                    default=["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"])
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--steps", type=int, default=5, help="timed cloning steps (the median counts)")
+    p.add_argument("--learners", type=int, nargs="+", default=[1],
+                   help="learners per process (train.learners=K): e.g. --learners 1 3 adds the population's costs")
     p.add_argument("--disturbance", default="large")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--clock", choices=sorted(CLOCKS), default="process")

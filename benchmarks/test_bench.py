@@ -178,15 +178,16 @@ def test_clone_bench_measures_both_costs_and_writes_its_rows(tmp_path):
     """`python -m benchmarks.bench clone` (scripts/reproduce.py's DAgger estimate reads its JSON rows)."""
     out = tmp_path / "clone.json"
     proc = subprocess.run([sys.executable, "-m", "benchmarks.bench", "clone", "--methods", "a2c", "ra2c_xu",
-                           "--num-envs", "4", "--steps", "1", "--json", str(out), "env.max_steps=10",
-                           "train.warm_start_minibatch_envs=2"],
+                           "--num-envs", "4", "--steps", "1", "--learners", "1", "2", "--json", str(out),
+                           "env.max_steps=10", "train.warm_start_minibatch_envs=2"],
                           cwd=REPO, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(out.read_text())["rows"]
-    assert [r["method"] for r in rows] == ["a2c", "ra2c_xu"]
+    assert [(r["method"], r["learners"]) for r in rows] == [("a2c", 1), ("a2c", 2), ("ra2c_xu", 1), ("ra2c_xu", 2)]
     for r in rows:
         assert (r["num_envs"], r["steps"], r["minibatch_envs"]) == (4, 10, 2)
         assert r["rollout_s_per_round"] > 0 and r["cloning_step_s"] > 0
+        assert ("vs_one" in r) == (r["learners"] == 2)
 
 
 def test_latency_variants_give_the_same_actions(make_cfg):

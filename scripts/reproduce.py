@@ -304,7 +304,7 @@ def clone_speeds() -> dict[str, dict] | None:
     """The measured DAgger costs per method (results/bench/clone_cpu_1thread.json), or None if not measured."""
     if not CLONE_BENCH.is_file():
         return None
-    return {r["method"]: r for r in json.loads(CLONE_BENCH.read_text())["rows"]}
+    return {r["method"]: r for r in json.loads(CLONE_BENCH.read_text())["rows"] if r.get("learners", 1) == 1}
 
 
 def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict]) -> float:
@@ -323,8 +323,7 @@ def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict
 
 
 # K DAgger clones in one process (train.learners=K, Population.warm_start) cost 1 + 0.25 (K - 1) times one clone.
-# Measured on one thread at 16 envs per learner: the stacked cloning step of K = 3 took 1.49x (DOB-Net n=64) and
-# 1.52x (RA2C-xu) one learner's nn.GRU step, and the DAgger rollout of 3 x 64 envs 21 s against 13 s for 64.
+# Measured (python -m benchmarks.bench clone --learners 1 3): see docs/warm-start.md, Cost.
 POPULATION_CLONE_COST_PER_EXTRA_LEARNER = 0.25
 
 
