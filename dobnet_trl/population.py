@@ -50,8 +50,8 @@ from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
-           "population_update", "clip_learner_gradients", "clip_per_learner", "population_cloning_step", "learner_means", "learner_rows", "train_population",
-           "learner_seeds", "learner_config", "scaled_step"]
+           "population_update", "clip_learner_gradients", "clip_per_learner", "population_cloning_step",
+           "learner_means", "learner_rows", "train_population", "learner_seeds", "learner_config", "scaled_step"]
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
