@@ -420,8 +420,8 @@ def seed_rows(folders: list[tuple[str, str, Path]]) -> list[str]:
 
 # The paper's A2C at its 16 agents with the stabiliser (issue 10's stability test): preset=paper_stable, i.e.
 # preset=paper plus advantage normalisation, per-network clipping, the learning rate annealed linearly to 0, the
-# asymmetric critic and the actor at 0.1 x the paper's rate (conf/preset/paper_stable.yaml says what each measured).
-# The first attempt had all but the last: `--extra train.actor_lr_scale=1.0`.
+# asymmetric critic and the actor at 0.05 x the paper's rate (conf/preset/paper_stable.yaml says what each measured).
+# The earlier attempts: `--extra train.actor_lr_scale=1.0` (all but the last), then `=0.1`.
 STABILISED_PAPER = ["preset=paper_stable"]
 STABILITY_RUNS, STABILITY_RESULTS = RUNS / "stability", RESULTS / "stability"
 STABILITY_AFTER = 10_000_000  # the test: after this many frames, no checkpoint worse than `STABILITY_FACTOR` x best

@@ -338,7 +338,7 @@ def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
     stable = compose(["+method=dobnet_n64", "preset=paper_stable"])
     changed = {k: stable.train[k] for k in stable.train if stable.train[k] != paper.train[k]}
     assert changed == {"normalize_advantage": True, "clip_grad": "separate", "lr_schedule": "linear",
-                       "critic_preview_steps": [0, 5, 10, 20, 40], "actor_lr_scale": 0.1}
+                       "critic_preview_steps": [0, 5, 10, 20, 40], "actor_lr_scale": 0.05}
     assert stable.env == paper.env and stable.env.num_envs == 16
     assert (paper.train.optimizer, paper.train.lr, paper.train.entropy_coeff) == ("rmsprop", 7e-4, 0.01)
 
