@@ -154,6 +154,35 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return metrics, arrays
 
 
+def constant_push_error(method: str, checkpoint: str | Path | None = None, axis: int = 0, fraction: float = 0.5,
+                        episodes: int = 16, seed: int = 1000, record_dir: str | Path | None = None) -> float:
+    """The steady error under a constant push of `fraction` x u_max on one axis (`disturbance=recorded` on a
+    constant record, random start positions as in every episode): the median over episodes of the mean distance
+    over the last 50 of the 200 steps, in metres. A controller with integral action (RISE) or a disturbance
+    estimate (DOBC, DOB-Net) holds it near 0; a memoryless one keeps an offset of push / gain.
+    `record_dir`: where the constant record's CSV is written (a temporary folder if None)."""
+    import tempfile
+
+    from dobnet_trl.config import compose
+
+    u_max = compose(config_name="evaluate").env.u_max
+    if not (0 <= axis < 3 and 0.0 <= fraction <= 1.0):
+        raise ValueError(f"constant_push_error: axis must be 0, 1 or 2 and fraction in [0, 1], got {axis}, {fraction}")
+    force = [0.0, 0.0, 0.0]
+    force[axis] = fraction * float(u_max[axis])
+    rows = [f"{t:.1f},{force[0]},{force[1]},{force[2]}" for t in np.arange(0.0, 120.0, 0.5)]
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(record_dir) if record_dir is not None else Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        record = folder / f"constant_push_axis{axis}_{fraction:g}.csv"
+        record.write_text("time_s,fx_N,fy_N,fz_N\n" + "\n".join(rows) + "\n")
+        overrides = [f"+method={method}", "disturbance=recorded", f"disturbance.path={record}",
+                     f"episodes={episodes}", f"seed={seed}"] + ([f"checkpoint={checkpoint}"] if checkpoint else [])
+        _, arrays = evaluate(compose(overrides, config_name="evaluate"))
+    distance = np.linalg.norm(arrays["position"], axis=-1)  # [episodes, steps]
+    return float(np.median(distance[:, -50:].mean(-1)))
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}

@@ -672,6 +672,70 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
               f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {_rel(out)}", flush=True)
 
 
+# The constant-push test (dobnet_trl.evaluate.constant_push_error): 0.5 x u_max on x, 16 episodes, seed 1000
+PUSH = {"axis": 0, "fraction": 0.5, "episodes": 16, "seed": 1000}
+PUSH_CLASSICAL = ["rise", "dobc"]  # the baselines for scale (the oracle reads the future; the MPC predicts it)
+
+
+def evaluate_pushes(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path) -> None:
+    """Every final's steady error under a constant push (evals/push/<scenario>/<method>-s<seed>.json), and RISE's
+    and DOBC's once (evals/push/classical/); a record of the same checkpoint and test is reused."""
+    import hashlib
+
+    import torch
+
+    from dobnet_trl import files
+    from dobnet_trl.evaluate import constant_push_error
+
+    torch.set_num_threads(1)
+    jobs = [(m, rec["checkpoint"], out_root / "evals" / "push" / s / f"{m}-s{seed}.json")
+            for (m, s), seeds in finals.items() for seed, rec in seeds.items()]
+    jobs += [(m, None, out_root / "evals" / "push" / "classical" / f"{m}.json") for m in PUSH_CLASSICAL]
+    for method, ckpt, out in jobs:
+        expected = {"method": method, **PUSH,
+                    "checkpoint_sha256": hashlib.sha256(Path(ckpt).read_bytes()).hexdigest() if ckpt else None}
+        if out.is_file() and all(json.loads(out.read_text()).get(k) == v for k, v in expected.items()):
+            continue
+        error = constant_push_error(method, ckpt, axis=PUSH["axis"], fraction=PUSH["fraction"],
+                                    episodes=PUSH["episodes"], seed=PUSH["seed"])
+        out.parent.mkdir(parents=True, exist_ok=True)
+        files.write_atomic(out, files.json_writer({**expected, "steady_error_m": error}))
+        print(f"[reproduce] constant push {method}{'' if ckpt is None else ' ' + Path(ckpt).name}: steady error "
+              f"{100 * error:.2f} cm -> {_rel(out)}", flush=True)
+
+
+def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) -> str:
+    """The table of the steady errors under the constant push: per training scenario and method the median over
+    the seeds in `training` [min-max], in cm; RISE and DOBC for scale."""
+    import statistics
+
+    from dobnet_trl.plotting import LABELS
+
+    folder = out_root / "evals" / "push"
+    rows = []
+    for method in PUSH_CLASSICAL:
+        path = folder / "classical" / f"{method}.json"
+        if path.is_file():
+            rows.append(f"| - | {LABELS.get(method, method)} | - | {100 * json.loads(path.read_text())['steady_error_m']:.2f} |")
+    for scenario in SCENARIOS:
+        for method in METHODS:
+            errors = sorted(100 * json.loads(p.read_text())["steady_error_m"]
+                            for r in training.get(scenario, {}).get(method, [])
+                            if (p := folder / scenario / f"{method}-s{r['seed']}.json").is_file())
+            if errors:
+                rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(errors)} | "
+                            f"{statistics.median(errors):.2f} [{errors[0]:.2f}-{errors[-1]:.2f}] |")
+    if not rows:
+        return ""
+    return "\n".join([
+        "### Steady error under a constant push", "",
+        f"A constant {PUSH['fraction']:g} x u_max push on x (`disturbance=recorded` on a constant record, "
+        f"{PUSH['episodes']} episodes, seed {PUSH['seed']}; `dobnet_trl.evaluate.constant_push_error`): the median "
+        "over episodes of the mean distance over the last 50 of 200 steps. A controller with integral action or a "
+        "disturbance estimate holds it near 0; a memoryless one keeps an offset.", "",
+        "| trained on | method | seeds | steady error [cm], median [min-max] |", "|---|---|---|---|", *rows])
+
+
 # ----------------------------------------------------------------------------------------------------- ship
 def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespace, out_root: Path) -> list[str]:
     """pretrained/{method}-{scenario}.pt: the seed with the best training return (a clone without RL: the lowest
@@ -798,7 +862,7 @@ def reproduction_view(out_root: Path) -> dict:
     return view
 
 
-def tables_markdown(view: dict) -> str:
+def tables_markdown(view: dict, out_root: Path | None = None) -> str:
     from dobnet_trl.reproduction import seed_table
 
     names = {"small": "Small simulated disturbances", "large": "Large simulated disturbances",
@@ -807,8 +871,9 @@ def tables_markdown(view: dict) -> str:
     for s in ("large", "small", "collected"):
         if s in view["metrics"]:
             parts += [f"### {names[s]}", "", seed_table(view["metrics"][s]), ""]
+    push = push_markdown(out_root, view["training"]) if out_root is not None else ""
     compute = compute_markdown(view["training"])
-    return "\n".join(parts + ([compute, ""] if compute else []))
+    return "\n".join(parts + ([push, ""] if push else []) + ([compute, ""] if compute else []))
 
 
 def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
@@ -922,7 +987,7 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
     if (out_root / "training.json").is_file():
         view = reproduction_view(out_root)
         files.write_atomic(out_root / "table.md", files.text_writer(
-            f"# Reproduction: {out_root.name}\n\n" + tables_markdown(view) + "\n"))
+            f"# Reproduction: {out_root.name}\n\n" + tables_markdown(view, out_root) + "\n"))
         for f in figures(view, out_root):
             print(f"[reproduce] figure -> {_rel(f)}")
         # docs/reproduction.md speaks for the whole reproduction; a subset's claims stay beside its results, and
@@ -1011,6 +1076,7 @@ def main(argv: list[str] | None = None) -> int:
         finals = verify_finals(groups, args)
         out_root = results_dir(args, groups)
         evaluate_finals(finals, out_root)
+        evaluate_pushes(finals, out_root)
         kept = ship(finals, args, out_root) if finals else []
         export_curves(finals, out_root)
         export_clone_curves(finals, out_root)

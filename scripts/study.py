@@ -181,25 +181,10 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
 
 def constant_push_error(checkpoint: Path | None, method: str = "dobnet_n64", axis: int = 0, fraction: float = 0.5,
                         episodes: int = 16) -> float:
-    """Steady error under a constant push of `fraction` x u_max on one axis (disturbance=recorded on a constant
-    record): median over episodes of the mean distance over the last 50 of 200 steps, in metres."""
-    import numpy as np
+    """evaluate.constant_push_error with the study's record folder (runs/study/)."""
+    from dobnet_trl.evaluate import constant_push_error as push_error
 
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import evaluate
-
-    record = RUNS / f"constant_push_axis{axis}_{fraction:g}.csv"
-    if not record.is_file():
-        record.parent.mkdir(parents=True, exist_ok=True)
-        force = [0.0, 0.0, 0.0]
-        force[axis] = fraction * 120.0
-        rows = [f"{t:.1f},{force[0]},{force[1]},{force[2]}" for t in np.arange(0.0, 120.0, 0.5)]
-        record.write_text("time_s,fx_N,fy_N,fz_N\n" + "\n".join(rows) + "\n")
-    overrides = [f"+method={method}", "disturbance=recorded", f"disturbance.path={record}", f"episodes={episodes}",
-                 "seed=1000"] + ([f"checkpoint={checkpoint}"] if checkpoint else [])
-    _, arrays = evaluate(compose(overrides, config_name="evaluate"))
-    distance = np.linalg.norm(arrays["position"], axis=-1)  # [episodes, steps]
-    return float(np.median(distance[:, -50:].mean(-1)))
+    return push_error(method, checkpoint, axis=axis, fraction=fraction, episodes=episodes, record_dir=RUNS)
 
 
 def cmd_push(args: argparse.Namespace) -> None:

@@ -1,6 +1,7 @@
 """Metric computation against hand-computed values, and identical realisations across methods."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,3 +80,17 @@ def test_linear_probe_recovers_a_linear_map():
     pred, r2 = linear_probe(feats, target)
     assert r2 == pytest.approx(1.0, abs=1e-9)
     np.testing.assert_allclose(pred, target, atol=1e-8)
+
+
+def test_constant_push_integral_action_holds_it_a_memoryless_clone_keeps_an_offset(tmp_path):
+    """constant_push_error (0.5 u_max = 60 N on x): RISE's integral action and DOBC's disturbance observer hold the
+    target to under a millimetre; the default recipe's A2C clone (no memory: a proportional offset) does not."""
+    from dobnet_trl.evaluate import constant_push_error
+
+    assert constant_push_error("rise", episodes=4, record_dir=tmp_path) < 1e-3
+    assert constant_push_error("dobc", episodes=4, record_dir=tmp_path) < 1e-3
+    clone = Path(__file__).parent.parent / "pretrained" / "seeds" / "a2c-large-s0-default-0M-64envs.pt"
+    assert constant_push_error("a2c", clone, episodes=4) > 5e-3
+    assert (tmp_path / "constant_push_axis0_0.5.csv").read_text().splitlines()[1] == "0.0,60.0,0.0,0.0"
+    with pytest.raises(ValueError, match="axis must be 0, 1 or 2"):
+        constant_push_error("rise", axis=3)

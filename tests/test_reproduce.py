@@ -227,7 +227,7 @@ def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp,
     written = []
     monkeypatch.setattr(rp, "reproduction_view", lambda root: {"source": "subset", "training": {"small": {"a2c": []}}})
     monkeypatch.setattr(rp, "shipped_view", lambda: {"source": "shipped"})
-    monkeypatch.setattr(rp, "tables_markdown", lambda view: "")
+    monkeypatch.setattr(rp, "tables_markdown", lambda view, out_root=None: "")
     monkeypatch.setattr(rp, "figures", lambda view, root: [])
     monkeypatch.setattr(rp, "write_claims_doc", lambda view, command, path=rp.CLAIMS_DOC:
                         written.append((view["source"], path)))
@@ -370,3 +370,17 @@ def test_the_compute_table_sums_the_recorded_wall_clock(rp):
     assert "| large | DOB-Net n=64 | 1 | 3,600 [3,600-3,600] | 1.00 |" in text
     assert "| all | | 3 | | 1.67 |" in text and "1 finished seed(s) carry no record" in text
     assert rp.compute_markdown({"small": {"a2c": [{"seed": 0}]}}) == ""
+
+
+def test_the_push_table_reads_each_seeds_record(rp, tmp_path):
+    folder = tmp_path / "evals" / "push"
+    for name, error in (("classical/rise", 0.0005), ("large/a2c-s0", 0.018), ("large/a2c-s1", 0.019),
+                        ("large/a2c-s2", 0.0185), ("large/dobnet_n64-s0", 0.0034)):
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / f"{name}.json").write_text(json.dumps({"steady_error_m": error}))
+    training = {"large": {"a2c": [{"seed": 0}, {"seed": 1}, {"seed": 2}], "dobnet_n64": [{"seed": 0}, {"seed": 1}]}}
+    text = rp.push_markdown(tmp_path, training)
+    assert "| - | RISE | - | 0.05 |" in text
+    assert "| large | A2C | 3 | 1.85 [1.80-1.90] |" in text
+    assert "| large | DOB-Net n=64 | 1 | 0.34 [0.34-0.34] |" in text  # a seed without a record is left out
+    assert rp.push_markdown(tmp_path / "none", training) == ""
