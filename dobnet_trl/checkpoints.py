@@ -34,7 +34,7 @@ __all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError",
 CHECKPOINT_GLOB = "checkpoint_*.pt"
 FINAL_NAME = "final.pt"
 # The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
-CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt"
+CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt|warm_start_progress\.pt"  # and a warm start's DAgger state
 
 # Test-only hook, None in normal use: called as hook(stage, path) with stage "written" (the temporary is complete
 # but not renamed yet; path is the temporary) and "renamed" (path is the checkpoint). The kill tests set it in a

@@ -41,11 +41,12 @@ from dobnet_trl.config import population_unsupported
 from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
-from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, CheckpointError, NonFiniteError, ResetRNGRecorder,
+from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, NonFiniteError, ResetRNGRecorder,
                               TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
                               _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
                               learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
-                              make_optimizer, save_checkpoint, start_run, zero_hidden_at_episode_starts)
+                              make_optimizer, save_checkpoint, start_run, warm_start_interrupted,
+                              zero_hidden_at_episode_starts)
 from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
@@ -641,7 +642,7 @@ class Population:
                                  self.num_learners, self.num_envs, self.generators, critic_only=critic_only,
                                  lr_factors=self.lr_factors)
 
-    def warm_start(self, stop=lambda: False, say=print) -> list[WarmStartResult]:
+    def warm_start(self, stop=lambda: False, say=print, progress: Path | None = None) -> list[WarmStartResult]:
         """The DAgger warm start (train.warm_start) of all K learners at once (warm_start.dagger): one env of K x
         num_envs vehicles and one teacher for them all, each learner taught on its own rows with its own teacher
         rows, minibatches and clipping. Adam over the stacked actor equals K Adams (elementwise), as in RL."""
@@ -655,7 +656,7 @@ class Population:
         cfg = copy.deepcopy(self.cfg)
         cfg.env.num_envs = self.num_envs
         return dagger(cfg, self.actor, PopulationPolicy(self.actor), optimizer, step, self.seeds,
-                      lambda **kw: make_env(cfg, **kw), stop, say)
+                      lambda **kw: make_env(cfg, **kw), stop, say, progress)
 
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
@@ -905,16 +906,15 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         # it writes no checkpoint, and its frames are reported, not counted in train.total_frames.
         _say(f"warm start: DAgger from {t.warm_start} for {k_count} learners ({t.warm_start_rounds} rounds of "
              f"{num_envs} episodes each)")
-        results = pop.warm_start(stop=lambda: stop.signum is not None, say=_say)
+        progress = Path(run_dir) / WARM_START_PROGRESS
+        results = pop.warm_start(stop=lambda: stop.signum is not None, say=_say, progress=progress)
         # each learner its own record; "seconds" is the one process's wall-clock, shared by the K learners
         warms = [{"teacher": str(t.warm_start), "frames": r.frames, "rounds": r.rounds,
                   "polish_epochs": int(t.warm_start_polish_epochs), "seconds": r.seconds, "learners": k_count,
                   "history": r.history} for r in results]
         warm = warms[0]
         if stop.signum is not None:
-            message = (f"interrupted by {signal.Signals(stop.signum).name} during the warm start (after round "
-                       f"{results[0].rounds} of {t.warm_start_rounds}); no checkpoint is written before the warm "
-                       "start ends, so start the run again")
+            message = warm_start_interrupted(stop.signum, results[0].rounds, int(t.warm_start_rounds), progress)
             _say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
@@ -962,6 +962,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
 
     if cloned:  # the clones before any RL (frames 0), as an ordinary run writes: evaluable, and resumable for RL
         checkpoint(f"checkpoint_{0:012d}.pt", at_boundary=True)
+        progress.unlink(missing_ok=True)  # its DAgger state is not needed any more
     start, frames_start = time.perf_counter(), frames  # the speed counts this process's frames (not a resume's)
     try:
         for data in (collector if collector is not None else ()):

@@ -50,6 +50,19 @@ from dobnet_trl.warm_start import TEACHERS, warm_start, warm_start_source
 make_env = make_method_env
 
 
+# The DAgger state of an unfinished warm start in the run folder (warm_start.dagger): the same command continues it
+WARM_START_PROGRESS = "warm_start_progress.pt"
+
+
+def warm_start_interrupted(signum: int, rounds: int, total: int, progress: Path) -> str:
+    """The one line a stop during the warm start prints: where its state is and how to go on."""
+    saved = (f"its state is saved in {progress}: run the same command with the same run folder "
+             f"(hydra.run.dir={progress.parent}) to continue it" if progress.is_file()
+             else "no state was saved, so start the run again")
+    return (f"interrupted by {signal.Signals(signum).name} during the warm start (after round {rounds} of {total}); "
+            f"no checkpoint is written before the warm start ends; {saved}")
+
+
 class NonFiniteError(TrainingError):
     """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
 
@@ -386,15 +399,14 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
         _say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {num_envs} episodes)")
+        progress = run_dir / WARM_START_PROGRESS
         result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: stop.signum is not None,
-                            say=_say)
+                            say=_say, progress=progress)
         warm = {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
                 "polish_epochs": int(t.warm_start_polish_epochs),
                 "seconds": result.seconds, "history": result.history}
         if stop.signum is not None:  # a clone from part of the rounds is not the run asked for: no checkpoint
-            message = (f"interrupted by {signal.Signals(stop.signum).name} during the warm start (after round "
-                       f"{result.rounds} of {t.warm_start_rounds}); no checkpoint is written before the warm start "
-                       "ends, so start the run again")
+            message = warm_start_interrupted(stop.signum, result.rounds, int(t.warm_start_rounds), progress)
             _say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
         # The clone before any RL (frames 0): evaluable like any checkpoint, and a resume from it goes on with RL.
@@ -402,6 +414,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt",
                         _run_state(cfg_dict, 0, 0, actor, critic, optimizer, env.base_env.get_rng_state(), True, [],
                                    warm))
+        progress.unlink(missing_ok=True)  # the clone is written: its DAgger state (up to 1 GB) is not needed
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
     frames_per_batch = num_envs * int(t.frames_per_env)
     remaining = max(0, total_frames - frames)
@@ -667,7 +680,8 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
         else:
             if bool(cfg.train.overwrite):
                 for folder in dict.fromkeys([*folders, run_dir]):  # a population's .hydra/ is in run_dir
-                    old = _checkpoints(folder) + [p for p in [folder / HYDRA_SUBDIR] if p.is_dir()]
+                    old = (_checkpoints(folder) + [p for p in [folder / HYDRA_SUBDIR] if p.is_dir()]
+                           + [p for p in [folder / WARM_START_PROGRESS] if p.is_file()])
                     _set_aside(folder, old, "train.overwrite=true")
             if resume_paths:
                 run.start_note = (f"; resuming {', '.join(map(str, resume_paths))} "

@@ -29,18 +29,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import torch
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.checkpoints import TrainingError, load_checkpoint
+from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoint
 from dobnet_trl.config import method_config
 from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
@@ -146,6 +147,10 @@ def cloning_step(actor, optimizer: torch.optim.Optimizer, batch: TensorDictBase,
     return loss.item()
 
 
+# How often the DAgger state is saved for a continuation (a round takes 10-90 s; the state of 60 rounds is
+# 0.1-1 GB, so not after every round)
+PROGRESS_EVERY_S = 600.0
+
 # Inputs of the learned actors that are observations (everything else they read is a recurrent state)
 _INPUT_KEYS = ("observation", "prev_action", "observation_history", "prev_action_history", "is_init")
 
@@ -158,12 +163,14 @@ def _median_distance(data: TensorDictBase) -> float:
 
 
 def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
-               stop: Callable[[], bool] = lambda: False, say: Callable[[str], None] = print) -> WarmStartResult:
+               stop: Callable[[], bool] = lambda: False, say: Callable[[str], None] = print,
+               progress: Path | None = None) -> WarmStartResult:
     """DAgger from the teacher `cfg.train.warm_start` into `actor` (in place): see the module docstring.
 
     `make_env(num_envs=..., seed=...)` builds the method's training env; the warm start uses its own env (seed
     cfg.seed + 1_000_003), so the RL phase after it draws the same episodes as a run without a warm start.
-    `stop()` is polled between rounds (a signal): the rounds done so far are kept."""
+    `stop()` is polled between rounds (a signal): the rounds done so far are kept. `progress`: the file the
+    DAgger state is saved to (see `dagger`), from which a second call continues."""
     # Adam on the actor only, its own state: the RL optimizer starts fresh after the warm start.
     optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr))
     max_norm = float(cfg.train.warm_start_max_grad_norm)
@@ -171,20 +178,27 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
     def step(batch: TensorDictBase, u_max: torch.Tensor, stage: str) -> list[float]:
         return [cloning_step(actor, optimizer, batch, u_max, max_norm, stage)]
 
-    return dagger(cfg, actor, FastPolicy(actor), optimizer, step, [int(cfg.seed)], make_env, stop, say)[0]
+    return dagger(cfg, actor, FastPolicy(actor), optimizer, step, [int(cfg.seed)], make_env, stop, say,
+                  progress)[0]
 
 
 def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: torch.optim.Optimizer,
            step: Callable[[TensorDictBase, torch.Tensor, str], list[float]], seeds: list[int],
            make_env: Callable[..., object], stop: Callable[[], bool] = lambda: False,
-           say: Callable[[str], None] = print) -> list[WarmStartResult]:
+           say: Callable[[str], None] = print, progress: Path | None = None,
+           progress_every_s: float = PROGRESS_EVERY_S) -> list[WarmStartResult]:
     """The DAgger rounds and the polish for K = len(seeds) learners at once (K = 1: `warm_start`; K > 1: a
     population, dobnet_trl/population.py, whose env rows k*N .. (k+1)*N - 1 and batch rows are learner k's).
 
     `student` acts in the rollouts (FastPolicy, or the population's policy); `step(batch, u_max, stage)` takes one
     gradient step of `optimizer` on a [K * minibatch, T] batch (learner k's episodes in its k-th block) and returns
     the K learners' losses. Each learner draws its teacher rows and minibatch order from its own generator (seed +
-    1_000_003) and fits only its own episodes; the env (seed cfg.seed + 1_000_003) and the teacher are shared."""
+    1_000_003) and fits only its own episodes; the env (seed cfg.seed + 1_000_003) and the teacher are shared.
+
+    `progress`: every `progress_every_s` seconds and when `stop()` says so, at a round's or polish epoch's end,
+    the whole DAgger state (weights, Adam, every round's episodes, the generators', env's and torch's RNG) is
+    written there; if the file exists at the start, the warm start continues from it, and ends as the
+    uninterrupted one would (tests/test_warm_start.py). A file of another config is refused."""
     t = cfg.train
     rounds = int(t.warm_start_rounds)
     epochs = int(t.warm_start_epochs)
@@ -233,8 +247,52 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
     def listed(values: list[float], fmt: str) -> str:  # the K learners' values, "a, b, c"
         return ", ".join(format(v, fmt) for v in values)
 
-    start = time.perf_counter()
-    for r in range(rounds):
+    signature = {"method": str(cfg.method.name), "seeds": [int(x) for x in seeds], "seed": int(cfg.seed),
+                 "num_envs": num_envs, "steps": steps,
+                 "warm_start": {k: (str(v) if k == "warm_start" else v) for k, v in t.items()
+                                if str(k).startswith("warm_start") and k not in ("warm_start_from",
+                                                                                 "warm_start_critic_updates")}}
+    first_round, first_epoch, elapsed = 0, 0, 0.0
+    if progress is not None and Path(progress).is_file():
+        state = load_checkpoint(progress)
+        if state.get("signature") != signature:
+            raise TrainingError(f"{progress} holds the DAgger progress of another configuration "
+                                f"({state.get('signature')}, not {signature}): move it away to start afresh")
+        actor.load_state_dict(state["actor"])
+        optimizer.load_state_dict(state["optimizer"])
+        for g, g_state in zip(generators, state["generators"]):
+            g.set_state(g_state)
+        env.base_env.set_rng_state(state["env_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        dataset = [TensorDict(d, batch_size=[k_count * num_envs, steps]) for d in state["dataset"]]
+        hidden_shapes = {k: torch.Size(v) for k, v in state["hidden_shapes"].items()}
+        for result, saved in zip(results, state["results"]):
+            result.frames, result.rounds, result.history = saved["frames"], saved["rounds"], saved["history"]
+        first_round = state["rounds_done"]
+        first_epoch = state["polish_done"]
+        elapsed = float(state["elapsed"])
+        if dataset:
+            pool = torch.cat([d.reshape(k_count, num_envs, *d.shape[1:]) for d in dataset], 1)
+        say(f"warm start: continuing from {progress} after {first_round} rounds and {first_epoch} polish epochs")
+
+    start = time.perf_counter() - elapsed
+    saved_at = time.perf_counter()
+
+    def save_progress(rounds_done: int, polish_done: int, force: bool = False) -> None:
+        nonlocal saved_at
+        if progress is None or not (force or time.perf_counter() - saved_at >= progress_every_s):
+            return
+        save_checkpoint(Path(progress), {
+            "signature": signature, "rounds_done": rounds_done, "polish_done": polish_done,
+            "actor": actor.state_dict(), "optimizer": optimizer.state_dict(),
+            "generators": [g.get_state() for g in generators], "env_rng": env.base_env.get_rng_state(),
+            "torch_rng": torch.get_rng_state(), "dataset": [d.to_dict() for d in dataset],
+            "hidden_shapes": {k: list(v) for k, v in hidden_shapes.items()},
+            "results": [asdict(r) for r in results], "elapsed": time.perf_counter() - start})
+        saved_at = time.perf_counter()
+        say(f"warm start progress saved to {progress} ({rounds_done} rounds, {polish_done} polish epochs)")
+
+    for r in range(first_round, rounds):
         share = fraction * decay ** r
         mix.teacher_rows = torch.cat([torch.rand(num_envs, generator=g) < share for g in generators])
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
@@ -260,16 +318,18 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
             f"{listed([res.history[-1]['student_distance_101_200'] for res in results], '.3f')} m "
             f"({results[0].frames:,} frames{' per learner' if k_count > 1 else ''}, "
             f"{time.perf_counter() - start:.0f} s)")
+        save_progress(r + 1, 0, force=stop())
         if stop():
             break
     if polish > 0 and not stop():  # on the last round's pool: every round's data, no new episodes
         lr0 = float(t.warm_start_lr)
-        for e in range(polish):
+        for e in range(first_epoch, polish):
             losses = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
             for k, result in enumerate(results):
                 result.history.append({"polish_epoch": e + 1, "loss": losses[k]})
             say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {listed(losses, '.4f')} over {pool.shape[1]} "
                 f"episodes{' per learner' if k_count > 1 else ''} ({time.perf_counter() - start:.0f} s)")
+            save_progress(rounds, e + 1, force=stop())
             if stop():
                 break
     for result in results:  # one process's wall-clock, shared by its K learners

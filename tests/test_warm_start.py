@@ -256,8 +256,13 @@ def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_p
         train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={tmp_path}"]))
     assert err.value.exit_code == 128 + signal.SIGINT
     out = capsys.readouterr().out
-    assert "during the warm start (after round 1 of 3)" in out and "start the run again" in out
-    assert not list(tmp_path.glob("*.pt"))  # no clone from part of the rounds
+    assert "during the warm start (after round 1 of 3)" in out and "to continue it" in out
+    assert [p.name for p in tmp_path.glob("*.pt")] == ["warm_start_progress.pt"]  # no clone from part of the rounds
+    monkeypatch.setattr(ws, "cloning_loss", real)
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={tmp_path}"]))
+    assert "continuing from" in capsys.readouterr().out
+    clone = load_checkpoint(tmp_path / "final.pt")
+    assert clone["warm_start"]["rounds"] == 3 and not (tmp_path / "warm_start_progress.pt").exists()
 
 
 def test_polish_epochs_anneal_to_zero_and_lower_the_cloning_loss():
@@ -364,3 +369,53 @@ def test_clones_of_two_seeds_go_on_with_rl_as_one_population(tmp_path, capsys):
         assert json.dumps(state["warm_start"], sort_keys=True) == json.dumps(source["warm_start"], sort_keys=True)
         assert all(torch.equal(state["actor"][n], v) for n, v in source["actor"].items())
         assert any(not torch.equal(state["critic"][n], v) for n, v in source["critic"].items())
+
+
+def _same_history(a: list[dict], b: list[dict]) -> bool:
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-aware (both print NaN)
+
+
+def test_an_interrupted_warm_start_continues_from_its_progress_file_to_the_same_clone(tmp_path):
+    """A stop after round 2 of 3 saves the DAgger state; a second call continues from it and ends with the
+    uninterrupted warm start's clone, loss history and RNG state, bit for bit."""
+    overrides = [*WARM, "train.warm_start_rounds=3", "train.warm_start_polish_epochs=2"]
+    cfg, _, actor, _ = _setup(overrides)
+    whole = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
+    expected, rng = {k: v.clone() for k, v in actor.state_dict().items()}, torch.get_rng_state()
+
+    progress = tmp_path / "warm_start_progress.pt"
+    cfg, _, actor, _ = _setup(overrides)
+    seen: list[str] = []
+    part = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: any("round 2/3" in m for m in seen),
+                      say=seen.append, progress=progress)
+    assert part.rounds == 2 and progress.is_file() and not any("warm start polish" in m for m in seen)
+    cfg, _, actor, _ = _setup(overrides)
+    torch.manual_seed(12345)  # whatever the RNG is now: the file brings the interrupted run's back
+    rest = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None, progress=progress)
+    for key, value in expected.items():
+        assert torch.equal(actor.state_dict()[key], value), key
+    assert torch.equal(torch.get_rng_state(), rng)
+    assert rest.frames == whole.frames and rest.rounds == 3 and _same_history(rest.history, whole.history)
+
+    other = compose(["+method=dobnet_n64", *TINY, *overrides, "train.warm_start_lr=2e-3"])
+    with pytest.raises(TrainingError, match="DAgger progress of another configuration"):
+        warm_start(other, actor, lambda **kw: make_env(other, **kw), say=lambda _: None, progress=progress)
+
+
+def test_a_population_warm_start_stopped_in_its_polish_continues_to_the_same_clones(tmp_path):
+    from dobnet_trl.population import Population
+
+    cfg = compose(["+method=ra2c_xu", *TINY, *WARM, "train.warm_start_polish_epochs=2"])
+    pop = Population(cfg, 2, [0, 1])
+    whole = pop.warm_start(say=lambda _: None)
+    expected = {k: v.clone() for k, v in pop.actor.state_dict().items()}
+    progress = tmp_path / "warm_start_progress.pt"
+    pop = Population(cfg, 2, [0, 1])
+    seen: list[str] = []
+    pop.warm_start(stop=lambda: any("polish epoch 1/2" in m for m in seen), say=seen.append, progress=progress)
+    assert progress.is_file()
+    pop = Population(cfg, 2, [0, 1])
+    rest = pop.warm_start(say=lambda _: None, progress=progress)
+    for key, value in expected.items():
+        assert torch.equal(pop.actor.state_dict()[key], value), key
+    assert [_same_history(a.history, b.history) for a, b in zip(rest, whole)] == [True, True]
