@@ -704,11 +704,17 @@ def evaluate_pushes(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
               f"{100 * error:.2f} cm -> {_rel(out)}", flush=True)
 
 
+def median_span(values: list[float], fmt: str) -> str:
+    """'median [min-max]' of `values`, each formatted with `fmt` (a table cell over seeds)."""
+    import statistics
+
+    low, high = min(values), max(values)
+    return f"{format(statistics.median(values), fmt)} [{format(low, fmt)}-{format(high, fmt)}]"
+
+
 def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) -> str:
     """The table of the steady errors under the constant push: per training scenario and method the median over
     the seeds in `training` [min-max], in cm; RISE and DOBC for scale."""
-    import statistics
-
     from dobnet_trl.plotting import LABELS
 
     folder = out_root / "evals" / "push"
@@ -724,7 +730,7 @@ def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) ->
                             if (p := folder / scenario / f"{method}-s{r['seed']}.json").is_file())
             if errors:
                 rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(errors)} | "
-                            f"{statistics.median(errors):.2f} [{errors[0]:.2f}-{errors[-1]:.2f}] |")
+                            f"{median_span(errors, '.2f')} |")
     if not rows:
         return ""
     return "\n".join([
@@ -879,8 +885,6 @@ def tables_markdown(view: dict, out_root: Path | None = None) -> str:
 def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
     """The compute the finished runs recorded: per method and scenario the DAgger stage's wall-clock per seed
     (median, min-max) and summed, and the total. Seeds without a record (trained before it existed) are counted."""
-    import statistics
-
     from dobnet_trl.plotting import LABELS
 
     rows, total, unrecorded = [], 0.0, 0
@@ -891,8 +895,8 @@ def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
             unrecorded += len(seeds) - len(times)
             if times:
                 total += sum(times)
-                rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(times)} | {statistics.median(times):,.0f} "
-                            f"[{times[0]:,.0f}-{times[-1]:,.0f}] | {sum(times) / 3600:.2f} |")
+                rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(times)} | "
+                            f"{median_span(times, ',.0f')} | {sum(times) / 3600:.2f} |")
     if not rows:
         return ""
     return "\n".join([
