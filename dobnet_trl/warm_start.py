@@ -147,8 +147,8 @@ def cloning_step(actor, optimizer: torch.optim.Optimizer, batch: TensorDictBase,
     return loss.item()
 
 
-# How often the DAgger state is saved for a continuation (a round takes 10-90 s; the state of 60 rounds is
-# 0.1-1 GB, so not after every round)
+# How often the DAgger state is saved for a continuation (a round takes 10-90 s; the state grows by about 1 MB
+# per round and learner at 64 environments, 60 MB for DOB-Net's 60 rounds: not rewritten after every round)
 PROGRESS_EVERY_S = 600.0
 
 # Inputs of the learned actors that are observations (everything else they read is a recurrent state)
