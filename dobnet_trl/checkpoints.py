@@ -26,7 +26,8 @@ from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.files import write_atomic
 from dobnet_trl.models import make_actor_critic, needs_history
 
-__all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError", "CheckpointError", "ResetRNGRecorder",
+__all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError", "TrainingInterrupted", "CheckpointError",
+           "ResetRNGRecorder",
            "make_method_env", "critic_preview_steps", "make_models", "save_checkpoint", "load_checkpoint",
            "actor_from_checkpoint", "latest_checkpoint", "checkpoint_interval"]
 
@@ -45,6 +46,17 @@ checkpoint_write_hook: Callable[[str, Path], None] | None = None
 
 class TrainingError(RuntimeError):
     """A training run that must stop (NaN loss, refused run folder, bad checkpoint)."""
+
+
+class TrainingInterrupted(TrainingError):
+    """SIGINT / SIGTERM: a checkpoint was written (or a warm start's progress saved) and the way on printed; exit
+    with `exit_code`. Defined here, not in train.py: under `python -m dobnet_trl.train` that module is __main__,
+    and a class of it would not be the one population.py raises."""
+
+    def __init__(self, message: str, exit_code: int, checkpoint: Path | None):
+        super().__init__(message)
+        self.exit_code = exit_code
+        self.checkpoint = checkpoint
 
 
 class CheckpointError(TrainingError):

@@ -36,8 +36,9 @@ from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 # The checkpoint and model-building names are re-exported here: this module used to define them.
 from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
-                                    TrainingError, actor_from_checkpoint, checkpoint_interval, critic_preview_steps,
-                                    latest_checkpoint, load_checkpoint, make_method_env, make_models, save_checkpoint)
+                                    TrainingError, TrainingInterrupted, actor_from_checkpoint, checkpoint_interval,
+                                    critic_preview_steps, latest_checkpoint, load_checkpoint, make_method_env,
+                                    make_models, save_checkpoint)
 from dobnet_trl.config import (CONF_DIR, METHODS, compose, group_choices, method_kind, resolve_threads,
                                unknown_method_message)
 from dobnet_trl.evaluate import run_evaluation
@@ -65,15 +66,6 @@ def warm_start_interrupted(signum: int, rounds: int, total: int, progress: Path)
 
 class NonFiniteError(TrainingError):
     """A non-finite loss or gradient norm: a2c_update stops before the optimizer step (the weights stay good)."""
-
-
-class TrainingInterrupted(TrainingError):
-    """SIGINT / SIGTERM: a checkpoint was written and the resume command printed; exit with `exit_code`."""
-
-    def __init__(self, message: str, exit_code: int, checkpoint: Path | None):
-        super().__init__(message)
-        self.exit_code = exit_code
-        self.checkpoint = checkpoint
 
 
 # ---------------------------------------------------------------------------------------------------- env

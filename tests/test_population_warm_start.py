@@ -104,3 +104,35 @@ def test_train_learners_with_a_warm_start_clones_each_learner_and_resumes_for_rl
             assert torch.equal(value, resumed["actor"][key]), key
         for key, value in whole["critic"].items():
             assert torch.equal(value, resumed["critic"][key]), key
+
+
+def test_sigterm_during_a_populations_warm_start_saves_it_and_the_same_command_continues(tmp_path):
+    """`python -m dobnet_trl.train ... train.learners=2` stopped by SIGTERM in its DAgger stage exits 128 + 15 with
+    one message (the interruption is the same class under `python -m`, where train.py is __main__) and its progress
+    saved; the same command then continues it to both learners' clones."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "dobnet_trl.train", "+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=40",
+           "train.total_frames=0", "train.learners=2", f"hydra.run.dir={run}"]
+    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
+    repo = Path(__file__).parent.parent
+    proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if "warm start round 2/40" in line:
+            proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=300) == 128 + signal.SIGTERM, "".join(lines)[-3000:]
+    out = "".join(lines)
+    assert out.count("interrupted by SIGTERM during the warm start") == 1 and "Traceback" not in out
+    assert (run / "warm_start_progress.pt").is_file()
+    done = subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "continuing from" in done.stdout and not (run / "warm_start_progress.pt").exists()
+    for k in range(2):
+        assert T.load_checkpoint(run / f"learner_{k}" / "final.pt")["warm_start"]["rounds"] == 40
