@@ -41,13 +41,13 @@ from dobnet_trl.config import population_unsupported
 from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
-from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, NonFiniteError, ResetRNGRecorder,
-                              TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
+from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, NonFiniteError,
+                              ResetRNGRecorder, TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
                               _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
                               learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
                               make_optimizer, save_checkpoint, start_run, warm_start_interrupted,
                               zero_hidden_at_episode_starts)
-from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_start_source
+from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_record, warm_start_source
 
 __all__ = ["StackedLinear", "StackedGRU", "StackedNormalScale", "PopulationNet", "PopulationPolicy", "Population",
            "make_population", "population_net", "unstack", "parameter_pairs", "make_population_loss",
@@ -877,7 +877,8 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
          f"{run_dir}{start_note}")
     pop = Population(cfg, k_count, seeds, num_envs=num_envs, env_seed=env_seed, lrs=lrs)
     recorder = next(tr for tr in pop.env.transform if isinstance(tr, ResetRNGRecorder))
-    warm = None
+    warm, cloned = None, False  # cloned: this process ran the DAgger warm start
+    warms: list[dict | None] = [None] * k_count  # each learner's warm-start record
     recent: list[list[float]] = [[] for _ in range(k_count)]
     if resume is not None:
         for k, state in enumerate(resume["learners"]):
@@ -899,6 +900,7 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
         actor_state, warm = warm_start_source(t.warm_start_from, cfg.method.name)
         for k in range(k_count):
             pop.load_learner(k, actor_state=actor_state)
+        warms = [warm] * k_count  # the one actor every learner started from
         _say(f"warm start of all {k_count} learners from {t.warm_start_from} ({warm['from_frames']:,} RL frames)")
     elif t.get("warm_start"):
         # DAgger from a classical teacher for all K learners in one process (Population.warm_start): one env and
@@ -908,19 +910,13 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
              f"{num_envs} episodes each)")
         progress = Path(run_dir) / WARM_START_PROGRESS
         results = pop.warm_start(stop=lambda: stop.signum is not None, say=_say, progress=progress)
-        # each learner its own record; "seconds" is the one process's wall-clock, shared by the K learners
-        warms = [{"teacher": str(t.warm_start), "frames": r.frames, "rounds": r.rounds,
-                  "polish_epochs": int(t.warm_start_polish_epochs), "seconds": r.seconds, "learners": k_count,
-                  "history": r.history} for r in results]
-        warm = warms[0]
+        warms = [warm_record(cfg, r, learners=k_count) for r in results]  # each learner its own record
+        warm, cloned = warms[0], True
         if stop.signum is not None:
             message = warm_start_interrupted(stop.signum, results[0].rounds, int(t.warm_start_rounds), progress)
             _say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
-    cloned = resume is None and bool(t.get("warm_start")) and not t.get("warm_start_from")
-    if resume is None and not cloned:
-        warms = [warm] * k_count  # none, or the one actor every learner started from (train.warm_start_from)
     total = int(t.total_frames)  # per learner, as in an ordinary run
     per_batch = num_envs * int(t.frames_per_env)
     batches = -(-max(0, total - frames) // per_batch)

@@ -45,7 +45,7 @@ from dobnet_trl.evaluate import run_evaluation
 from dobnet_trl.files import remove_stale_temporaries, write_atomic
 from dobnet_trl.models import hidden_keys
 from dobnet_trl.plain_actor import FastPolicy
-from dobnet_trl.warm_start import TEACHERS, warm_start, warm_start_source
+from dobnet_trl.warm_start import TEACHERS, warm_record, warm_start, warm_start_source
 
 # The training loop's name for make_method_env (kept so that code written against train.make_env still runs).
 make_env = make_method_env
@@ -394,9 +394,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         progress = run_dir / WARM_START_PROGRESS
         result = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=lambda: stop.signum is not None,
                             say=_say, progress=progress)
-        warm = {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
-                "polish_epochs": int(t.warm_start_polish_epochs),
-                "seconds": result.seconds, "history": result.history}
+        warm = warm_record(cfg, result)
         if stop.signum is not None:  # a clone from part of the rounds is not the run asked for: no checkpoint
             message = warm_start_interrupted(stop.signum, result.rounds, int(t.warm_start_rounds), progress)
             _say(message)

@@ -47,7 +47,7 @@ from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_errors",
-           "cloning_loss", "cloning_step", "warm_start", "dagger", "warm_start_source"]
+           "cloning_loss", "cloning_step", "warm_start", "dagger", "warm_record", "warm_start_source"]
 
 # Teachers: classical controllers that read only what the learned actor reads (observation, previous applied
 # action, own state). The oracle (trajopt) reads the future disturbance: cloning it would teach a causal network
@@ -105,6 +105,15 @@ class TeacherMix(TensorDictModuleBase):
             rows = rows.reshape(-1, *([1] * (teacher_action.ndim - 1)))
             tensordict.set("action", torch.where(rows, teacher_action, student_action))
         return tensordict
+
+
+def warm_record(cfg: DictConfig, result: WarmStartResult, learners: int = 1) -> dict:
+    """The checkpoint's "warm_start" record of one learner's DAgger warm start. "seconds" is the process's
+    wall-clock, shared by the `learners` cloned in it (train.learners=K)."""
+    t = cfg.train
+    return {"teacher": str(t.warm_start), "frames": result.frames, "rounds": result.rounds,
+            "polish_epochs": int(t.warm_start_polish_epochs), "seconds": result.seconds, "learners": int(learners),
+            "history": result.history}
 
 
 def set_log_std(actor, log_std: float) -> None:
@@ -244,6 +253,9 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
             losses.append(step(batch, u_max, stage))
         return [sum(loss[k] for loss in losses) / len(losses) for k in range(k_count)]
 
+    def pooled() -> TensorDictBase:  # every round's episodes so far, [K, rounds x N, T]: learner k's in row k
+        return torch.cat([d.reshape(k_count, num_envs, *d.shape[1:]) for d in dataset], 1)
+
     def listed(values: list[float], fmt: str) -> str:  # the K learners' values, "a, b, c"
         return ", ".join(format(v, fmt) for v in values)
 
@@ -272,7 +284,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
         first_epoch = state["polish_done"]
         elapsed = float(state["elapsed"])
         if dataset:
-            pool = torch.cat([d.reshape(k_count, num_envs, *d.shape[1:]) for d in dataset], 1)
+            pool = pooled()
         say(f"warm start: continuing from {progress} after {first_round} rounds and {first_epoch} polish epochs")
 
     start = time.perf_counter() - elapsed
@@ -299,11 +311,14 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
             data = env.rollout(steps, mix, break_when_any_done=False)
         hidden_shapes = {k: data[k].shape[2:] for k in hidden}
         dataset.append(data.select(*keep, strict=False).clone())
-        pool = torch.cat([d.reshape(k_count, num_envs, *d.shape[1:]) for d in dataset], 1)
+        pool = pooled()
         for _ in range(epochs):
             losses = fit(pool, f"round {r + 1}")  # the last epoch's means are reported
+        taught = []
         for k, result in enumerate(results):
-            own, teacher_rows = data[k * num_envs:(k + 1) * num_envs], mix.teacher_rows[k * num_envs:(k + 1) * num_envs]
+            rows = slice(k * num_envs, (k + 1) * num_envs)  # learner k's envs
+            own, teacher_rows = data[rows], mix.teacher_rows[rows]
+            taught.append(int(teacher_rows.sum()))
             result.frames += own.numel()
             result.rounds = r + 1
             result.history.append({
@@ -312,7 +327,6 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
                                              else math.nan),
                 "teacher_distance_101_200": (_median_distance(own[teacher_rows]) if bool(teacher_rows.any())
                                              else math.nan)})
-        taught = [int(mix.teacher_rows[k * num_envs:(k + 1) * num_envs].sum()) for k in range(k_count)]
         say(f"warm start round {r + 1}/{rounds}: teacher on {', '.join(map(str, taught))}/{num_envs} envs, "
             f"cloning loss {listed(losses, '.4f')}, student median distance 101-200 "
             f"{listed([res.history[-1]['student_distance_101_200'] for res in results], '.3f')} m "
