@@ -6,7 +6,7 @@ verdict computed by a stated rule. `scripts/reproduce.py` trains and evaluates; 
 A *view* is what every function here reads:
 
     {"metrics":  {scenario: {method: [metrics JSON per seed]}},
-     "training": {scenario: {method: [{"seed", "reward", "frames", "recipe"} per seed]}},
+     "training": {scenario: {method: [{"seed", "reward", "training_distance", "frames", "recipe"} per seed]}},
      "source": "a sentence naming where the numbers come from", "single_seed": bool}
 """
 
@@ -92,6 +92,21 @@ def _get(get: Callable[[Mapping], float | None], r: Mapping) -> float | None:
         return None
 
 
+# The DAgger rounds whose student episodes stand for a clone's end of training (the paper's Fig. 3 reads the end of
+# the RL curves): 10 of the default 60 rounds, enough to average out the round-to-round noise of 64 episodes.
+TRAINING_ROUNDS = 10
+
+
+def training_distance(warm_start: Mapping[str, Any] | None, last: int = TRAINING_ROUNDS) -> float | None:
+    """A clone's counterpart of the RL training return: the mean over its last `last` DAgger rounds of the student's
+    median distance 101-200 on its own training episodes (exploration noise on, the teacher driving none of them).
+    Training data only, like the return: no evaluation episode. None without a DAgger history."""
+    rounds = [h["student_distance_101_200"] for h in (warm_start or {}).get("history") or []
+              if "round" in h and h.get("student_distance_101_200") is not None
+              and math.isfinite(float(h["student_distance_101_200"]))]
+    return statistics.fmean(float(d) for d in rounds[-last:]) if rounds else None
+
+
 # ------------------------------------------------------------------------------------------------- selection
 def select_best(rewards: Mapping[int, float | None]) -> int:
     """The seed whose final checkpoint recorded the highest training return (mean of its last training episodes).
@@ -138,10 +153,23 @@ def _vals(view: dict, scenario: str, method: str, get: Callable[[Mapping], float
     return [get(r) for r in runs] if runs else None
 
 
-def _rewards(view: dict, scenario: str, method: str) -> list[float] | None:
-    runs = view["training"].get(scenario, {}).get(method)
-    found = [r["reward"] for r in runs or [] if r.get("reward") is not None and math.isfinite(r["reward"])]
-    return found or None
+def _finite(runs: Sequence[Mapping], key: str) -> list[float]:
+    return [float(r[key]) for r in runs if r.get(key) is not None and math.isfinite(float(r[key]))]
+
+
+def _training(view: dict, scenario: str, method: str) -> tuple[list[float], str] | None:
+    """A method's end-of-training score per seed and its kind: "reward" (RL training return, higher is better)
+    where its seeds finished RL episodes, else "distance" (training_distance of a clone, lower is better)."""
+    runs = view["training"].get(scenario, {}).get(method) or []
+    if rewards := _finite(runs, "reward"):
+        return rewards, "reward"
+    if distances := _finite(runs, "training_distance"):
+        return distances, "distance"
+    return None
+
+
+TRAINING_UNITS = {"reward": "", "distance": " m"}
+TRAINING_DIGITS = {"reward": 1, "distance": 3}
 
 
 def _short(values: list[float], digits: int) -> str:
@@ -175,17 +203,33 @@ def _order(a: list[float], b: list[float], lower: bool) -> str:
 
 def _pairs(view: dict, scenario: str, pairs: Sequence[tuple[str, str]], get: Callable[[Mapping], float] | None,
            lower: bool, digits: int) -> Outcome:
-    """A claim 'first beats second' for each pair, on one scenario's metric (get) or training reward (None)."""
-    lines, failed, ties, missing = [], [], [], []
+    """A claim 'first beats second' for each pair, on one scenario's metric (get) or end-of-training score (None:
+    the RL training return, higher is better, or a clone's training distance, lower is better; `lower` and `digits`
+    then follow the kind)."""
+    lines, failed, ties, missing, kinds = [], [], [], [], set()
     for a, b in pairs:
-        va = _rewards(view, scenario, a) if get is None else _vals(view, scenario, a, get)
-        vb = _rewards(view, scenario, b) if get is None else _vals(view, scenario, b, get)
+        if get is None:
+            ta, tb = _training(view, scenario, a), _training(view, scenario, b)
+            va, vb = (ta or (None,))[0], (tb or (None,))[0]
+            if ta and tb and ta[1] != tb[1]:  # a return against a distance: no order
+                return Outcome(f"{LABELS[a]} {ta[1]} vs {LABELS[b]} {tb[1]}", "not comparable",
+                               f"{LABELS[a]} and {LABELS[b]} record different training scores (RL return, clone "
+                               "distance)")
+        else:
+            va, vb = _vals(view, scenario, a, get), _vals(view, scenario, b, get)
         if va is None or vb is None:
             missing.append(a if va is None else b)
             continue
-        result = _order(va, vb, lower)
-        lines.append(f"{LABELS[a]} {_short(va, digits)} vs {LABELS[b]} {_short(vb, digits)}")
+        pair_lower, pair_digits, unit = lower, digits, ""
+        if get is None:
+            kind = ta[1]
+            kinds.add(kind)
+            pair_lower, pair_digits, unit = kind == "distance", TRAINING_DIGITS[kind], TRAINING_UNITS[kind]
+        result = _order(va, vb, pair_lower)
+        lines.append(f"{LABELS[a]} {_short(va, pair_digits)}{unit} vs {LABELS[b]} {_short(vb, pair_digits)}{unit}")
         (failed if result == "fails" else ties if result == "tie" else []).append(f"{LABELS[a]} vs {LABELS[b]}")
+    if "distance" in kinds:  # say which score stands for the reward
+        lines[0] = f"({TRAINING_SCORE}) " + lines[0]
     if missing:
         return Outcome("; ".join(lines) or "-", "not comparable",
                        f"not measured: {', '.join(LABELS[m] for m in sorted(set(missing)))}")
@@ -347,10 +391,18 @@ def _both(view: dict, judge: Callable[[str], Outcome]) -> Outcome:
 
 
 def _close_rewards(view: dict, scenario: str, methods: Sequence[str], tolerance: float) -> Outcome:
-    meds = {m: statistics.median(r) for m in methods if (r := _rewards(view, scenario, m))}
-    if len(meds) < len(methods):
-        return Outcome("-", "not comparable", "not measured: " + ", ".join(LABELS[m] for m in methods if m not in meds))
-    text = ", ".join(f"{LABELS[m]} {v:.1f}" for m, v in meds.items())
+    scores = {m: t for m in methods if (t := _training(view, scenario, m))}
+    if len(scores) < len(methods):
+        return Outcome("-", "not comparable", "not measured: " + ", ".join(LABELS[m] for m in methods
+                                                                            if m not in scores))
+    kinds = {kind for _, kind in scores.values()}
+    if len(kinds) > 1:
+        return Outcome("-", "not comparable", "different training scores (RL return, clone distance)")
+    kind = kinds.pop()
+    meds = {m: statistics.median(v) for m, (v, _) in scores.items()}
+    text = ", ".join(f"{LABELS[m]} {v:.{TRAINING_DIGITS[kind]}f}{TRAINING_UNITS[kind]}" for m, v in meds.items())
+    if kind == "distance":
+        text = f"({TRAINING_SCORE}) {text}"
     why = _budget_reason(view, scenario, list(methods))
     if why:
         return Outcome(text, "not comparable", why)
@@ -387,7 +439,9 @@ def claims_markdown(view: dict) -> str:
     ])
 
 
-RULES = """Verdict rule. A claim that one method beats another holds when the first one's median over seeds is
+TRAINING_SCORE = f"clones: the student's training-episode distance 101-200, last {TRAINING_ROUNDS} DAgger rounds"
+
+RULES = f"""Verdict rule. A claim that one method beats another holds when the first one's median over seeds is
 better and the seeds' min-max ranges do not overlap (with one seed per method: when its value is better); the
 medians in the claimed order with overlapping ranges count as a tie, **not reproduced**. A claim over several pairs
 or both scenarios is **reproduced** only if every part holds, and **not reproduced** if a comparable part fails. A claim that ranks learned models against each other
@@ -395,7 +449,11 @@ or both scenarios is **reproduced** only if every part holds, and **not reproduc
 different recipes or budgets (frames, algorithm, environments, warm start, read from each checkpoint): the ranking
 would measure the budgets. Claims against RISE, DOBC or the oracle, and claims about one method on two scenarios,
 need no equal budgets. A threshold claim (a ratio, a radius) holds when every seed is on the claimed side. Claims on
-`collected` use this project's measured ocean records, not the paper's tank record (not public)."""
+`collected` use this project's measured ocean records, not the paper's tank record (not public). The training
+reward of the section V.B claims is the mean return of the last training episodes for a model trained by RL; a clone
+without RL frames (the default recipe) has no training return, and its counterpart is its DAgger student's median
+distance 101-200 on its own training episodes, the mean over the last {TRAINING_ROUNDS} rounds (lower is better); neither
+reads the evaluation episodes."""
 
 
 def view_from_folders(metrics_dirs: Mapping[str, Path], training: Mapping[str, Mapping[str, list[dict]]],

@@ -500,7 +500,7 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
     final.pt short of the frames asked for is left out (resumed next time)."""
     from dobnet_trl import files
     from dobnet_trl.checkpoints import load_checkpoint
-    from dobnet_trl.reproduction import recipe_signature
+    from dobnet_trl.reproduction import recipe_signature, training_distance
 
     finals: dict[tuple[str, str], dict[int, dict]] = {}
     adopted = read_adopted(results_dir(args, groups))
@@ -520,6 +520,7 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
             learners = int((state.get("warm_start") or {}).get("learners", 1))
             record = {"seed": seed, "frames": frames, "reward": None if reward is None else float(reward),
                       "clone_loss": history[-1].get("loss"),
+                      "training_distance": training_distance(state.get("warm_start")),
                       # the DAgger stage's wall-clock as the run measured it: what calibrates the estimate; K
                       # clones in one process share its wall-clock, 1/K each (so the compute table's sum holds)
                       "dagger_seconds": None if seconds is None else round(float(seconds) / learners, 1),
@@ -837,7 +838,8 @@ def shipped_view() -> dict:
     """Today's numbers: the single-seed shipped models' evaluations in results/{small,large,collected}/ and their
     checkpoints' training records."""
     from dobnet_trl.checkpoints import load_checkpoint
-    from dobnet_trl.reproduction import CLASSICAL as CLASSICAL_ROWS, LEARNED, recipe_signature, view_from_folders
+    from dobnet_trl.reproduction import (CLASSICAL as CLASSICAL_ROWS, LEARNED, recipe_signature, training_distance,
+                                         view_from_folders)
 
     training: dict[str, dict[str, list[dict]]] = {}
     for scenario in SCENARIOS:
@@ -848,6 +850,7 @@ def shipped_view() -> dict:
                 training.setdefault(scenario, {})[m] = [{
                     "seed": int(state["cfg"].get("seed", 0)), "frames": int(state["frames"]),
                     "reward": None if state.get("reward_mean") is None else float(state["reward_mean"]),
+                    "training_distance": training_distance(state.get("warm_start")),
                     "recipe": recipe_signature(state["cfg"], int(state["frames"]), state.get("warm_start"))}]
     dirs = {s: REPO / "results" / s for s in ("small", "large", "collected")}
     return view_from_folders(dirs, training, list(LEARNED) + list(CLASSICAL_ROWS),

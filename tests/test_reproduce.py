@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import re
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -214,6 +216,30 @@ def test_claim_verdict_rule():
     assert rise.verdict == "reproduced"
     assert len(R.claims()) >= 20 and "| 1 | V.B |" in R.claims_markdown(
         {"metrics": {}, "training": {}, "single_seed": True})
+
+
+def test_clones_without_rl_are_ranked_on_their_students_training_distance():
+    # the DAgger history: 12 rounds (the first two taught by the teacher alone: no student distance), then polish
+    history = [{"round": r, "student_distance_101_200": math.nan if r <= 2 else 0.1 * r} for r in range(1, 13)]
+    history += [{"polish_epoch": 1, "loss": 0.01}]
+    assert R.training_distance({"history": history}) == pytest.approx(0.1 * statistics.fmean(range(3, 13)))
+    assert R.training_distance({"history": history}, last=2) == pytest.approx(1.15)
+    assert R.training_distance(None) is None and R.training_distance({"history": history[:2]}) is None
+
+    def view(xu: list[float], x: list[float], x_reward: float | None = None) -> dict:
+        runs = {"hwa2c_xu": [{"recipe": "clone", "reward": math.nan, "training_distance": d} for d in xu],
+                "hwa2c_x": [{"recipe": "clone", "reward": x_reward, "training_distance": d} for d in x]}
+        return {"metrics": {}, "training": {"large": runs}}
+
+    pairs = [("hwa2c_xu", "hwa2c_x")]
+    better = R._pairs(view([0.20, 0.21], [0.26, 0.27]), "large", pairs, None, False, 1)  # lower distance wins
+    assert better.verdict == "reproduced" and "DAgger" in better.measured and "0.205 [0.200-0.210] m" in better.measured
+    worse = R._pairs(view([0.30, 0.31], [0.26, 0.27]), "large", pairs, None, False, 1)
+    assert worse.verdict == "not reproduced" and "opposite" in worse.reason
+    mixed = R._pairs(view([0.20], [0.26], x_reward=-40.0), "large", pairs, None, False, 1)  # a return vs a distance
+    assert mixed.verdict == "not comparable"
+    close = R._close_rewards(view([0.100, 0.101], [0.104]), "large", ("hwa2c_xu", "hwa2c_x"), 0.10)
+    assert close.verdict == "reproduced" and "m" in close.measured
 
 
 def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp, tmp_path, monkeypatch):
