@@ -146,6 +146,7 @@ class Claim:
     text: str                # our paraphrase of the paper's statement
     paper: str               # what the paper reports for it
     judge: Callable[[dict], Outcome]
+    caveat: str = ""         # why ours may differ for a reason outside the methods: added to a failing verdict
 
 
 def _vals(view: dict, scenario: str, method: str, get: Callable[[Mapping], float]) -> list[float] | None:
@@ -301,6 +302,11 @@ def _self_compare(view: dict, method: str, first: tuple[str, Callable], second: 
     return text.rstrip(), statistics.median(a) < statistics.median(b)
 
 
+COLLECTED_CAVEAT = ("the paper's tank record exceeds its training amplitudes, a harder test than `large`; our "
+                    "measured ocean records are an easier one (mostly heave: RISE's and DOBC's converged radius is "
+                    "about 1 cm on them, 0.40-0.43 m on `large`)")
+
+
 def claims() -> list[Claim]:
     """The paper's claims of sections V.B-V.D, paraphrased, each with the rule that judges ours."""
     hist = ("hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu")
@@ -372,11 +378,13 @@ def claims() -> list[Claim]:
         Claim("V.D", "Every method's converged region grows on the collected disturbances against large",
               "Fig. 8 vs 6",
               lambda v: _each(v, ("collected",), PAPER_CAUSAL,
-                              lambda s, m: _self_compare(v, m, ("large", radius), ("collected", radius), 3))),
+                              lambda s, m: _self_compare(v, m, ("large", radius), ("collected", radius), 3)),
+              COLLECTED_CAVEAT),
         Claim("V.D", "DOB-Net n=64's gap to the oracle widens on the collected disturbances (ratio above large's)",
               "187 % -> 265 %",
               lambda v: _each(v, ("collected",), ("dobnet_n64",),
-                              lambda s, m: _self_compare(v, m, ("large", ratio), ("collected", ratio), 0, "%"))),
+                              lambda s, m: _self_compare(v, m, ("large", ratio), ("collected", ratio), 0, "%")),
+              COLLECTED_CAVEAT),
     ]
 
 
@@ -429,6 +437,8 @@ def claims_markdown(view: dict) -> str:
     rows = []
     for i, claim in enumerate(claims(), 1):
         out = claim.judge(view)
+        if claim.caveat and out.verdict == "not reproduced":
+            out = Outcome(out.measured, out.verdict, f"{out.reason}; {claim.caveat}")
         rows.append(f"| {i} | {claim.section} | {claim.text} | {claim.paper} | {out.measured} | **{out.verdict}** | "
                     f"{out.reason or '-'} |")
     counts = {v: sum(f"**{v}**" in r for r in rows) for v in ("reproduced", "not reproduced", "not comparable")}

@@ -33,7 +33,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # run as a script from a checkout: this checkout's package
@@ -63,6 +63,10 @@ RUNS = REPO / "runs" / "reproduce"
 RESULTS = REPO / "results" / "reproduce"
 PRETRAINED = REPO / "pretrained"
 CLAIMS_DOC = REPO / "docs" / "reproduction.md"
+README = REPO / "README.md"
+# The README's results table lies between these two lines; the full reproduction's report rewrites it
+README_BEGIN = "<!-- results table: written by `python scripts/reproduce.py` (results/reproduce/), do not edit -->"
+README_END = "<!-- end of the results table -->"
 BENCH = REPO / "results" / "bench" / "train_cpu_1thread.json"
 CLONE_BENCH = REPO / "results" / "bench" / "clone_cpu_1thread.json"  # python -m benchmarks.bench clone --json ...
 CONTROL_COST = REPO / "results" / "bench" / "control_cost.json"
@@ -912,6 +916,55 @@ def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
         *rows, f"| all | | {sum(int(r.split('|')[3]) for r in rows)} | | {total / 3600:.2f} |"])
 
 
+def readme_table(view: dict, out_root: Path) -> str:
+    """The README's results table: per method, the median [min-max] over seeds of the median distance over steps
+    101-200 on each evaluation scenario, the converged radius and the ratio to the oracle on `large`, and the steady
+    error under the constant push of the model trained on `large`. One row per method, the paper's order."""
+    from dobnet_trl.plotting import LABELS
+    from dobnet_trl.reproduction import METRICS, d_late, format_spread, radius, spread
+
+    oracle_percent = dict((name, get) for name, get, _ in METRICS)["ratio to oracle [%]"]  # None for the oracle
+
+    def cell(scenario: str, method: str, get: Callable[[dict], float | None], digits: int) -> str:
+        runs = view["metrics"].get(scenario, {}).get(method) or []
+        return format_spread(spread(get(r) for r in runs), digits, len(runs))
+
+    def push(method: str) -> str:
+        folder = out_root / "evals" / "push"
+        paths = ([folder / "classical" / f"{method}.json"] if method in PUSH_CLASSICAL else
+                 [folder / "large" / f"{method}-s{r['seed']}.json" for r in view["training"].get("large", {}).get(method, [])])
+        errors = [100 * json.loads(p.read_text())["steady_error_m"] for p in paths if p.is_file()]
+        return format_spread(spread(errors), 2, len(errors))
+
+    rows = []
+    for m in [m for m in LABELS if any(m in per for per in view["metrics"].values())]:
+        seeds = max(len(per.get(m, [])) for per in view["metrics"].values())
+        rows.append(" | ".join([f"| {LABELS[m]}", str(seeds), cell("small", m, d_late, 3), cell("large", m, d_late, 3),
+                                cell("collected", m, d_late, 3), cell("large", m, radius, 3),
+                                cell("large", m, oracle_percent, 0), push(m)]) + " |")
+    return "\n".join([
+        "| method | seeds | small: d 101-200 [m] | large: d 101-200 [m] | collected: d 101-200 [m] | large: converged R "
+        "[m] | large: % of the oracle | push error [cm] |", "|---|---|---|---|---|---|---|---|", *rows])
+
+
+def update_readme(view: dict, out_root: Path, path: Path = README) -> bool:
+    """Rewrite the README's results table (between README_BEGIN and README_END) from this reproduction; False, and
+    the README untouched, where the markers are missing."""
+    from dobnet_trl import files
+
+    text = path.read_text()
+    head, begin, rest = text.partition(README_BEGIN + "\n")
+    table, end, tail = rest.partition(README_END)
+    if not begin or not end:
+        print(f"[reproduce] {_rel(path)} has no results-table markers: its table was not rewritten")
+        return False
+    new = head + begin + readme_table(view, out_root) + "\n" + end + tail
+    if new != text:
+        files.write_atomic(path, files.text_writer(new))
+        print(f"[reproduce] results table -> {_rel(path)}")
+    return True
+
+
 def figures(view: dict, out_root: Path) -> list[Path]:
     """Training curves (Fig. 3 layout: one panel per training scenario, seeds' band), box plots pooled over
     seeds, and the 3-D trajectories of the shipped seed (Fig. 6, 8): plotting.py's own functions."""
@@ -1005,6 +1058,8 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
                 and {(m, s) for m in METHODS for s in SCENARIOS} <= covered)
         write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),
                          CLAIMS_DOC if full else out_root / "claims.md")
+        if full:
+            update_readme(view, out_root)
         if not full:
             write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
     else:

@@ -216,6 +216,11 @@ def test_claim_verdict_rule():
     assert rise.verdict == "reproduced"
     assert len(R.claims()) >= 20 and "| 1 | V.B |" in R.claims_markdown(
         {"metrics": {}, "training": {}, "single_seed": True})
+    # a claim that rests on the paper's harder collected record says so where ours fails it
+    milder = {"metrics": {"large": {"rise": [_metrics(0.36, 0.175, r=0.40)]},
+                          "collected": {"rise": [_metrics(0.16, 0.006, r=0.013)]}}, "training": {}}
+    row = next(line for line in R.claims_markdown(milder).splitlines() if "converged region grows" in line)
+    assert "**not reproduced**" in row and R.COLLECTED_CAVEAT in row
 
 
 def test_clones_without_rl_are_ranked_on_their_students_training_distance():
@@ -410,3 +415,30 @@ def test_the_push_table_reads_each_seeds_record(rp, tmp_path):
     assert "| large | A2C | 3 | 1.85 [1.80-1.90] |" in text
     assert "| large | DOB-Net n=64 | 1 | 0.34 [0.34-0.34] |" in text  # a seed without a record is left out
     assert rp.push_markdown(tmp_path / "none", training) == ""
+
+
+def test_the_readme_table_is_rewritten_between_its_markers_only(rp, tmp_path):
+    out_root = tmp_path / "out"
+    push = out_root / "evals" / "push"
+    (push / "large").mkdir(parents=True)
+    (push / "classical").mkdir()
+    for seed, error in ((0, 0.002), (1, 0.004)):
+        (push / "large" / f"dobnet_n64-s{seed}.json").write_text(json.dumps({"steady_error_m": error}))
+    (push / "classical" / "rise.json").write_text(json.dumps({"steady_error_m": 0.0005}))
+    view = {"metrics": {"large": {"dobnet_n64": [_metrics(0.4, 0.12), _metrics(0.4, 0.10)],
+                                  "rise": [_metrics(0.36, 0.175)], "trajopt": [_metrics(0.2, 0.045, ratio=None)]},
+                        "small": {"dobnet_n64": [_metrics(0.1, 0.004), _metrics(0.1, 0.006)]}},
+            "training": {"large": {"dobnet_n64": [{"seed": 0}, {"seed": 1}]}}}
+    table = rp.readme_table(view, out_root)
+    row = {line.split(" | ")[0]: line for line in table.splitlines()}
+    # median [min-max] over seeds; the oracle has no ratio to itself; the push error in cm
+    assert row["| DOB-Net n=64"] == ("| DOB-Net n=64 | 2 | 0.005 [0.004-0.006] | 0.110 [0.100-0.120] | - | "
+                                      "0.300 [0.300-0.300] | 200 [200-200] | 0.30 [0.20-0.40] |")
+    assert row["| RISE"].endswith("| 0.175 | - | 0.300 | 200 | 0.05 |")
+    assert row["| Traj. opt."].endswith("| 0.045 | - | 0.300 | - | - |")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\nbefore\n{rp.README_BEGIN}\nold table\n{rp.README_END}\nafter\n")
+    assert rp.update_readme(view, out_root, readme)
+    assert readme.read_text() == f"# title\n\nbefore\n{rp.README_BEGIN}\n{table}\n{rp.README_END}\nafter\n"
+    readme.write_text("no markers\n")
+    assert not rp.update_readme(view, out_root, readme) and readme.read_text() == "no markers\n"
