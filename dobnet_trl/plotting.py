@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import matplotlib
 
@@ -24,6 +24,20 @@ CONVERGED_STEPS = 50  # the converged region: max distance over the last 50 step
 
 def _label(method: str) -> str:
     return LABELS.get(method, method)
+
+
+def method_color(method: str) -> tuple[float, float, float] | None:
+    """The method's colour, the same in every panel and figure: its place in LABELS over tab20's darker shades
+    (then its lighter ones); None (matplotlib's cycle) for a method LABELS does not know."""
+    if method not in LABELS:
+        return None
+    i = 2 * list(LABELS).index(method)
+    return plt.get_cmap("tab20").colors[i % 20 + i // 20]
+
+
+def _in_label_order(methods: Iterable[str]) -> list[str]:
+    known = [m for m in LABELS if m in set(methods)]
+    return known + sorted(set(methods) - set(known))
 
 
 def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str, path: Path,
@@ -117,7 +131,8 @@ def training_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray] | Sequenc
     from dobnet_trl.runs import seed_band, smooth
 
     fig, ax = plt.subplots(figsize=(7, 4.4))
-    for m, curve in curves.items():
+    for m in _in_label_order(curves):
+        curve = curves[m]
         seeds = list(curve) if isinstance(curve, list) else [curve]
         seeds = [c for c in seeds if len(c[0])]
         if not seeds:
@@ -125,10 +140,10 @@ def training_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray] | Sequenc
         if len(seeds) == 1:
             frames, reward = seeds[0]
             v = smooth(reward)
-            ax.plot(frames[len(frames) - len(v):], v, label=_label(m))
+            ax.plot(frames[len(frames) - len(v):], v, label=_label(m), color=method_color(m))
         else:
             grid, med, low, high = seed_band(seeds)
-            (line,) = ax.plot(grid, med, label=f"{_label(m)} (median of {len(seeds)} seeds)")
+            (line,) = ax.plot(grid, med, label=f"{_label(m)} (median of {len(seeds)} seeds)", color=method_color(m))
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("frames (environment steps)")
     ax.set_ylabel("episode reward (training, stochastic policy)")
@@ -230,18 +245,19 @@ def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = No
     scenarios = sorted({d for _, d in groups})
     fig, axes = plt.subplots(1, len(scenarios), figsize=(6.5 * len(scenarios), 4.2), squeeze=False)
     for ax, scenario in zip(axes[0], scenarios):
-        for (method, disturbance), rs in groups.items():
-            if disturbance != scenario:
-                continue
+        for method in _in_label_order(m for m, d in groups if d == scenario):
+            rs = groups[(method, scenario)]
             sparse = all(r.curve_source == "checkpoints" for r in rs)
             marker, where = ("o", ", checkpoints") if sparse else (None, "")
             if len(rs) == 1:
                 frames, reward = rs[0].curve
                 v = smooth(reward)
-                ax.plot(frames[len(frames) - len(v):], v, marker=marker, label=f"{_label(method)} (seed {rs[0].seed}{where})")
+                ax.plot(frames[len(frames) - len(v):], v, marker=marker, color=method_color(method),
+                        label=f"{_label(method)} (seed {rs[0].seed}{where})")
                 continue
             grid, med, low, high = seed_band([r.curve for r in rs])
-            (line,) = ax.plot(grid, med, label=f"{_label(method)} (median of {len(rs)} seeds{where})")
+            (line,) = ax.plot(grid, med, color=method_color(method),
+                              label=f"{_label(method)} (median of {len(rs)} seeds{where})")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_xlabel("frames (environment steps)")
         ax.set_ylabel(ylabel)

@@ -68,9 +68,16 @@ def test_training_curves_band_over_seeds(figures, tmp_path):
                              tmp_path / "c.png")
     ax = figures[0].axes[0]
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert labels == ["DOB-Net n=64 (median of 3 seeds)", "A2C"]
+    assert labels == ["A2C", "DOB-Net n=64 (median of 3 seeds)"]  # the paper's order, whatever the dict's
+    colors = {line.get_label().split(" (")[0]: line.get_color() for line in ax.get_lines()}
+    assert colors == {"A2C": plotting.method_color("a2c"), "DOB-Net n=64": plotting.method_color("dobnet_n64")}
     assert len(ax.collections) == 1  # the band: only for the seeded method
     band = ax.collections[0].get_paths()[0].vertices[:, 1]
     assert band.min() == pytest.approx(-100) and band.max() == pytest.approx(-90)
     assert ax.get_ylabel() == "episode reward (training, stochastic policy)" and "frames" in ax.get_xlabel()
     assert "stochastic policy" in _texts(figures[0])
+
+
+def test_each_method_keeps_one_distinct_colour():
+    colors = [plotting.method_color(m) for m in plotting.LABELS]
+    assert len(set(colors)) == len(colors) and plotting.method_color("not_a_method") is None
