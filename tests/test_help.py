@@ -55,4 +55,5 @@ def test_plotting_help_and_table(capsys):
     assert plotting.main([str(REPO / "results" / "large")]) == 0
     table = capsys.readouterr().out
     assert table.splitlines()[2].startswith("| RISE | 0.361 | 0.175 |") and "| Traj. opt. |" in table
-    assert (REPO / "README.md").read_text().count(table.splitlines()[2]) == 1  # the README's table, row for row
+    shipped = (REPO / "docs" / "results.md").read_text()  # the shipped models' table there, row for row
+    assert all(shipped.count(row) == 1 for row in table.strip().splitlines()[2:])

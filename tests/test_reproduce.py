@@ -52,7 +52,9 @@ def _snapshot(*folders: Path) -> dict[str, float]:
 def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch():
     watched = [REPO / "runs", REPO / "results", REPO / "pretrained", REPO / "docs"]
     before = _snapshot(*watched)
-    code = ("import sys, runpy; sys.argv = ['reproduce.py', '--dry-run', '--jobs', '2']\n"
+    # a fourth seed: the committed reproduction holds seeds 0-2 of every group, so seed 3 is what a plan trains
+    code = ("import sys, runpy; sys.argv = ['reproduce.py', '--dry-run', '--jobs', '2', '--seeds', '0', '1', '2', "
+            "'3']\n"
             "try:\n    runpy.run_path(%r, run_name='__main__')\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
             "print('TORCH_IMPORTED', 'torch' in sys.modules)\n" % str(SCRIPT))
@@ -60,10 +62,11 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
     assert out.returncode == 0, out.stderr
     text = out.stdout
     # the default recipe: the clone, no RL frames (RECIPE_FRAMES), and the DAgger stage in the estimate
-    assert "14 method x scenario groups, 42 seed runs of 0 RL frames" in text
+    assert "14 method x scenario groups, 56 seed runs of 0 RL frames" in text
     # every seed not done yet (the committed seed files count as done) is one warm start to run
     states = re.findall(r"s\d (done|missing|partial|final)", text)
-    assert len(states) == 42 and f"DAgger stage: {states.count('missing')} warm start(s)" in text
+    assert len(states) == 56 and states.count("missing") >= 14
+    assert f"DAgger stage: {states.count('missing')} warm start(s)" in text
     for method in ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64"):
         assert f"{method}-small [" in text and f"{method}-large [" in text
     assert "dobnet_trl.train" in text and "[reproduce] estimate:" in text
@@ -442,3 +445,12 @@ def test_the_readme_table_is_rewritten_between_its_markers_only(rp, tmp_path):
     assert readme.read_text() == f"# title\n\nbefore\n{rp.README_BEGIN}\n{table}\n{rp.README_END}\nafter\n"
     readme.write_text("no markers\n")
     assert not rp.update_readme(view, out_root, readme) and readme.read_text() == "no markers\n"
+
+
+def test_the_readmes_results_table_is_the_committed_reproductions(rp):
+    # the README's numbers come from the script: its table is what the committed results regenerate
+    out_root = rp.RESULTS / "default-0M-64envs"
+    text = rp.README.read_text()
+    assert text.count(rp.README_BEGIN) == 1 and text.count(rp.README_END) == 1
+    block = text.split(rp.README_BEGIN + "\n")[1].split(rp.README_END)[0]
+    assert block == rp.readme_table(rp.reproduction_view(out_root), out_root) + "\n"
