@@ -32,7 +32,7 @@ def method_color(method: str) -> tuple[float, float, float] | None:
     if method not in LABELS:
         return None
     i = 2 * list(LABELS).index(method)
-    return plt.get_cmap("tab20").colors[i % 20 + i // 20]
+    return matplotlib.colormaps["tab20"].colors[i % 20 + i // 20]
 
 
 def _in_label_order(methods: Iterable[str]) -> list[str]:

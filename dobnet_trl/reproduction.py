@@ -462,8 +462,8 @@ need no equal budgets. A threshold claim (a ratio, a radius) holds when every se
 `collected` use this project's measured ocean records, not the paper's tank record (not public). The training
 reward of the section V.B claims is the mean return of the last training episodes for a model trained by RL; a clone
 without RL frames (the default recipe) has no training return, and its counterpart is its DAgger student's median
-distance 101-200 on its own training episodes, the mean over the last {TRAINING_ROUNDS} rounds (lower is better); neither
-reads the evaluation episodes."""
+distance 101-200 on its own training episodes, the mean over the last {TRAINING_ROUNDS} rounds (lower is better);
+neither reads the evaluation episodes."""
 
 
 def view_from_folders(metrics_dirs: Mapping[str, Path], training: Mapping[str, Mapping[str, list[dict]]],

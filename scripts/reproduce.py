@@ -931,17 +931,18 @@ def readme_table(view: dict, out_root: Path) -> str:
 
     def push(method: str) -> str:
         folder = out_root / "evals" / "push"
+        seeds = [r["seed"] for r in view["training"].get("large", {}).get(method, [])]
         paths = ([folder / "classical" / f"{method}.json"] if method in PUSH_CLASSICAL else
-                 [folder / "large" / f"{method}-s{r['seed']}.json" for r in view["training"].get("large", {}).get(method, [])])
+                 [folder / "large" / f"{method}-s{seed}.json" for seed in seeds])
         errors = [100 * json.loads(p.read_text())["steady_error_m"] for p in paths if p.is_file()]
         return format_spread(spread(errors), 2, len(errors))
 
     rows = []
     for m in [m for m in LABELS if any(m in per for per in view["metrics"].values())]:
         seeds = max(len(per.get(m, [])) for per in view["metrics"].values())
-        rows.append(" | ".join([f"| {LABELS[m]}", str(seeds), cell("small", m, d_late, 3), cell("large", m, d_late, 3),
-                                cell("collected", m, d_late, 3), cell("large", m, radius, 3),
-                                cell("large", m, oracle_percent, 0), push(m)]) + " |")
+        rows.append(" | ".join([f"| {LABELS[m]}", str(seeds), cell("small", m, d_late, 3),
+                                cell("large", m, d_late, 3), cell("collected", m, d_late, 3),
+                                cell("large", m, radius, 3), cell("large", m, oracle_percent, 0), push(m)]) + " |")
     return "\n".join([
         "| method | seeds | small: d 101-200 [m] | large: d 101-200 [m] | collected: d 101-200 [m] | large: converged R "
         "[m] | large: % of the oracle | push error [cm] |", "|---|---|---|---|---|---|---|---|", *rows])
@@ -954,7 +955,7 @@ def update_readme(view: dict, out_root: Path, path: Path = README) -> bool:
 
     text = path.read_text()
     head, begin, rest = text.partition(README_BEGIN + "\n")
-    table, end, tail = rest.partition(README_END)
+    _old, end, tail = rest.partition(README_END)
     if not begin or not end:
         print(f"[reproduce] {_rel(path)} has no results-table markers: its table was not rewritten")
         return False
@@ -1060,7 +1061,7 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
                          CLAIMS_DOC if full else out_root / "claims.md")
         if full:
             update_readme(view, out_root)
-        if not full:
+        else:
             write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
     else:
         print(f"[reproduce] no reproduction results in {_rel(out_root)} yet: the claims from the "
