@@ -36,8 +36,9 @@ def method_color(method: str) -> tuple[float, float, float] | None:
 
 
 def _in_label_order(methods: Iterable[str]) -> list[str]:
-    known = [m for m in LABELS if m in set(methods)]
-    return known + sorted(set(methods) - set(known))
+    """The methods in LABELS' order (the paper's), then any others sorted; `methods` is read once."""
+    given = set(methods)
+    return [m for m in LABELS if m in given] + sorted(given - set(LABELS))
 
 
 def distance_boxplot(arrays: Mapping[str, Mapping[str, np.ndarray]], title: str, path: Path,

@@ -81,3 +81,22 @@ def test_training_curves_band_over_seeds(figures, tmp_path):
 def test_each_method_keeps_one_distinct_colour():
     colors = [plotting.method_color(m) for m in plotting.LABELS]
     assert len(set(colors)) == len(colors) and plotting.method_color("not_a_method") is None
+
+
+def test_run_curves_draw_every_method_of_a_panel_in_the_papers_order(figures, tmp_path):
+    from dobnet_trl.runs import RunRecord
+
+    frames = np.arange(1, 51) * 1000.0
+
+    def run(method: str, disturbance: str, seed: int, level: float) -> RunRecord:
+        return RunRecord(path=tmp_path / f"{method}-{seed}.csv", method=method, disturbance=disturbance, seed=seed,
+                         kind="learned", num_envs=None, curve=(frames, np.full(50, level)), curve_source="csv")
+
+    runs = [run("dobnet_n64", "large", s, 0.1 + 0.01 * s) for s in range(3)] + [run("a2c", "large", 0, 0.3),
+                                                                                run("a2c", "small", 0, 0.05)]
+    plotting.run_curves(runs, tmp_path / "curves.png", ylabel="distance [m]", log_y=True)
+    large, small = figures[0].axes
+    assert [t.get_text() for t in large.get_legend().get_texts()] == ["A2C (seed 0)", "DOB-Net n=64 (median of 3 seeds)"]
+    assert [line.get_color() for line in large.get_lines()] == [plotting.method_color("a2c"),
+                                                                 plotting.method_color("dobnet_n64")]
+    assert [t.get_text() for t in small.get_legend().get_texts()] == ["A2C (seed 0)"]
