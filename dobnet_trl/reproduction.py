@@ -34,8 +34,7 @@ METRICS: tuple[tuple[str, Callable[[Mapping], float | None], int], ...] = (
     ("converged R median [m]", lambda r: r["converged_radius"]["median"], 3),
     ("converged R p95 [m]", lambda r: r["converged_radius"]["p95"], 3),
     ("return", lambda r: r["return_mean"], 1),
-    ("ratio to oracle [%]",
-     lambda r: None if r.get("median_ratio_to_oracle") is None else 100 * r["median_ratio_to_oracle"], 1),
+    ("ratio to oracle [%]", lambda r: oracle_percent(r), 1),  # (defined below)
 )
 
 
@@ -53,6 +52,11 @@ def radius(r: Mapping) -> float:
 
 def ratio(r: Mapping) -> float:
     return 100 * r["median_ratio_to_oracle"]
+
+
+def oracle_percent(r: Mapping) -> float | None:
+    """The ratio to the oracle in %, None where there is none (the oracle's own row)."""
+    return None if r.get("median_ratio_to_oracle") is None else ratio(r)
 
 
 # ---------------------------------------------------------------------------------------------------- tables
@@ -211,7 +215,7 @@ def _pairs(view: dict, scenario: str, pairs: Sequence[tuple[str, str]], get: Cal
     for a, b in pairs:
         if get is None:
             ta, tb = _training(view, scenario, a), _training(view, scenario, b)
-            va, vb = (ta or (None,))[0], (tb or (None,))[0]
+            va, vb = (ta[0] if ta else None), (tb[0] if tb else None)
             if ta and tb and ta[1] != tb[1]:  # a return against a distance: no order
                 return Outcome(f"{LABELS[a]} {ta[1]} vs {LABELS[b]} {tb[1]}", "not comparable",
                                f"{LABELS[a]} and {LABELS[b]} record different training scores (RL return, clone "

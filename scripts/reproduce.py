@@ -717,23 +717,31 @@ def median_span(values: list[float], fmt: str) -> str:
     return f"{format(statistics.median(values), fmt)} [{format(low, fmt)}-{format(high, fmt)}]"
 
 
+def push_errors_cm(out_root: Path, method: str, scenario: str | None = None,
+                   training: dict[str, dict[str, list[dict]]] | None = None) -> list[float]:
+    """The recorded steady errors under the constant push, in cm: a classical method's one (scenario None), or
+    one per seed of `training[scenario][method]` that has a record (evaluate_pushes writes them)."""
+    folder = out_root / "evals" / "push"
+    if scenario is None:
+        paths = [folder / "classical" / f"{method}.json"]
+    else:
+        seeds = [r["seed"] for r in (training or {}).get(scenario, {}).get(method, [])]
+        paths = [folder / scenario / f"{method}-s{seed}.json" for seed in seeds]
+    return [100 * json.loads(p.read_text())["steady_error_m"] for p in paths if p.is_file()]
+
+
 def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) -> str:
     """The table of the steady errors under the constant push: per training scenario and method the median over
     the seeds in `training` [min-max], in cm; RISE and DOBC for scale."""
     from dobnet_trl.plotting import LABELS
 
-    folder = out_root / "evals" / "push"
     rows = []
     for method in PUSH_CLASSICAL:
-        path = folder / "classical" / f"{method}.json"
-        if path.is_file():
-            rows.append(f"| - | {LABELS.get(method, method)} | - | {100 * json.loads(path.read_text())['steady_error_m']:.2f} |")
+        for error in push_errors_cm(out_root, method):
+            rows.append(f"| - | {LABELS.get(method, method)} | - | {error:.2f} |")
     for scenario in SCENARIOS:
         for method in METHODS:
-            errors = sorted(100 * json.loads(p.read_text())["steady_error_m"]
-                            for r in training.get(scenario, {}).get(method, [])
-                            if (p := folder / scenario / f"{method}-s{r['seed']}.json").is_file())
-            if errors:
+            if errors := sorted(push_errors_cm(out_root, method, scenario, training)):
                 rows.append(f"| {scenario} | {LABELS.get(method, method)} | {len(errors)} | "
                             f"{median_span(errors, '.2f')} |")
     if not rows:
@@ -921,20 +929,14 @@ def readme_table(view: dict, out_root: Path) -> str:
     101-200 on each evaluation scenario, the converged radius and the ratio to the oracle on `large`, and the steady
     error under the constant push of the model trained on `large`. One row per method, the paper's order."""
     from dobnet_trl.plotting import LABELS
-    from dobnet_trl.reproduction import METRICS, d_late, format_spread, radius, spread
-
-    oracle_percent = dict((name, get) for name, get, _ in METRICS)["ratio to oracle [%]"]  # None for the oracle
+    from dobnet_trl.reproduction import d_late, format_spread, oracle_percent, radius, spread
 
     def cell(scenario: str, method: str, get: Callable[[dict], float | None], digits: int) -> str:
         runs = view["metrics"].get(scenario, {}).get(method) or []
         return format_spread(spread(get(r) for r in runs), digits, len(runs))
 
     def push(method: str) -> str:
-        folder = out_root / "evals" / "push"
-        seeds = [r["seed"] for r in view["training"].get("large", {}).get(method, [])]
-        paths = ([folder / "classical" / f"{method}.json"] if method in PUSH_CLASSICAL else
-                 [folder / "large" / f"{method}-s{seed}.json" for seed in seeds])
-        errors = [100 * json.loads(p.read_text())["steady_error_m"] for p in paths if p.is_file()]
+        errors = push_errors_cm(out_root, method, None if method in PUSH_CLASSICAL else "large", view["training"])
         return format_spread(spread(errors), 2, len(errors))
 
     rows = []

@@ -102,8 +102,9 @@ def test_ppo_with_one_epoch_one_minibatch_is_the_a2c_update():
 def test_ppo_trains_and_resumes_like_a2c(tmp_path):
     # PPO alone (no warm start: the default recipe's DAgger stage has its own resume tests)
     args = ["+method=dobnet_n64", "train.warm_start=null", "env.num_envs=4", "env.max_steps=20",
-            "train.total_frames=480", "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none", "train.algorithm=ppo",
-            "train.ppo_epochs=2", "train.ppo_minibatches=2", f"train.critic_preview_steps={PREVIEW}"]
+            "train.total_frames=480", "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none",
+            "train.algorithm=ppo", "train.ppo_epochs=2", "train.ppo_minibatches=2",
+            f"train.critic_preview_steps={PREVIEW}"]
     train(compose(args + [f"train.run_dir={tmp_path / 'a'}"]))
     train(compose(args + [f"train.run_dir={tmp_path / 'b'}",
                           f"train.resume={tmp_path / 'a' / 'checkpoint_000000000160.pt'}"]))
