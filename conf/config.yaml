@@ -62,6 +62,20 @@ train:
   ppo_epochs: 4                 # ppo only: passes over each collected batch
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
+  # ppo only: KL-adaptive learning rate (legged_gym / rsl_rl): after each minibatch the rate is divided by 1.5
+  # when the minibatch's approximate KL to the collecting policy exceeds 2 x desired_kl and multiplied by 1.5
+  # below desired_kl / 2, within [1e-5, 1e-2]. null: off. Needs train.lr_schedule=constant (it replaces it).
+  desired_kl: null
+  # Training-only reward shaping: the critic's targets use r - distance_reward x |q_{t+1} - q_target| (m). The
+  # paper's quadratic cost barely pays for the last centimetres (0.1 m costs 0.01 per step); a linear term pays
+  # as much for 0.2 -> 0.1 m as for 1.1 -> 1.0 m, which is what the reported distance measures. Logged returns
+  # and every evaluation keep the paper's reward. 0: the paper's reward.
+  distance_reward: 0.0
+  # DOB-Net only: an auxiliary loss that makes the observer's embedding ("dhat_embedding") a disturbance
+  # estimate, the paper's premise: coeff x MSE(linear(embedding_t), d_t / u_max), d_t the true disturbance of the
+  # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no
+  # privileged input, and the linear read-out is not part of it. 0: off (the paper's A2C).
+  aux_disturbance_coeff: 0.0
   # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: predictive_mpc    # null (RL from scratch) | predictive_mpc | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)

@@ -96,6 +96,9 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     unsupported = {
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
+        # the two options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
+        "train.aux_disturbance_coeff > 0": float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0,
+        "train.desired_kl": cfg.train.get("desired_kl") is not None,
     }
     return [name for name, value in unsupported.items() if value]
 

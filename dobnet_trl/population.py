@@ -45,7 +45,7 @@ from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS
                               ResetRNGRecorder, TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
                               _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
                               learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
-                              make_optimizer, save_checkpoint, start_run, warm_start_interrupted,
+                              make_optimizer, save_checkpoint, shape_rewards, start_run, warm_start_interrupted,
                               zero_hidden_at_episode_starts)
 from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_record, warm_start_source
 
@@ -533,9 +533,7 @@ def population_update(cfg, data: TensorDictBase, loss_module, optimizer: torch.o
     k_count = num_learners
     data = data.reshape(k_count * num_envs, -1)
     zero_hidden_at_episode_starts(data, h_keys)
-    reward_scale = float(t.reward_scale)
-    if reward_scale != 1.0:
-        data.set(("next", "reward"), data["next", "reward"] * reward_scale)
+    shape_rewards(cfg, data)
     with torch.no_grad():
         compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
         if bool(t.normalize_advantage):  # per learner: each run standardises its own batch

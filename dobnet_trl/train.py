@@ -100,6 +100,9 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         loss.set_keys(sample_log_prob="action_log_prob")
     else:
         raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
+    readout = make_disturbance_readout(cfg, actor)
+    if readout is not None:  # registered after the networks: its parameters come last in the optimizer
+        loss.disturbance_readout = readout
     # No value estimator is set up: the losses read the "advantage" and "value_target" of compute_advantages.
     return loss
 
@@ -209,6 +212,70 @@ def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> Tens
     return data
 
 
+def shape_rewards(cfg: DictConfig, data: TensorDictBase) -> TensorDictBase:
+    """The rewards the critic's targets use: train.distance_reward adds -c |q_{t+1} - q_target| (m, the
+    observation's first three entries), then train.reward_scale scales. Training only: the env's reward, the
+    logged episode returns and every evaluation stay the paper's."""
+    t = cfg.train
+    reward = data["next", "reward"]
+    distance_weight = float(t.get("distance_reward", 0.0) or 0.0)
+    if distance_weight:
+        reward = reward - distance_weight * data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+    reward_scale = float(t.reward_scale)
+    if reward_scale != 1.0:
+        reward = reward * reward_scale
+    if reward is not data["next", "reward"]:
+        data.set(("next", "reward"), reward)
+    return data
+
+
+class DisturbanceReadout(torch.nn.Module):
+    """train.aux_disturbance_coeff: a linear read-out of DOB-Net's embedding ("dhat_embedding") fitted, with the
+    observer, to the true disturbance d_t / u_max of each step (MSE). It makes the embedding the disturbance
+    estimate the paper says it is, with a supervised signal the simulator has for free; the read-out is a
+    training-only module (the deployed actor neither has it nor reads any privileged input)."""
+
+    def __init__(self, actor, embedding_size: int, u_max, coeff: float):
+        super().__init__()
+        from tensordict.nn import TensorDictSequential
+
+        self.head = torch.nn.Linear(embedding_size, 3)
+        sequence = actor.module[0]  # ProbabilisticActor(TensorDictSequential(inputs, observer GRU, embedding, ...))
+        keys = [m.out_keys for m in sequence.module]
+        last = next(i for i, k in enumerate(keys) if "dhat_embedding" in k)
+        # the same modules (shared parameters), stopped at the embedding; kept out of this module's parameters
+        self.__dict__["observer"] = TensorDictSequential(*sequence.module[: last + 1])
+        self.register_buffer("inv_u_max", 1.0 / torch.as_tensor(list(u_max), dtype=torch.float32))
+        self.coeff = float(coeff)
+
+    def forward(self, batch: TensorDictBase) -> torch.Tensor:
+        with set_recurrent_mode(True):  # [envs, time] sequences from their stored hidden states
+            embedding = self.observer(batch.select(*self.observer.in_keys, strict=False).copy())["dhat_embedding"]
+        target = batch["next", "disturbance"] * self.inv_u_max.to(embedding.device)
+        return self.coeff * torch.nn.functional.mse_loss(self.head(embedding), target)
+
+
+def make_disturbance_readout(cfg: DictConfig, actor) -> DisturbanceReadout | None:
+    coeff = float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0)
+    if coeff <= 0:
+        return None
+    return DisturbanceReadout(actor, int(cfg.method.embedding_size), cfg.env.u_max, coeff)
+
+
+def adapt_learning_rate(cfg: DictConfig, optimizer: torch.optim.Optimizer, kl: float) -> None:
+    """train.desired_kl (rsl_rl's adaptive schedule): divide every group's rate by 1.5 when the minibatch's
+    approximate KL (ClipPPOLoss's "kl_approx", measured before its step) exceeds 2 x desired_kl, multiply it by
+    1.5 below desired_kl / 2, the base rate kept within [1e-5, 1e-2]. The rates live in the optimizer's state,
+    so checkpoints and resumes carry them."""
+    desired = float(cfg.train.desired_kl)
+    factor = 1 / 1.5 if kl > 2.0 * desired else 1.5 if kl < 0.5 * desired else 1.0
+    if factor == 1.0:
+        return
+    for group in optimizer.param_groups:
+        scale = group.get("lr_scale", 1.0)
+        group["lr"] = min(max(group["lr"] / scale * factor, 1e-5), 1e-2) * scale
+
+
 def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, optimizer: torch.optim.Optimizer,
                actor, critic, h_keys: list[str], num_envs: int,
                critic_only: bool = False) -> tuple[TensorDictBase, TensorDictBase, torch.Tensor]:
@@ -220,9 +287,7 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
     t = cfg.train
     data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
     zero_hidden_at_episode_starts(data, h_keys)
-    reward_scale = float(t.reward_scale)
-    if reward_scale != 1.0:  # the critic fits scaled returns; logged episode rewards stay unscaled
-        data.set(("next", "reward"), data["next", "reward"] * reward_scale)
+    shape_rewards(cfg, data)  # the critic fits shaped / scaled returns; logged episode rewards stay the env's
     with torch.no_grad():
         compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
         if bool(t.normalize_advantage):
@@ -230,7 +295,7 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
             data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
     if isinstance(loss_module, ClipPPOLoss):
         return _ppo_epochs(cfg, data, loss_module, optimizer, actor, critic, num_envs, critic_only)
-    loss_td = loss_module(data)
+    loss_td = _with_aux(loss_module, loss_module(data), data)
     grad_norm = _gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module, critic_only)
     return data, loss_td, grad_norm
 
@@ -238,7 +303,7 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
 def _gradient_step(cfg: DictConfig, loss_td: TensorDictBase, optimizer, actor, critic, loss_module,
                    critic_only: bool = False) -> torch.Tensor:
     # The losses omit "loss_entropy" when entropy_coeff is 0 (no entropy bonus)
-    terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy")
+    terms = ("loss_critic",) if critic_only else ("loss_objective", "loss_critic", "loss_entropy", "loss_aux")
     loss = sum(loss_td[k] for k in terms if k in loss_td.keys())
     if not torch.isfinite(loss):
         raise NonFiniteError(f"non-finite loss ({loss.item()})")
@@ -263,11 +328,23 @@ def _ppo_epochs(cfg: DictConfig, data: TensorDictBase, loss_module: ClipPPOLoss,
     # near-equal minibatches of whole environments (fewer when there are fewer environments than minibatches)
     minibatches = max(1, min(int(t.ppo_minibatches), num_envs))
     norms = []
+    adaptive = t.get("desired_kl") is not None and not critic_only
     for _ in range(int(t.ppo_epochs)):
         for idx in torch.randperm(num_envs).tensor_split(minibatches):
-            loss_td = loss_module(data[idx])
+            batch = data[idx]
+            loss_td = _with_aux(loss_module, loss_module(batch), batch)
+            if adaptive:
+                adapt_learning_rate(cfg, optimizer, float(loss_td["kl_approx"]))
             norms.append(_gradient_step(cfg, loss_td, optimizer, actor, critic, loss_module, critic_only))
     return data, loss_td, torch.stack(norms).mean()
+
+
+def _with_aux(loss_module, loss_td: TensorDictBase, batch: TensorDictBase) -> TensorDictBase:
+    """loss_td plus "loss_aux" (train.aux_disturbance_coeff) when the loss carries a disturbance read-out."""
+    readout = getattr(loss_module, "disturbance_readout", None)
+    if readout is not None:
+        loss_td.set("loss_aux", readout(batch))
+    return loss_td
 
 
 # ---------------------------------------------------------------------------------------------------- logger
@@ -367,9 +444,16 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     num_envs = env.batch_size[0]
     total_frames = int(t.total_frames)
     frames, updates = 0, 0
+    readout = getattr(loss_module, "disturbance_readout", None)
     if resume is not None:
         actor.load_state_dict(resume["actor"])
         critic.load_state_dict(resume["critic"])
+        if readout is not None:
+            if "disturbance_readout" not in resume:
+                raise TrainingError("train.aux_disturbance_coeff > 0, but the checkpoint to resume was trained "
+                                    "without the auxiliary disturbance loss (no read-out to continue): resume it "
+                                    "with train.aux_disturbance_coeff=0, or start a new run")
+            readout.load_state_dict(resume["disturbance_readout"])
         optimizer.load_state_dict(resume["optimizer"])
         frames, updates = int(resume["frames"]), int(resume["updates"])
         if resume.get("env_rng") is not None:
@@ -427,8 +511,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             # reset is the one that redraws the same next episodes.
             env_rng = recorder.state_before_reset if at_boundary else env.base_env.get_rng_state()
         path = run_dir / name
-        save_checkpoint(path, _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary,
-                                         rewards, warm))
+        state = _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary, rewards, warm)
+        if readout is not None:  # training-only read-out (train.aux_disturbance_coeff): a resume needs it
+            state["disturbance_readout"] = readout.state_dict()
+        save_checkpoint(path, state)
         return path
 
     from tqdm import tqdm
@@ -474,7 +560,8 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
                 now = time.perf_counter()
                 fps = (frames - frames_last) / max(now - t_last, 1e-9)
                 t_last, frames_last = now, frames
-                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy"):
+                logger.log_scalar("train/lr", optimizer.param_groups[-1]["lr"], step=frames)
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "loss_aux", "kl_approx"):
                     if key in loss_td.keys():  # no "loss_entropy" without an entropy bonus (entropy_coeff=0)
                         logger.log_scalar(f"train/{key}", loss_td[key].item(), step=frames)
                 logger.log_scalar("train/grad_norm", grad_norm.item(), step=frames)
@@ -1015,6 +1102,9 @@ def validate_config(cfg: DictConfig) -> None:
     _check_rates(cfg.train)
     teacher = cfg.train.get("warm_start")
     # train.warm_start_from replaces the DAgger warm start (the default recipe has one): no teacher is run then
+    if float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet":
+        raise TrainingError(f"train.aux_disturbance_coeff fits DOB-Net's disturbance embedding; {cfg.method.name} "
+                            "has none (dobnet_n3, dobnet_n64 have): pass train.aux_disturbance_coeff=0")
     if teacher is not None and not cfg.train.get("warm_start_from"):
         if str(teacher) not in TEACHERS:
             raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
@@ -1069,6 +1159,18 @@ def _check_rates(t: DictConfig) -> None:
         raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
     for lr in dict.fromkeys(number("lr", raw) for raw in learner_learning_rates(t)):
         _check_lr(lr)
+    for key in ("distance_reward", "aux_disturbance_coeff"):
+        if number(key, t.get(key, 0.0) or 0.0) < 0:
+            raise TrainingError(f"train.{key} must be >= 0 (0: off), got {t.get(key)}")
+    if t.get("desired_kl") is not None:
+        if not number("desired_kl") > 0:
+            raise TrainingError(f"train.desired_kl must be null (off) or > 0 (e.g. 0.01), got {t.desired_kl}")
+        if str(t.algorithm) != "ppo":
+            raise TrainingError("train.desired_kl adapts the rate between PPO minibatches: it needs "
+                                f"train.algorithm=ppo, got {t.algorithm!r}")
+        if str(t.get("lr_schedule", "constant")) != "constant":
+            raise TrainingError("train.desired_kl replaces the learning-rate schedule: pass "
+                                f"train.lr_schedule=constant (got {t.lr_schedule!r})")
 
 
 def _check_lr(lr: float) -> None:
