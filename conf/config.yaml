@@ -48,6 +48,9 @@ train:
   # 16 envs/0.72 M frames: 1 -> collapse (-8288), 10 -> -923, 100 -> -430 (preset=paper uses 100).
   value_scale: 10.0
   reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
+  # Divide the rewards by the running std of the discounted return (SB3's VecNormalize reward normalisation),
+  # so the critic fits values of order 1 whatever the return scale; set train.value_scale=1 with it.
+  normalize_return: false
   normalize_advantage: true     # standardise advantages per batch (not in the paper)
   entropy_coeff: 0.0             # the clone's std is set by warm_start_log_std; a bonus would widen it (preset=ppo: 0.01)
   critic_coeff: 0.5

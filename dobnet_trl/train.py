@@ -100,6 +100,8 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         loss.set_keys(sample_log_prob="action_log_prob")
     else:
         raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
+    if bool(t.get("normalize_return", False)):  # the training loop's env count (make_loss has no env)
+        loss.return_normalizer = ReturnNormalizer(int(cfg.env.num_envs), float(t.gamma))
     readout = make_disturbance_readout(cfg, actor)
     if readout is not None:  # registered after the networks: its parameters come last in the optimizer
         loss.disturbance_readout = readout
@@ -212,21 +214,61 @@ def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> Tens
     return data
 
 
-def shape_rewards(cfg: DictConfig, data: TensorDictBase) -> TensorDictBase:
+def shape_rewards(cfg: DictConfig, data: TensorDictBase, normalizer: "ReturnNormalizer | None" = None
+                  ) -> TensorDictBase:
     """The rewards the critic's targets use: train.distance_reward adds -c |q_{t+1} - q_target| (m, the
-    observation's first three entries), then train.reward_scale scales. Training only: the env's reward, the
-    logged episode returns and every evaluation stay the paper's."""
+    observation's first three entries), train.normalize_return divides by the running std of the discounted
+    return (`normalizer`, updated with this batch first), then train.reward_scale scales. Training only: the
+    env's reward, the logged episode returns and every evaluation stay the paper's. data: [envs, time]."""
     t = cfg.train
     reward = data["next", "reward"]
     distance_weight = float(t.get("distance_reward", 0.0) or 0.0)
     if distance_weight:
         reward = reward - distance_weight * data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+    if normalizer is not None:
+        reward = normalizer(reward, data["next", "done"])
     reward_scale = float(t.reward_scale)
     if reward_scale != 1.0:
         reward = reward * reward_scale
     if reward is not data["next", "reward"]:
         data.set(("next", "reward"), reward)
     return data
+
+
+class ReturnNormalizer(torch.nn.Module):
+    """train.normalize_return (Stable-Baselines3's VecNormalize reward normalisation, the "what matters in
+    on-policy RL" study's return scaling): each environment keeps its discounted return R <- gamma R + r (0 after
+    an episode's end); the rewards are divided by the running std of every R seen. The critic then fits values of
+    order 1 whatever the return scale (hundreds at first, tens once the vehicle holds its target), instead of a
+    fixed train.value_scale. Its state (buffers) goes into the checkpoints, so a resume continues it exactly."""
+
+    def __init__(self, num_envs: int, gamma: float):
+        super().__init__()
+        self.gamma = float(gamma)
+        self.register_buffer("running_return", torch.zeros(num_envs, 1, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("var", torch.ones((), dtype=torch.float64))
+
+    def forward(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """reward, done: [envs, time, 1]. Updates the statistics with the batch, then returns reward / std."""
+        returns = []
+        running = self.running_return
+        for step in range(reward.shape[1]):  # a 20-200-step recursion over time, batched over the envs
+            running = running * self.gamma + reward[:, step].to(torch.float64)
+            returns.append(running)
+            running = torch.where(done[:, step], 0.0, running)
+        self.running_return.copy_(running)
+        batch = torch.stack(returns, 1).flatten()
+        # parallel (Chan et al.) merge of the batch's mean and variance into the running ones
+        n, batch_mean, batch_var = batch.numel(), batch.mean(), batch.var(unbiased=False)
+        total = self.count + n
+        delta = batch_mean - self.mean
+        m2 = self.var * self.count + batch_var * n + delta * delta * self.count * n / total
+        self.mean.copy_(self.mean + delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+        return (reward / torch.sqrt(self.var + 1e-8)).to(reward.dtype)
 
 
 class DisturbanceReadout(torch.nn.Module):
@@ -287,7 +329,8 @@ def a2c_update(cfg: DictConfig, data: TensorDictBase, loss_module: A2CLoss, opti
     t = cfg.train
     data = data.reshape(num_envs, -1)  # [envs, time]: recurrent losses need whole sequences
     zero_hidden_at_episode_starts(data, h_keys)
-    shape_rewards(cfg, data)  # the critic fits shaped / scaled returns; logged episode rewards stay the env's
+    # the critic fits shaped / normalised / scaled returns; logged episode rewards stay the env's
+    shape_rewards(cfg, data, getattr(loss_module, "return_normalizer", None))
     with torch.no_grad():
         compute_advantages(data, critic, float(t.gamma), float(t.gae_lambda))
         if bool(t.normalize_advantage):
@@ -445,7 +488,14 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     total_frames = int(t.total_frames)
     frames, updates = 0, 0
     readout = getattr(loss_module, "disturbance_readout", None)
+    normalizer = getattr(loss_module, "return_normalizer", None)
     if resume is not None:
+        if normalizer is not None:
+            if "return_normalizer" not in resume:
+                raise TrainingError("train.normalize_return=true, but the checkpoint to resume was trained without "
+                                    "it (no return statistics to continue): resume it with "
+                                    "train.normalize_return=false, or start a new run")
+            normalizer.load_state_dict(resume["return_normalizer"])
         actor.load_state_dict(resume["actor"])
         critic.load_state_dict(resume["critic"])
         if readout is not None:
@@ -514,6 +564,8 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         state = _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary, rewards, warm)
         if readout is not None:  # training-only read-out (train.aux_disturbance_coeff): a resume needs it
             state["disturbance_readout"] = readout.state_dict()
+        if normalizer is not None:  # train.normalize_return's running statistics
+            state["return_normalizer"] = normalizer.state_dict()
         save_checkpoint(path, state)
         return path
 

@@ -1,0 +1,155 @@
+"""The pure-RL recipe options: the training-only distance reward, the auxiliary disturbance loss of DOB-Net's
+embedding, and the KL-adaptive PPO learning rate (conf/config.yaml, docs/training-recipe.md)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dobnet_trl.checkpoints import TrainingError, load_checkpoint, make_method_env, make_models
+from dobnet_trl.config import compose
+from dobnet_trl.train import ReturnNormalizer, adapt_learning_rate, make_loss, make_optimizer, shape_rewards, train
+
+TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=480",
+        "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none", "train.algorithm=ppo",
+        "train.ppo_epochs=2", "train.ppo_minibatches=2"]
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    torch.set_num_threads(1)
+
+
+def _rollout(cfg):
+    env = make_method_env(cfg)
+    actor, critic = make_models(cfg, env)
+    with torch.no_grad():
+        data = env.rollout(20, actor, break_when_any_done=False)
+    return env, actor, critic, data
+
+
+def test_distance_reward_subtracts_the_distance_to_the_target_then_scales():
+    cfg = compose(["+method=a2c", *TINY, "train.distance_reward=0.5", "train.reward_scale=0.1"])
+    _, _, _, data = _rollout(cfg)
+    reward = data["next", "reward"].clone()
+    distance = data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+    shape_rewards(cfg, data)
+    torch.testing.assert_close(data["next", "reward"], (reward - 0.5 * distance) * 0.1)
+
+
+def test_default_rewards_are_left_as_the_env_wrote_them():
+    cfg = compose(["+method=a2c", *TINY])
+    _, _, _, data = _rollout(cfg)
+    reward = data["next", "reward"]
+    shape_rewards(cfg, data)
+    assert data["next", "reward"] is reward
+
+
+def test_return_normalizer_divides_by_the_std_of_every_discounted_return_seen():
+    gamma = 0.9
+    reward = torch.tensor([[1.0, 2.0, -1.0, 0.5], [0.0, -3.0, 1.0, 2.0]]).unsqueeze(-1)  # [envs, time, 1]
+    done = torch.zeros_like(reward, dtype=torch.bool)
+    done[0, 1] = True  # env 0's episode ends after its second step
+    norm = ReturnNormalizer(num_envs=2, gamma=gamma)
+    seen = []
+    for env in range(2):
+        running = 0.0
+        for step in range(4):
+            running = running * gamma + float(reward[env, step])
+            seen.append(running)
+            if done[env, step]:
+                running = 0.0
+    out = norm(reward, done)
+    std = torch.tensor(seen, dtype=torch.float64).var(unbiased=False).sqrt()
+    torch.testing.assert_close(out, (reward / std).float())
+    # a second batch continues env 1's return (not ended) and restarts env 0's
+    second = torch.ones(2, 1, 1)
+    norm(second, torch.zeros_like(second, dtype=torch.bool))
+    torch.testing.assert_close(norm.running_return.squeeze(-1),
+                               torch.tensor([(-1.0 * gamma + 0.5) * gamma + 1.0, seen[-1] * gamma + 1.0],
+                                            dtype=torch.float64))
+    seen += [float(norm.running_return[0]), float(norm.running_return[1])]
+    torch.testing.assert_close(norm.var, torch.tensor(seen, dtype=torch.float64).var(unbiased=False))
+
+
+def test_kl_adaptive_rate_moves_by_1_5_keeps_the_groups_ratio_and_its_bounds():
+    cfg = compose(["+method=a2c", *TINY, "train.desired_kl=0.01", "train.lr_schedule=constant",
+                   "train.actor_lr_scale=0.1", "train.lr=1e-3"])
+    env = make_method_env(cfg)
+    actor, critic = make_models(cfg, env)
+    optimizer = make_optimizer(cfg, make_loss(cfg, actor, critic))
+    rates = lambda: [g["lr"] for g in optimizer.param_groups]  # noqa: E731
+    assert rates() == pytest.approx([1e-4, 1e-3])
+    adapt_learning_rate(cfg, optimizer, kl=0.05)  # > 2 x desired: slower
+    assert rates() == pytest.approx([1e-4 / 1.5, 1e-3 / 1.5])
+    adapt_learning_rate(cfg, optimizer, kl=0.01)  # inside the band: unchanged
+    assert rates() == pytest.approx([1e-4 / 1.5, 1e-3 / 1.5])
+    for _ in range(40):  # < desired / 2: faster, up to the base rate's bound 1e-2
+        adapt_learning_rate(cfg, optimizer, kl=0.0)
+    assert rates() == pytest.approx([1e-3, 1e-2])
+    for _ in range(60):
+        adapt_learning_rate(cfg, optimizer, kl=1.0)
+    assert rates() == pytest.approx([1e-6, 1e-5])
+
+
+def test_disturbance_readout_trains_the_observer_and_not_the_controller():
+    cfg = compose(["+method=dobnet_n64", *TINY, "train.aux_disturbance_coeff=2.0"])
+    _, actor, critic, data = _rollout(cfg)
+    loss = make_loss(cfg, actor, critic)
+    readout = loss.disturbance_readout
+    # its read-out is in the optimizer (via the loss), the observer's weights are not duplicated there
+    params = [p for g in make_optimizer(cfg, loss).param_groups for p in g["params"]]
+    assert len({id(p) for p in params}) == len(params)
+    assert any(p is readout.head.weight for p in params)
+    value = readout(data.reshape(4, -1))
+    assert value.ndim == 0 and torch.isfinite(value) and value > 0
+    value.backward()
+    named = dict(actor.named_parameters())
+    observer = [n for n in named if "module.0.module.1" in n or "module.0.module.2" in n]
+    assert observer and all(named[n].grad is not None and named[n].grad.abs().sum() > 0 for n in observer)
+    untouched = [n for n in named if named[n].grad is None]
+    assert untouched  # the dynamics GRU and the controller get no gradient from the auxiliary loss
+    assert all(p.grad is None for p in critic.parameters())
+
+
+def test_disturbance_readout_target_is_the_true_disturbance_in_thrust_limit_units():
+    cfg = compose(["+method=dobnet_n3", *TINY, "train.aux_disturbance_coeff=1.0"])
+    _, actor, critic, data = _rollout(cfg)
+    readout = make_loss(cfg, actor, critic).disturbance_readout
+    batch = data.reshape(4, -1)
+    with torch.no_grad():
+        readout.head.weight.zero_()
+        readout.head.bias.zero_()
+        target = batch["next", "disturbance"] / torch.tensor(cfg.env.u_max)
+        assert readout(batch) == pytest.approx(float((target ** 2).mean()), rel=1e-5)
+
+
+def test_training_with_every_option_logs_and_resumes_bit_for_bit(tmp_path):
+    args = ["+method=dobnet_n64", *TINY, "train.distance_reward=1.0", "train.aux_disturbance_coeff=1.0",
+            "train.desired_kl=0.01", "train.lr_schedule=constant", "train.normalize_return=true"]
+    train(compose(args + [f"train.run_dir={tmp_path / 'a'}"]))
+    train(compose(args + [f"train.run_dir={tmp_path / 'b'}",
+                          f"train.resume={tmp_path / 'a' / 'checkpoint_000000000160.pt'}"]))
+    a, b = load_checkpoint(tmp_path / "a" / "final.pt"), load_checkpoint(tmp_path / "b" / "final.pt")
+    assert a["frames"] == b["frames"] == 480
+    assert "disturbance_readout" in a and "return_normalizer" in a
+    torch.testing.assert_close(a["return_normalizer"]["var"], b["return_normalizer"]["var"], rtol=0, atol=0)
+    for k in a["actor"]:
+        torch.testing.assert_close(a["actor"][k], b["actor"][k], rtol=0, atol=1e-6)
+    assert a["optimizer"]["param_groups"][0]["lr"] == b["optimizer"]["param_groups"][0]["lr"]
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["+method=ra2c_xu", "train.aux_disturbance_coeff=1.0"], "has none"),
+    (["+method=dobnet_n64", "train.desired_kl=0.01", "train.algorithm=a2c", "train.lr_schedule=constant"],
+     "needs train.algorithm=ppo"),
+    (["+method=dobnet_n64", "train.desired_kl=0.01", "train.lr_schedule=linear"], "train.lr_schedule=constant"),
+    (["+method=dobnet_n64", "train.desired_kl=0"], "must be null"),
+    (["+method=dobnet_n64", "train.distance_reward=-1"], "must be >= 0"),
+    (["+method=dobnet_n64", "train.aux_disturbance_coeff=1.0", "train.learners=2"], "does not support"),
+])
+def test_bad_rl_options_are_refused_with_their_name(tmp_path, overrides, message):
+    cfg = compose(TINY + overrides + [f"train.run_dir={tmp_path / 'r'}"])
+    with pytest.raises(TrainingError, match=message):
+        train(cfg)
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
