@@ -1,0 +1,231 @@
+"""The pure-RL recipe study (DOB-Net n=64 on `large`, no teacher, no model): arms, runs, evaluation, table.
+
+"Pure RL": no teacher, no model-based labels and no model knowledge in the actor or its targets. Privileged
+simulator information appears only where the deployed actor never reads it: the asymmetric critic's disturbance
+preview and the auxiliary disturbance loss's target (train.aux_disturbance_coeff).
+
+    python scripts/rl_study.py run --arms stable precaux_nr --seeds 0 1 --frames 8000000 --jobs 2
+    python scripts/rl_study.py evaluate      # every checkpoint on held-out episodes, the chosen ones on seed 1000
+    python scripts/rl_study.py table         # results/study/rl/table.md
+
+Checkpoints are chosen on held-out episodes (seed 2000, 50 episodes: never the comparison's seed 1000); the
+chosen and the final checkpoint are then measured as the comparison measures every method (100 episodes, seed
+1000), on the measured records (`collected`) and under a constant 0.5 u_max push. Runs go to
+runs/rl-study/<arm>/s<seed>/ (not in git); evaluations to results/study/rl/evals/<arm>-s<seed>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+RUNS = REPO / "runs" / "rl-study"
+RESULTS = REPO / "results" / "study" / "rl"
+SELECT_SEED, SELECT_EPISODES = 2000, 50   # checkpoint choice: held-out realisations
+COMPARE_SEED, COMPARE_EPISODES = 1000, 100  # the comparison's realisations
+
+# Every arm spells out all its recipe keys, so an arm means the same whatever today's defaults are.
+COMMON = {"+method": "dobnet_n64", "disturbance": "large", "logger": "csv", "train.progress_bar": "false",
+          "train.warm_start": "null", "train.warm_start_from": "null", "train.actor_lr_scale": "1.0",
+          "train.algorithm": "ppo", "train.optimizer": "adam", "train.lr": "3e-4", "train.lr_schedule": "linear",
+          "train.normalize_advantage": "true", "train.clip_grad": "separate",
+          "train.critic_preview_steps": "[0,5,10,20,40]", "env.num_envs": "256", "train.frames_per_env": "20",
+          "train.checkpoint_every_frames": "2000000", "train.distance_reward": "0.0",
+          "train.aux_disturbance_coeff": "0.0", "train.normalize_return": "false", "train.value_scale": "10.0",
+          "disturbance.bias": "0.0", "train.desired_kl": "null"}
+# SB3-parity PPO on the GRU policy (GAE lambda 0.95, 5 epochs, log std -0.5, no entropy bonus)
+PARITY = {**COMMON, "train.entropy_coeff": "0", "train.gae_lambda": "0.95", "train.ppo_epochs": "5",
+          "train.ppo_minibatches": "4", "method.init_log_std": "-0.5"}
+# the training-recipe study's best pure-RL arm (ppo_privileged_stable: preset=ppo) at 256 environments
+STABLE = {**COMMON, "train.entropy_coeff": "0.01", "train.gae_lambda": "1.0", "train.ppo_epochs": "4",
+          "train.ppo_minibatches": "4", "method.init_log_std": "0.0"}
+# the three ingredients aimed at what the paper's reward pays too little for: a precision term (distance),
+# constant pushes in training (steady offsets), the embedding fitted to the true disturbance
+PRECISION = {"train.distance_reward": "1.0", "disturbance.bias": "0.25"}
+AUX = {"train.aux_disturbance_coeff": "1.0"}
+RETURN_NORM = {"train.normalize_return": "true", "train.value_scale": "1.0"}
+ARMS: dict[str, dict[str, str]] = {
+    "parity": PARITY,
+    "parity_prec": {**PARITY, **PRECISION},
+    "parity_precaux": {**PARITY, **PRECISION, **AUX},
+    "stable": STABLE,
+    "stable_precaux": {**STABLE, **PRECISION, **AUX},
+    "stable_precaux_nr": {**STABLE, **PRECISION, **AUX, **RETURN_NORM},
+    "parity_precaux_nr": {**PARITY, **PRECISION, **AUX, **RETURN_NORM},
+    # large-batch PPO with the KL-adaptive rate (legged_gym / rsl_rl), on the return-normalised arm
+    "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
+                             "train.lr_schedule": "constant", "train.lr": "1e-3"},
+}
+
+
+def run_dir(arm: str, seed: int) -> Path:
+    return RUNS / arm / f"s{seed}"
+
+
+def train_command(arm: str, seed: int, frames: int) -> list[str]:
+    keys = {**ARMS[arm], "train.total_frames": str(frames), "seed": str(seed)}
+    folder = run_dir(arm, seed)
+    resume = [f"train.resume={folder}"] if any(folder.glob("*.pt")) else []
+    return [sys.executable, "-m", "dobnet_trl.train", *[f"{k}={v}" for k, v in keys.items()], *resume,
+            f"hydra.run.dir={folder}"]
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    jobs = [(arm, seed) for arm in args.arms for seed in args.seeds]
+    unknown = [a for a in args.arms if a not in ARMS]
+    if unknown:
+        sys.exit(f"unknown arm(s) {unknown}; arms: {', '.join(ARMS)}")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+    running: list[tuple[subprocess.Popen, str]] = []
+    while jobs or running:
+        while jobs and len(running) < args.jobs:
+            arm, seed = jobs.pop(0)
+            folder = run_dir(arm, seed)
+            final = folder / "final.pt"
+            if final.is_file():
+                print(f"[rl-study] {arm} s{seed}: finished, skipped", flush=True)
+                continue
+            folder.mkdir(parents=True, exist_ok=True)
+            log = open(folder.parent / f"s{seed}.log", "a")
+            running.append((subprocess.Popen(train_command(arm, seed, args.frames), cwd=REPO, env=env, stdout=log,
+                                             stderr=subprocess.STDOUT), f"{arm} s{seed}"))
+            print(f"[rl-study] started {arm} s{seed}", flush=True)
+        time.sleep(5)
+        for proc, name in list(running):
+            if proc.poll() is not None:
+                print(f"[rl-study] {name}: exit {proc.returncode}", flush=True)
+                running.remove((proc, name))
+
+
+def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluate import evaluate
+
+    overrides = ["+method=dobnet_n64", f"disturbance={scenario}", f"episodes={episodes}", f"seed={seed}",
+                 f"checkpoint={ckpt}"] + ([f"disturbance.path={path}"] if path else [])
+    metrics, _ = evaluate(compose(overrides, config_name="evaluate"))
+    return {"d_101_200": metrics["distance"]["steps_101_200"]["median"],
+            "converged_radius": metrics["converged_radius"]["median"], "return": metrics["return_mean"]}
+
+
+def evaluate_folder(folder: Path, record: dict) -> dict:
+    """Held-out metrics of every checkpoint not in `record` yet; then the comparison's metrics of the chosen
+    (best held-out distance) and the final checkpoint."""
+    import torch
+
+    from dobnet_trl.evaluate import constant_push_error
+
+    torch.set_num_threads(1)
+    held = record.setdefault("held_out", {})
+    for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
+        if ckpt.name not in held:
+            state = torch.load(ckpt, map_location="cpu", weights_only=True)
+            held[ckpt.name] = {"frames": int(state["frames"]), "train_reward": state.get("reward_mean"),
+                               **_metrics(ckpt, "large", SELECT_SEED, SELECT_EPISODES)}
+            print(f"[rl-study] {folder.relative_to(RUNS)} {ckpt.name}: held-out "
+                  f"{held[ckpt.name]['d_101_200']:.3f} m", flush=True)
+    if not (folder / "final.pt").is_file():
+        return record
+    chosen = min(held, key=lambda name: held[name]["d_101_200"])
+    record["chosen"] = chosen
+    compare = record.setdefault("comparison", {})
+    for name in dict.fromkeys([chosen, "final.pt"]):
+        if name not in compare:
+            ckpt = folder / name
+            row = _metrics(ckpt, "large", COMPARE_SEED, COMPARE_EPISODES)
+            row["collected_d_101_200"] = _metrics(ckpt, "collected", COMPARE_SEED, COMPARE_EPISODES)["d_101_200"]
+            row["push_error_m"] = constant_push_error("dobnet_n64", ckpt)
+            compare[name] = row
+    return record
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from dobnet_trl import files
+
+    (RESULTS / "evals").mkdir(parents=True, exist_ok=True)
+    for folder in sorted(RUNS.glob("*/s*")):
+        if not folder.is_dir() or (args.arms and folder.parent.name not in args.arms):
+            continue
+        out = RESULTS / "evals" / f"{folder.parent.name}-{folder.name}.json"
+        record = json.loads(out.read_text()) if out.is_file() else {}
+        record["arm"], record["seed"] = folder.parent.name, int(folder.name[1:])
+        record["overrides"] = ARMS.get(folder.parent.name)
+        wall = folder / "train.log"
+        if wall.is_file():
+            record["train_log_bytes"] = wall.stat().st_size
+        files.write_atomic(out, files.json_writer(evaluate_folder(folder, record)))
+
+
+def _span(values: list[float], scale: float = 1.0, fmt: str = "{:.3f}") -> str:
+    if not values:
+        return "-"
+    v = [x * scale for x in values]
+    return f"{fmt.format(statistics.median(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
+
+
+def cmd_table(args: argparse.Namespace) -> None:
+    from dobnet_trl import files
+
+    records = [json.loads(p.read_text()) for p in sorted((RESULTS / "evals").glob("*.json"))]
+    arms: dict[str, list[dict]] = {}
+    for r in records:
+        arms.setdefault(r["arm"], []).append(r)
+    lines = ["# Pure-RL recipe study: DOB-Net n=64 on `large`", "",
+             "No teacher, no model: PPO from scratch (scripts/rl_study.py, `ARMS`). The checkpoint is chosen on "
+             f"held-out episodes (seed {SELECT_SEED}, {SELECT_EPISODES} episodes); it is then measured on the "
+             f"comparison's {COMPARE_EPISODES} episodes (seed {COMPARE_SEED}): median distance over steps 101-200, "
+             "converged radius, the paper's return, the `large` model on the measured records (`collected`) and "
+             "the steady error under a constant 0.5 u_max push. Median (min-max) over seeds. For scale: RISE "
+             "0.175 m / R 0.400 m / return -47.5 / collected 0.006 m / push 0.05 cm; DOBC 0.199 m / 0.425 m / "
+             "-52.2 / 0.007 m / 0.00 cm; SB3 PPO (MLP, 2.46 M frames) 0.213 m.", "",
+             "| arm | seeds | frames | chosen at | d 101-200 [m] | converged R [m] | return | collected [m] | "
+             "push error [cm] | final ckpt: d 101-200 [m] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for arm, rs in arms.items():
+        done = [r for r in rs if "chosen" in r]
+        if not done:
+            continue
+        chosen = [r["comparison"][r["chosen"]] for r in done]
+        final = [r["comparison"]["final.pt"] for r in done]
+        at = [r["held_out"][r["chosen"]]["frames"] / 1e6 for r in done]
+        frames = max(r["held_out"]["final.pt"]["frames"] for r in done) / 1e6
+        lines.append(f"| {arm} | {','.join(str(r['seed']) for r in done)} | {frames:.1f} M | "
+                     f"{', '.join(f'{a:.0f} M' for a in at)} | {_span([c['d_101_200'] for c in chosen])} | "
+                     f"{_span([c['converged_radius'] for c in chosen])} | "
+                     f"{_span([c['return'] for c in chosen], fmt='{:.1f}')} | "
+                     f"{_span([c['collected_d_101_200'] for c in chosen])} | "
+                     f"{_span([c['push_error_m'] for c in chosen], 100, '{:.2f}')} | "
+                     f"{_span([f['d_101_200'] for f in final])} |")
+    lines += ["", "Arms (every key: `ARMS` in scripts/rl_study.py):", ""]
+    for arm in arms:
+        if arm in ARMS:
+            diff = {k: v for k, v in ARMS[arm].items() if COMMON.get(k) != v}
+            lines.append(f"- `{arm}`: " + " ".join(f"{k}={v}" for k, v in diff.items()))
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    files.write_atomic(RESULTS / "table.md", files.text_writer("\n".join(lines) + "\n"))
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="train arms x seeds (a finished run is skipped, an interrupted one resumed)")
+    run.add_argument("--arms", nargs="+", required=True)
+    run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    run.add_argument("--frames", type=int, default=8_000_000)
+    run.add_argument("--jobs", type=int, default=2)
+    ev = sub.add_parser("evaluate", help="evaluate every run folder's checkpoints")
+    ev.add_argument("--arms", nargs="*")
+    sub.add_parser("table", help="write results/study/rl/table.md")
+    args = parser.parse_args()
+    {"run": cmd_run, "evaluate": cmd_evaluate, "table": cmd_table}[args.command](args)
+
+
+if __name__ == "__main__":
+    main()
