@@ -59,6 +59,11 @@ ARMS: dict[str, dict[str, str]] = {
     "stable_precaux": {**STABLE, **PRECISION, **AUX},
     "stable_precaux_nr": {**STABLE, **PRECISION, **AUX, **RETURN_NORM},
     "parity_precaux_nr": {**PARITY, **PRECISION, **AUX, **RETURN_NORM},
+    # less exploration noise (std 0.37 u_max instead of 1: at 1 most sampled thrusts saturate) and no entropy
+    # bonus (it widened the std from 1.05 to 1.19 u_max in stable_precaux); then 5x the minibatch steps per frame
+    "lowstd_precaux": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0"},
+    "lowstd_precaux_e10m8": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
+                             "train.ppo_epochs": "10", "train.ppo_minibatches": "8"},
     # large-batch PPO with the KL-adaptive rate (legged_gym / rsl_rl), on the return-normalised arm
     "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},
