@@ -41,7 +41,8 @@ sys.path.insert(0, str(REPO))  # run as a script from a checkout: this checkout'
 # The training recipe: hydra overrides on top of `+method=M disturbance=S`. "default" is the project's default config
 # (conf/config.yaml, no extra overrides); the others are named alternatives (--recipe NAME). Edit here.
 RECIPES: dict[str, list[str]] = {
-    "default": [],                     # DAgger clone of the predictive MPC, no RL frames (conf/config.yaml)
+    "default": [],                     # the project's default config (conf/config.yaml): pure RL, no teacher
+    "distill": ["preset=distill"],     # DAgger clone of the predictive MPC, no RL frames (the default until the RL one)
     "ppo": ["preset=ppo"],             # PPO from scratch, the default before the warm start
     "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/warm-start.md)
     "a2c": ["preset=a2c"],             # this project's A2C recipe before the recipe study

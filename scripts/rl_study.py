@@ -64,6 +64,9 @@ ARMS: dict[str, dict[str, str]] = {
     "lowstd_precaux": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0"},
     "lowstd_precaux_e10m8": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
                              "train.ppo_epochs": "10", "train.ppo_minibatches": "8"},
+    # the KL-adaptive rate (legged_gym / rsl_rl) on the low-noise arm: the largest rate the policy's KL allows
+    "lowstd_precaux_kl": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
+                          "train.desired_kl": "0.01", "train.lr_schedule": "constant", "train.lr": "1e-3"},
     # large-batch PPO with the KL-adaptive rate (legged_gym / rsl_rl), on the return-normalised arm
     "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},

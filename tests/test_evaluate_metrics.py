@@ -89,7 +89,7 @@ def test_constant_push_integral_action_holds_it_a_memoryless_clone_keeps_an_offs
 
     assert constant_push_error("rise", episodes=4, record_dir=tmp_path) < 1e-3
     assert constant_push_error("dobc", episodes=4, record_dir=tmp_path) < 1e-3
-    clone = Path(__file__).parent.parent / "pretrained" / "seeds" / "a2c-large-s0-default-0M-64envs.pt"
+    clone = Path(__file__).parent.parent / "pretrained" / "seeds" / "a2c-large-s0-distill-0M-64envs.pt"
     assert constant_push_error("a2c", clone, episodes=4) > 5e-3
     assert (tmp_path / "constant_push_axis0_0.5.csv").read_text().splitlines()[1] == "0.0,60.0,0.0,0.0"
     with pytest.raises(ValueError, match="axis must be 0, 1 or 2"):

@@ -293,7 +293,7 @@ def test_a_fresh_clone_finds_the_committed_seed_files_instead_of_training_again(
     args = rp.parse_args(["--methods", "a2c", "--scenarios", "small"])
     gdir = rp.group_dir(args, "a2c", "small", 64)
     committed = rp.seed_file(gdir, 1)
-    assert committed == sandbox / "pretrained" / "seeds" / "a2c-small-s1-default-0M-64envs.pt"
+    assert committed == sandbox / "pretrained" / "seeds" / "a2c-small-s1-distill-0M-64envs.pt"
     _checkpoint(committed, _reproduction_cfg(seed=1), 0)
     group = rp.plan(args)[0]
     assert [s.status for s in group.seeds] == ["missing", "done", "missing"]
@@ -309,7 +309,7 @@ def test_a_fresh_clone_finds_the_committed_seed_files_instead_of_training_again(
 
 
 def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox):
-    out_root = sandbox / "results" / "default-0M-64envs"
+    out_root = sandbox / "results" / "distill-0M-64envs"
     out_root.mkdir(parents=True)
     earlier = {"small": {"hwa2c_x": {"chosen_seed": 0, "by": "x", "seeds": [{"seed": 0}]}}}
     (out_root / "training.json").write_text(json.dumps(earlier))
@@ -322,7 +322,7 @@ def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox)
     record = json.loads((out_root / "training.json").read_text())
     assert record["small"]["hwa2c_x"] == earlier["small"]["hwa2c_x"]
     # the record names the committed seed file (loadable from a clone), not the run folder
-    assert record["small"]["a2c"]["seeds"][0]["checkpoint"] == "pretrained/seeds/a2c-small-s0-default-0M-64envs.pt"
+    assert record["small"]["a2c"]["seeds"][0]["checkpoint"] == "pretrained/seeds/a2c-small-s0-distill-0M-64envs.pt"
     # a later `--seeds 1` adds seed 1 and keeps seed 0 (its committed file exists); the choice is over both
     ckpt1 = sandbox / "runs" / "s1" / "final.pt"
     ckpt1.parent.mkdir(parents=True)
@@ -352,10 +352,10 @@ def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
         rp.adopt([src, bad], args)
     assert not (sandbox / "pretrained").exists()  # nothing adopted when any one is refused
     rp.adopt([src], args)
-    dst = sandbox / "pretrained" / "seeds" / "a2c-small-s2-default-0M-64envs.pt"
+    dst = sandbox / "pretrained" / "seeds" / "a2c-small-s2-distill-0M-64envs.pt"
     assert dst.read_bytes() == src.read_bytes()
-    adopted = json.loads((sandbox / "results" / "default-0M-64envs" / rp.ADOPTED).read_text())
-    assert adopted == {"pretrained/seeds/a2c-small-s2-default-0M-64envs.pt": {"from": "elsewhere/final.pt",
+    adopted = json.loads((sandbox / "results" / "distill-0M-64envs" / rp.ADOPTED).read_text())
+    assert adopted == {"pretrained/seeds/a2c-small-s2-distill-0M-64envs.pt": {"from": "elsewhere/final.pt",
                                                                               "frames": 1280}}
     group = rp.plan(args)[0]
     assert group.seeds[2].status == "done"
@@ -449,7 +449,7 @@ def test_the_readme_table_is_rewritten_between_its_markers_only(rp, tmp_path):
 
 def test_the_readmes_results_table_is_the_committed_reproductions(rp):
     # the README's numbers come from the script: its table is what the committed results regenerate
-    out_root = rp.RESULTS / "default-0M-64envs"
+    out_root = rp.RESULTS / "distill-0M-64envs"
     text = rp.README.read_text()
     assert text.count(rp.README_BEGIN) == 1 and text.count(rp.README_END) == 1
     block = text.split(rp.README_BEGIN + "\n")[1].split(rp.README_END)[0]
