@@ -67,6 +67,10 @@ ARMS: dict[str, dict[str, str]] = {
     # the KL-adaptive rate (legged_gym / rsl_rl) on the low-noise arm: the largest rate the policy's KL allows
     "lowstd_precaux_kl": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
                           "train.desired_kl": "0.01", "train.lr_schedule": "constant", "train.lr": "1e-3"},
+    # the low-noise arm at 64 environments: 4x the updates per frame (the earlier study's PPO reached 0.29 m in
+    # 5 M frames at 64 environments, while 256 environments were at 0.62 m after 4 M)
+    "lowstd_precaux_64": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
+                          "env.num_envs": "64"},
     # large-batch PPO with the KL-adaptive rate (legged_gym / rsl_rl), on the return-normalised arm
     "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},
