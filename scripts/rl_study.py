@@ -71,6 +71,11 @@ ARMS: dict[str, dict[str, str]] = {
     # 5 M frames at 64 environments, while 256 environments were at 0.62 m after 4 M)
     "lowstd_precaux_64": {**STABLE, **PRECISION, **AUX, "method.init_log_std": "-1.0", "train.entropy_coeff": "0",
                           "env.num_envs": "64"},
+    # 64 environments (4x the updates per frame of 256; the earlier study's ppo_privileged_stable, i.e.
+    # preset=ppo, is this arm without the ingredients): which of the three ingredients pays
+    "ppo64_aux": {**STABLE, **AUX, "env.num_envs": "64"},
+    "ppo64_dist_aux": {**STABLE, **AUX, "train.distance_reward": "1.0", "env.num_envs": "64"},
+    "ppo64_precaux": {**STABLE, **PRECISION, **AUX, "env.num_envs": "64"},
     # large-batch PPO with the KL-adaptive rate (legged_gym / rsl_rl), on the return-normalised arm
     "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},
