@@ -15,21 +15,16 @@ seed: 0
 # evaluate, compare and the parallel sweeps also use (the published metrics were computed with it).
 threads: 1
 
-# The default recipe is the one the training-recipe study measured best (docs/warm-start.md,
-# results/study/table.md): a warm start, DAgger from the causal predictive MPC, 60 rounds (768 k frames at 64
-# environments) and 30 polish epochs (train.warm_start*), and no RL frames after it (train.total_frames: 0).
-# Measured (DOB-Net n=64, seeds 0-2, 100 seeded episodes, median distance over steps 101-200): on `large`
-# 0.116-0.121 m (RISE 0.175 m; 40 rounds + the same polish: 0.158-0.162 m). 1 M frames of the gentle PPO stage
-# below after a 40-round clone gave 0.158 -> 0.167 m on `large` and 0.009 -> 0.049 m on `small`, and its steady
-# error under a 0.5 u_max push grew from 0.85 / 0.08 cm to 5.4 / 1.1 cm: the paper's return barely moved
-# (-51.6 -> -50.8, -24.0 -> -23.9) while the distance got worse.
-# train.total_frames=N runs that PPO stage for N frames after the clone (the keys below are the gentle settings
-# it needs). preset=ppo: PPO from scratch for 5 M frames (the default before the warm start; 0.287 m on
-# `large`); preset=paper: the paper's A2C at 16 agents and 50 M frames; preset=a2c: this project's A2C recipe
-# from before the study; preset=warm_mpc: the first two-stage recipe (30 rounds, no polish, 5 M RL frames);
-# preset=paper_stable: preset=paper plus the stabiliser that keeps its 16 agents from collapsing here.
+# The default recipe is pure RL, as the paper trains DOB-Net: PPO from scratch, no teacher and no model
+# (docs/training-recipe.md; measured in results/study/rl/table.md). Privileged simulator information enters only
+# where the deployed actor never reads it: the asymmetric critic's disturbance preview and the auxiliary loss that
+# fits the observer's embedding to the true disturbance. Distillation from the model-based predictive MPC (DAgger,
+# the default before this one) is one key away: preset=distill. Other presets: preset=paper (the paper's A2C at
+# 16 agents, 50 M frames), preset=paper_stable (the same + the stabiliser its 16 agents need here), preset=ppo
+# (the earlier PPO recipe, 5 M frames), preset=a2c (this project's first A2C recipe), preset=warm_mpc (DAgger
+# then gentle PPO).
 train:
-  total_frames: 0               # RL frames after the warm start: 0 = the clone (preset=paper: 16 agents x 43.4 h ~= 50 M)
+  total_frames: 8_000_000       # RL frames (after the warm start, if any; preset=paper: 16 agents x 43.4 h ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
@@ -52,7 +47,7 @@ train:
   # so the critic fits values of order 1 whatever the return scale; set train.value_scale=1 with it.
   normalize_return: false
   normalize_advantage: true     # standardise advantages per batch (not in the paper)
-  entropy_coeff: 0.0             # the clone's std is set by warm_start_log_std; a bonus would widen it (preset=ppo: 0.01)
+  entropy_coeff: 0.01           # preset=distill: 0 (the clone's std is warm_start_log_std; a bonus would widen it)
   critic_coeff: 0.5
   loss_critic_type: l2
   samples_mc_entropy: 1         # TanhNormal has no closed-form entropy: Monte-Carlo samples per step
@@ -73,14 +68,19 @@ train:
   # paper's quadratic cost barely pays for the last centimetres (0.1 m costs 0.01 per step); a linear term pays
   # as much for 0.2 -> 0.1 m as for 1.1 -> 1.0 m, which is what the reported distance measures. Logged returns
   # and every evaluation keep the paper's reward. 0: the paper's reward.
-  distance_reward: 0.0
+  distance_reward: 1.0
+  # Training-only constant push: the training episodes' disturbances carry a constant offset per episode and axis,
+  # U(-b, b) x u_max (disturbance.bias, set for the training env only; evaluations keep their scenario). A policy
+  # that never met a steady push keeps a steady offset under one (the paper's sinusoids average to zero).
+  disturbance_bias: 0.25
   # DOB-Net only: an auxiliary loss that makes the observer's embedding ("dhat_embedding") a disturbance
   # estimate, the paper's premise: coeff x MSE(linear(embedding_t), d_t / u_max), d_t the true disturbance of the
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no
   # privileged input, and the linear read-out is not part of it. 0: off (the paper's A2C).
-  aux_disturbance_coeff: 0.0
+  # For the methods without an embedding this default does nothing (naming it for them is an error).
+  aux_disturbance_coeff: 1.0
   # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
-  warm_start: predictive_mpc    # null (RL from scratch) | predictive_mpc | dobc | rise
+  warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)
   warm_start_epochs: 2          # passes over all rounds' data after each round
   warm_start_minibatch_envs: 16 # whole-episode sequences per gradient step
@@ -92,9 +92,9 @@ train:
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
   warm_start_critic_updates: 200   # first RL updates after a warm start: critic only (the actor keeps the clone)
   warm_start_from: null         # or a checkpoint: RL starts from its actor instead of a DAgger warm start
-  # the actor's learning rate = train.lr x this (the critic's: train.lr). 0.1: at 1.0 PPO lost the clone (0.21 ->
-  # 0.70 m in 1.5 M frames on `large`): Adam's ~lr steps on advantages of a critic that has not fitted it yet
-  actor_lr_scale: 0.1
+  # the actor's learning rate = train.lr x this (the critic's: train.lr). After a warm start (preset=distill,
+  # warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)
+  actor_lr_scale: 1.0
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   # Population (dobnet_trl/population.py): K independent learners of the method in one process, each an ordinary
   # run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage
@@ -116,7 +116,8 @@ hydra:
     app_name: dobnet_trl.train
     header: |-
       == ${hydra.help.app_name} ==
-      A2C training of the learned methods of DOB-Net (Wang et al.) on the batched AUV environment.
+      Reinforcement-learning training (PPO by default, train.algorithm=a2c: the paper's A2C) of the learned methods
+      of DOB-Net (Wang et al.) on the batched AUV environment; preset=distill: DAgger from the predictive MPC.
       Usage: python -m dobnet_trl.train +method=NAME [disturbance=small|large|...] [env.num_envs=N]
              [train.total_frames=F] [train.resume=PATH] [seed=S] [hydra.run.dir=DIR]
       Methods (+method=): rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt predictive_mpc

@@ -10,13 +10,14 @@ policy factory import (none of them imports the training script).
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from pathlib import Path
 from typing import Callable
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import Transform, TransformedEnv
 from torchrl.modules import GRUModule, LSTMModule
 from torchrl.modules.utils import get_primers_from_module
@@ -83,7 +84,13 @@ class ResetRNGRecorder(Transform):
 
 def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,
                     actor=None) -> TransformedEnv:
-    """The batched env of the method (CatFrames only where it reads histories) plus the policy's primers."""
+    """The batched training env of the method (CatFrames only where it reads histories) plus the policy's primers.
+    train.disturbance_bias: its disturbances carry that constant push (disturbance.bias), evaluations do not."""
+    push = float(cfg.train.get("disturbance_bias", 0.0) or 0.0)
+    if push and not float(cfg.disturbance.get("bias", 0.0) or 0.0):
+        cfg = copy.deepcopy(cfg)
+        with open_dict(cfg.disturbance):
+            cfg.disturbance.bias = push
     env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
                                preview_steps=critic_preview_steps(cfg))
     if actor is None:

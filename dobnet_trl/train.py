@@ -298,8 +298,11 @@ class DisturbanceReadout(torch.nn.Module):
 
 
 def make_disturbance_readout(cfg: DictConfig, actor) -> DisturbanceReadout | None:
+    """The read-out of train.aux_disturbance_coeff, for the methods with a disturbance embedding (DOB-Net); the
+    others have none, so the default coefficient does nothing for them (naming it on their command line is an
+    error: validate_config)."""
     coeff = float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0)
-    if coeff <= 0:
+    if coeff <= 0 or cfg.method.get("arch") != "dobnet":
         return None
     return DisturbanceReadout(actor, int(cfg.method.embedding_size), cfg.env.u_max, coeff)
 
@@ -1154,7 +1157,11 @@ def validate_config(cfg: DictConfig) -> None:
     _check_rates(cfg.train)
     teacher = cfg.train.get("warm_start")
     # train.warm_start_from replaces the DAgger warm start (the default recipe has one): no teacher is run then
-    if float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet":
+    if float(cfg.train.get("disturbance_bias", 0.0) or 0.0) and float(cfg.disturbance.get("bias", 0.0) or 0.0):
+        raise TrainingError(f"train.disturbance_bias ({cfg.train.disturbance_bias}) and disturbance.bias "
+                            f"({cfg.disturbance.bias}) both set the training push: pass one of them")
+    if (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet"
+            and "train.aux_disturbance_coeff" in _given_keys(cfg)):
         raise TrainingError(f"train.aux_disturbance_coeff fits DOB-Net's disturbance embedding; {cfg.method.name} "
                             "has none (dobnet_n3, dobnet_n64 have): pass train.aux_disturbance_coeff=0")
     if teacher is not None and not cfg.train.get("warm_start_from"):
@@ -1211,9 +1218,11 @@ def _check_rates(t: DictConfig) -> None:
         raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
     for lr in dict.fromkeys(number("lr", raw) for raw in learner_learning_rates(t)):
         _check_lr(lr)
-    for key in ("distance_reward", "aux_disturbance_coeff"):
+    for key in ("distance_reward", "aux_disturbance_coeff", "disturbance_bias"):
         if number(key, t.get(key, 0.0) or 0.0) < 0:
             raise TrainingError(f"train.{key} must be >= 0 (0: off), got {t.get(key)}")
+    if not number("disturbance_bias", t.get("disturbance_bias", 0.0) or 0.0) <= 1:
+        raise TrainingError(f"train.disturbance_bias must be in [0, 1] (a fraction of u_max), got {t.disturbance_bias}")
     if t.get("desired_kl") is not None:
         if not number("desired_kl") > 0:
             raise TrainingError(f"train.desired_kl must be null (off) or > 0 (e.g. 0.01), got {t.desired_kl}")

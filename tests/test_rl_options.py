@@ -3,6 +3,8 @@ embedding, and the KL-adaptive PPO learning rate (conf/config.yaml, docs/trainin
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -10,6 +12,7 @@ from dobnet_trl.checkpoints import TrainingError, load_checkpoint, make_method_e
 from dobnet_trl.config import compose
 from dobnet_trl.train import ReturnNormalizer, adapt_learning_rate, make_loss, make_optimizer, shape_rewards, train
 
+REPO = Path(__file__).resolve().parent.parent
 TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=480",
         "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none", "train.algorithm=ppo",
         "train.ppo_epochs=2", "train.ppo_minibatches=2"]
@@ -153,3 +156,27 @@ def test_bad_rl_options_are_refused_with_their_name(tmp_path, overrides, message
     with pytest.raises(TrainingError, match=message):
         train(cfg)
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
+def test_the_main_commands_default_trains_by_rl_without_a_teacher():
+    cfg = compose(["+method=dobnet_n64"])
+    t = cfg.train
+    assert t.warm_start is None and t.warm_start_from is None  # no teacher, no clone to start from
+    assert t.algorithm in ("ppo", "a2c") and int(t.total_frames) >= 10_000_000
+    assert cfg.method.name == "dobnet_n64" and cfg.method.arch == "dobnet"
+
+
+def test_preset_distill_is_the_recipe_of_the_shipped_distilled_seeds():
+    """preset=distill spells out the DAgger recipe the distilled reproduction was trained with: every train key
+    that checkpoint recorded (and the env count) is the preset's."""
+    state = load_checkpoint(REPO / "pretrained" / "seeds" / "dobnet_n64-large-s0-distill-0M-64envs.pt")
+    cfg = compose(["+method=dobnet_n64", "preset=distill"])
+    recorded = state["cfg"]["train"]
+    skip = {"resume", "run_dir", "overwrite", "progress_bar", "log_every_updates", "learners", "learners_seeds",
+            "total_frames"}  # run bookkeeping; total_frames: 0 RL frames (the seed ran one critic-only update)
+    differ = {k: (v, cfg.train[k]) for k, v in recorded.items() if k not in skip and k in cfg.train
+              and v != (list(cfg.train[k]) if hasattr(cfg.train[k], "__len__") and not isinstance(cfg.train[k], str)
+                        else cfg.train[k])}
+    assert differ == {}
+    assert state["cfg"]["env"]["num_envs"] == cfg.env.num_envs == 64
+    assert cfg.train.warm_start == "predictive_mpc" and int(cfg.train.total_frames) == 0

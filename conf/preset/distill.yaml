@@ -32,6 +32,7 @@ train:
   ppo_clip: 0.2
   desired_kl: null
   distance_reward: 0.0
+  disturbance_bias: 0.0
   aux_disturbance_coeff: 0.0
   warm_start: predictive_mpc
   warm_start_rounds: 60

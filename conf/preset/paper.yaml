@@ -4,6 +4,10 @@
 env:
   num_envs: 16
 train:
+  # none of the pure-RL default's training-only ingredients (distance reward, push, auxiliary loss)
+  distance_reward: 0.0
+  disturbance_bias: 0.0
+  aux_disturbance_coeff: 0.0
   # RL from scratch: no warm start (the default recipe's DAgger stage), the actor at the critic's rate
   warm_start: null
   actor_lr_scale: 1.0

@@ -3,6 +3,10 @@
 # PPO with an asymmetric critic, advantage normalisation, per-network clipping and lr annealed to 0, from scratch,
 # 5 M frames at 64 environments. Measured on `large` (DOB-Net n=64, 3 seeds): 0.287 m (0.251-0.308 m).
 train:
+  # none of the pure-RL default's training-only ingredients (distance reward, push, auxiliary loss)
+  distance_reward: 0.0
+  disturbance_bias: 0.0
+  aux_disturbance_coeff: 0.0
   # RL from scratch: no warm start (the default recipe's DAgger stage), the actor at the critic's rate
   warm_start: null
   actor_lr_scale: 1.0

@@ -4,6 +4,10 @@
 # gently: the actor at 0.1 x the critic's learning rate, no entropy bonus, the first 200 updates critic only.
 # On `large` the plain default recipe after the same warm start lost the clone (0.21 m -> 0.70 m in 1.5 M frames).
 train:
+  # none of the pure-RL default's training-only ingredients (distance reward, push, auxiliary loss)
+  distance_reward: 0.0
+  disturbance_bias: 0.0
+  aux_disturbance_coeff: 0.0
   warm_start: predictive_mpc
   warm_start_rounds: 30
   warm_start_polish_epochs: 0
