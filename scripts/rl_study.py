@@ -39,7 +39,7 @@ COMMON = {"+method": "dobnet_n64", "disturbance": "large", "logger": "csv", "tra
           "train.critic_preview_steps": "[0,5,10,20,40]", "env.num_envs": "256", "train.frames_per_env": "20",
           "train.checkpoint_every_frames": "2000000", "train.distance_reward": "0.0",
           "train.aux_disturbance_coeff": "0.0", "train.normalize_return": "false", "train.value_scale": "10.0",
-          "disturbance.bias": "0.0", "train.desired_kl": "null"}
+          "disturbance.bias": "0.0", "train.disturbance_bias": "0.0", "train.desired_kl": "null"}
 # SB3-parity PPO on the GRU policy (GAE lambda 0.95, 5 epochs, log std -0.5, no entropy bonus)
 PARITY = {**COMMON, "train.entropy_coeff": "0", "train.gae_lambda": "0.95", "train.ppo_epochs": "5",
           "train.ppo_minibatches": "4", "method.init_log_std": "-0.5"}

@@ -40,8 +40,8 @@ def test_distance_reward_subtracts_the_distance_to_the_target_then_scales():
     torch.testing.assert_close(data["next", "reward"], (reward - 0.5 * distance) * 0.1)
 
 
-def test_default_rewards_are_left_as_the_env_wrote_them():
-    cfg = compose(["+method=a2c", *TINY])
+def test_without_a_distance_reward_the_rewards_are_the_envs():
+    cfg = compose(["+method=a2c", *TINY, "train.distance_reward=0"])
     _, _, _, data = _rollout(cfg)
     reward = data["next", "reward"]
     shape_rewards(cfg, data)
@@ -143,7 +143,7 @@ def test_training_with_every_option_logs_and_resumes_bit_for_bit(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["+method=ra2c_xu", "train.aux_disturbance_coeff=1.0"], "has none"),
+    (["+method=ra2c_xu", "train.aux_disturbance_coeff=2.0"], "has none"),
     (["+method=dobnet_n64", "train.desired_kl=0.01", "train.algorithm=a2c", "train.lr_schedule=constant"],
      "needs train.algorithm=ppo"),
     (["+method=dobnet_n64", "train.desired_kl=0.01", "train.lr_schedule=linear"], "train.lr_schedule=constant"),
@@ -162,7 +162,7 @@ def test_the_main_commands_default_trains_by_rl_without_a_teacher():
     cfg = compose(["+method=dobnet_n64"])
     t = cfg.train
     assert t.warm_start is None and t.warm_start_from is None  # no teacher, no clone to start from
-    assert t.algorithm in ("ppo", "a2c") and int(t.total_frames) >= 10_000_000
+    assert t.algorithm in ("ppo", "a2c") and int(t.total_frames) > 0  # RL frames: the policy learns by RL
     assert cfg.method.name == "dobnet_n64" and cfg.method.arch == "dobnet"
 
 
@@ -180,3 +180,49 @@ def test_preset_distill_is_the_recipe_of_the_shipped_distilled_seeds():
     assert differ == {}
     assert state["cfg"]["env"]["num_envs"] == cfg.env.num_envs == 64
     assert cfg.train.warm_start == "predictive_mpc" and int(cfg.train.total_frames) == 0
+
+
+def test_the_studys_shipped_arm_is_the_default_recipe():
+    """scripts/rl_study.py's ppo64_precaux arm (every key spelled out; the shipped pretrained/rl/ seeds) trains
+    what `python -m dobnet_trl.train +method=dobnet_n64` trains: the two composed configs agree on every train
+    and env key and on the training push (disturbance.bias there, train.disturbance_bias in the default)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rl_study", REPO / "scripts" / "rl_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    keys = dict(study.ARMS["ppo64_precaux"])
+    arm = compose([f"{k}={v}" for k, v in keys.items() if k not in ("logger", "train.progress_bar")])
+    default = compose(["+method=dobnet_n64"])
+    assert float(arm.disturbance.bias) == float(default.train.disturbance_bias) > 0
+    assert float(default.disturbance.bias) == 0.0 and float(arm.train.disturbance_bias) == 0.0
+    for section in ("train", "env", "method"):
+        a, d = dict(arm[section]), dict(default[section])
+        a.pop("disturbance_bias", None), d.pop("disturbance_bias", None)
+        a.pop("total_frames", None), d.pop("total_frames", None)  # the study passes its budget (--frames) on the command line
+        assert a == d, section
+    assert int(default.train.total_frames) == 8_000_000
+
+
+def test_the_training_push_reaches_the_training_env_only():
+    from dobnet_trl.envs import make_env_from_config
+    from dobnet_trl.envs.disturbances import BiasedDisturbance
+
+    cfg = compose(["+method=dobnet_n64", "env.num_envs=3", "train.disturbance_bias=0.3"])
+    train_env = make_method_env(cfg).base_env
+    assert isinstance(train_env.disturbance, BiasedDisturbance) and train_env.disturbance.bias == 0.3
+    assert cfg.disturbance.bias == 0.0  # the config itself is left as given
+    evaluation_env = make_env_from_config(cfg, num_envs=3, seed=0).base_env
+    assert not isinstance(evaluation_env.disturbance, BiasedDisturbance)
+    with pytest.raises(TrainingError, match="both set the training push"):
+        train(compose(["+method=dobnet_n64", *TINY, "train.disturbance_bias=0.3", "disturbance.bias=0.2"]))
+
+
+def test_the_default_auxiliary_loss_is_a_no_op_for_methods_without_an_embedding(tmp_path):
+    cfg = compose(["+method=ra2c_xu", *TINY, f"train.run_dir={tmp_path}"])
+    assert cfg.train.aux_disturbance_coeff > 0
+    env = make_method_env(cfg)
+    actor, critic = make_models(cfg, env)
+    assert getattr(make_loss(cfg, actor, critic), "disturbance_readout", None) is None
+    train(cfg)
+    assert (tmp_path / "final.pt").is_file()
