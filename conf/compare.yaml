@@ -30,7 +30,7 @@ hydra:
         episodes=E           episodes per method (default 100)
         seed=S               evaluation seed (default 1000)
         out_dir=DIR          results folder (default results/<disturbance>)
-        methods=[a,b,...]    subset of methods (default all ten; trajopt runs first)
+        methods=[a,b,...]    subset of methods (default all eleven; trajopt runs first)
         checkpoint_dir=DIR   where {method}-{small|large}.pt are read (default pretrained/)
         overwrite=true       recompute and replace. Without it a method's JSON/npz in out_dir is reused only
                              if its method, disturbance, episodes, seed and realisation hash (and checkpoint

@@ -25,7 +25,7 @@ hydra:
       Usage: python -m dobnet_trl.evaluate +method=NAME disturbance=SCENARIO [disturbance.path=FILE.csv]
              [checkpoint=PATH] episodes=E seed=S out=FILE.json [oracle=TRAJOPT.json] [overwrite=true]
       Options (this command's own):
-        +method=NAME         required: rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt
+        +method=NAME         required: rise dobc predictive_mpc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt
         disturbance=NAME     small | large | collected | recorded (+ disturbance.path=FILE.csv) | ...
         checkpoint=PATH      learned methods only: a .pt, or a run folder (its final.pt, else its latest
                              checkpoint); default pretrained/{method}-{small|large}.pt
@@ -37,7 +37,7 @@ hydra:
         threads=N            torch threads (default 1)
       Everything below can be overridden too (key=value), e.g. env.u_max or method.* gains.
     footer: |-
-      All ten methods and the figures: python -m dobnet_trl.compare --help
+      All eleven methods and the figures: python -m dobnet_trl.compare --help
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

@@ -30,6 +30,7 @@ RUNS = REPO / "runs" / "rl-study"
 RESULTS = REPO / "results" / "study" / "rl"
 SELECT_SEED, SELECT_EPISODES = 2000, 50   # checkpoint choice: held-out realisations
 COMPARE_SEED, COMPARE_EPISODES = 1000, 100  # the comparison's realisations
+RISE_HELD_OUT = 0.203  # RISE on the held-out episodes: evaluate +method=rise disturbance=large episodes=50 seed=2000
 
 # Every arm spells out all its recipe keys, so an arm means the same whatever today's defaults are.
 COMMON = {"+method": "dobnet_n64", "disturbance": "large", "logger": "csv", "train.progress_bar": "false",
@@ -132,19 +133,36 @@ def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | No
             "converged_radius": metrics["converged_radius"]["median"], "return": metrics["return_mean"]}
 
 
+def _started(folder: Path) -> float | None:
+    """The run's start (the first line of its train.log, "[YYYY-mm-dd HH:MM:SS,mmm] ..."), as a POSIX time."""
+    from datetime import datetime, timezone
+
+    log = folder / "train.log"
+    if not log.is_file():
+        return None
+    try:
+        stamp = log.read_text().split("]", 1)[0].lstrip("[")
+        return datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").replace(tzinfo=timezone.utc).timestamp()
+    except (ValueError, IndexError):
+        return None
+
+
 def evaluate_folder(folder: Path, record: dict) -> dict:
-    """Held-out metrics of every checkpoint not in `record` yet; then the comparison's metrics of the chosen
-    (best held-out distance) and the final checkpoint."""
+    """Held-out metrics of every checkpoint not in `record` yet (with its wall-clock since the run started);
+    then, for a finished run, the comparison's metrics of the chosen (best held-out distance) and the final
+    checkpoint. A run stopped early (a screen) keeps its held-out curve only."""
     import torch
 
     from dobnet_trl.evaluate import constant_push_error
 
     torch.set_num_threads(1)
     held = record.setdefault("held_out", {})
+    start = _started(folder)
     for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
         if ckpt.name not in held:
             state = torch.load(ckpt, map_location="cpu", weights_only=True)
             held[ckpt.name] = {"frames": int(state["frames"]), "train_reward": state.get("reward_mean"),
+                               "wall_s": ckpt.stat().st_mtime - start if start is not None else None,
                                **_metrics(ckpt, "large", SELECT_SEED, SELECT_EPISODES)}
             print(f"[rl-study] {folder.relative_to(RUNS)} {ckpt.name}: held-out "
                   f"{held[ckpt.name]['d_101_200']:.3f} m", flush=True)
@@ -167,7 +185,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from dobnet_trl import files
 
     (RESULTS / "evals").mkdir(parents=True, exist_ok=True)
-    for folder in sorted(RUNS.glob("*/s*")):
+    for folder in sorted(RUNS.glob("*/s*")) + sorted(RUNS.glob("_screens/*/s*")):
         if not folder.is_dir() or (args.arms and folder.parent.name not in args.arms):
             continue
         out = RESULTS / "evals" / f"{folder.parent.name}-{folder.name}.json"
@@ -219,6 +237,20 @@ def cmd_table(args: argparse.Namespace) -> None:
                      f"{_span([c['collected_d_101_200'] for c in chosen])} | "
                      f"{_span([c['push_error_m'] for c in chosen], 100, '{:.2f}')} | "
                      f"{_span([f['d_101_200'] for f in final])} |")
+    lines += ["", "## Screens: the held-out distance along each run", "",
+              "Every run, the arms above included, with its checkpoints' median distance over steps 101-200 on the "
+              f"held-out episodes (seed {SELECT_SEED}, {SELECT_EPISODES} episodes; RISE: "
+              f"{RISE_HELD_OUT:.3f} m there). Runs stopped early (screens) were stopped once an arm measured no "
+              "better than another at the same frames, to give their core to the next arm; the wall-clock is the "
+              "run's own, with 3-4 trainings sharing the 2 cores.", "",
+              "| arm | seed | envs | frames: held-out d 101-200 [m] | wall-clock to the last [min] |", "|---|---|---|---|---|"]
+    for r in records:
+        held = sorted(r["held_out"].values(), key=lambda h: h["frames"])
+        curve = ", ".join(f"{h['frames'] / 1e6:.1f} M: {h['d_101_200']:.3f}" for h in held)
+        wall = held[-1].get("wall_s") if held else None
+        envs = (r.get("overrides") or {}).get("env.num_envs", "-")
+        lines.append(f"| {r['arm']} | {r['seed']} | {envs} | {curve} | "
+                     f"{wall / 60:.0f} |" if wall else f"| {r['arm']} | {r['seed']} | {envs} | {curve} | - |")
     lines += ["", "Arms (every key: `ARMS` in scripts/rl_study.py):", ""]
     for arm in arms:
         if arm in ARMS:
