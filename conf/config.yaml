@@ -24,7 +24,7 @@ threads: 1
 # (the earlier PPO recipe, 5 M frames), preset=a2c (this project's first A2C recipe), preset=warm_mpc (DAgger
 # then gentle PPO).
 train:
-  total_frames: 8_000_000       # RL frames (after the warm start, if any; preset=paper: 16 agents x 43.4 h ~= 50 M)
+  total_frames: 5_000_000       # RL frames (after the warm start, if any; preset=paper: 16 agents x 43.4 h ~= 50 M)
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns

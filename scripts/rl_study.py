@@ -267,7 +267,7 @@ def main() -> None:
     run = sub.add_parser("run", help="train arms x seeds (a finished run is skipped, an interrupted one resumed)")
     run.add_argument("--arms", nargs="+", required=True)
     run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
-    run.add_argument("--frames", type=int, default=8_000_000)
+    run.add_argument("--frames", type=int, default=5_000_000)
     run.add_argument("--jobs", type=int, default=2)
     ev = sub.add_parser("evaluate", help="evaluate every run folder's checkpoints")
     ev.add_argument("--arms", nargs="*")

@@ -201,7 +201,7 @@ def test_the_studys_shipped_arm_is_the_default_recipe():
         a.pop("disturbance_bias", None), d.pop("disturbance_bias", None)
         a.pop("total_frames", None), d.pop("total_frames", None)  # the study passes its budget (--frames) on the command line
         assert a == d, section
-    assert int(default.train.total_frames) == 8_000_000
+    assert int(default.train.total_frames) == 5_000_000
 
 
 def test_the_training_push_reaches_the_training_env_only():
