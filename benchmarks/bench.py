@@ -946,8 +946,10 @@ def _cmd_clone(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
 
     def make_cfg(method: str):
-        return compose([f"+method={method}", f"env.num_envs={args.num_envs}", f"disturbance={args.disturbance}",
-                        "logger=none", "train.progress_bar=false", f"threads={args.threads}"] + list(args.overrides))
+        # the distillation recipe's DAgger settings (preset=distill), which the overrides may change
+        return compose([f"+method={method}", "preset=distill", f"env.num_envs={args.num_envs}",
+                        f"disturbance={args.disturbance}", "logger=none", "train.progress_bar=false",
+                        f"threads={args.threads}"] + list(args.overrides))
 
     base = make_cfg(args.methods[0]).train
     print(f"# DAgger warm-start costs (teacher {base.warm_start}), disturbance={args.disturbance}, "

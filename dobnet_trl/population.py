@@ -417,7 +417,7 @@ def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):
     update averages each learner's own terms (`learner_means`), so that the summed loss's gradient for learner
     k is exactly its ordinary run's (one mean over all K learners would be the same only up to a factor K, and
     not at all with unequal minibatches)."""
-    loss = make_loss(cfg, actor, critic)
+    loss = make_loss(cfg, actor, critic, training_aids=False)
     loss.reduction = "none"
     return loss
 
@@ -821,11 +821,13 @@ def load_population_resume(cfg) -> tuple[dict | None, list[Path]]:
     return ({"cfg": pop_cfg, "frames": points[0][0], "learners": states, "paths": paths, "exact": exact}, paths)
 
 
-def _check_population_config(cfg) -> None:
+def _check_population_config(cfg, options: bool = True) -> None:
+    """train.learners >= 1 and, with `options`, none of the options a population refuses (before a resume, the
+    config is today's defaults plus the command line: train_population checks the resumed config after)."""
     t = cfg.train
     if int(t.learners) < 1:
         raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
-    given = population_unsupported(cfg)
+    given = population_unsupported(cfg) if options else []
     if given:
         raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
                             "learners as separate runs (train.learners=1)")
@@ -834,7 +836,7 @@ def _check_population_config(cfg) -> None:
 def train_population(cfg) -> float:
     """`python -m dobnet_trl.train +method=NAME train.learners=K`: K learners of cfg.method in one process
     (train.train dispatches here). Returns the learners' mean of their recent mean episode rewards."""
-    _check_population_config(cfg)
+    _check_population_config(cfg, options=not cfg.train.get("resume"))
     if not cfg.train.get("resume"):  # checked before any folder (a resume takes them from its checkpoints)
         learner_seeds(cfg)
         learner_learning_rates(cfg.train)

@@ -76,9 +76,11 @@ def _worker_env(cfg_dict: dict, num_envs: int, seed: int) -> TransformedEnv:
 
 
 # ---------------------------------------------------------------------------------------------------- models
-def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
+def make_loss(cfg: DictConfig, actor, critic, training_aids: bool = True) -> A2CLoss | ClipPPOLoss:
     """A2CLoss (train.algorithm=a2c, the paper's) or ClipPPOLoss (train.algorithm=ppo: several clipped epochs over
-    each batch, the recurrent states as collected). Advantages always come from `compute_advantages`."""
+    each batch, the recurrent states as collected). Advantages always come from `compute_advantages`.
+    training_aids: attach the one-learner loop's train.normalize_return statistics and train.aux_disturbance_coeff
+    read-out (the population, which refuses both options, builds its loss without them)."""
     t = cfg.train
     common = dict(
         entropy_coeff=float(t.entropy_coeff),
@@ -100,6 +102,8 @@ def make_loss(cfg: DictConfig, actor, critic) -> A2CLoss | ClipPPOLoss:
         loss.set_keys(sample_log_prob="action_log_prob")
     else:
         raise ValueError(f"train.algorithm must be a2c or ppo, got {algorithm!r}")
+    if not training_aids:
+        return loss
     if bool(t.get("normalize_return", False)):  # the training loop's env count (make_loss has no env)
         loss.return_normalizer = ReturnNormalizer(int(cfg.env.num_envs), float(t.gamma))
     readout = make_disturbance_readout(cfg, actor)
@@ -1110,7 +1114,17 @@ def resume_config(cfg: DictConfig, state: dict, path: Path | str = "the checkpoi
     for key in RESUME_MAY_CHANGE:
         if any(_under(g, [key]) for g in given):
             _drop(kept, key)  # given now: this invocation's value
-    return OmegaConf.create(_overlay(current, kept))
+    resumed = OmegaConf.create(_overlay(current, kept))
+    for key, meaning in ABSENT_MEANS.items():  # a key newer than the checkpoint: what its run did without it
+        if key not in old and not _under(key, given):
+            OmegaConf.update(resumed, key, meaning, force_add=True)
+    return resumed
+
+
+# Training options newer than some checkpoints whose default is not "off": a checkpoint without the key trained
+# without the option, so its resume goes on without it (today's default would silently change the run).
+ABSENT_MEANS = {"train.distance_reward": 0.0, "train.disturbance_bias": 0.0, "train.aux_disturbance_coeff": 0.0,
+                "train.normalize_return": False, "train.desired_kl": None}
 
 
 def _run_evaluation_instead(cfg: DictConfig) -> float:

@@ -29,7 +29,10 @@ def _one_thread():
 
 # The RL keys these tests were written for (the default recipe's fine-tuning stage has a 10x slower actor and no
 # entropy bonus; a case of test_population_update_equals_each_learners_own_update covers the slower actor)
-PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01", "train.total_frames=5000000"]
+# (and none of the pure-RL default's training aids: the population refuses the auxiliary loss; the distance
+# reward and the training push have their own case below)
+PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01", "train.total_frames=5000000",
+            "train.aux_disturbance_coeff=0", "train.distance_reward=0", "train.disturbance_bias=0"]
 
 
 @pytest.fixture
@@ -137,8 +140,9 @@ LRS = [1e-3, 3e-3, 5e-4]  # per-learner rates (train.lr=[...]): learner 0's is t
     (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.clip_grad=joint", "train.reward_scale=0.1",
       "train.max_grad_norm=1e3"), None),
     ((), LRS),
-    (("train.actor_lr_scale=0.1",), None),  # the default recipe's fine-tuning stage: the actor at 0.1 x lr
+    (("train.actor_lr_scale=0.1",), None),  # the distillation recipe's fine-tuning stage: the actor at 0.1 x lr
     (("train.algorithm=a2c", "train.optimizer=rmsprop", "train.actor_lr_scale=0.5"), LRS),
+    (("train.distance_reward=1.0", "train.disturbance_bias=0.25"), None),  # the pure-RL default's two aids it takes
 ])
 def test_population_update_equals_each_learners_own_update(make_cfg, overrides, lrs):
     """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the

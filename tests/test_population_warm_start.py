@@ -13,7 +13,9 @@ from dobnet_trl.plain_actor import FastPolicy
 from dobnet_trl.population import Population, make_population, population_cloning_step
 from dobnet_trl.warm_start import cloning_step, warm_start
 
-TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large"]
+# the population refuses the pure-RL default's auxiliary loss (train.learners > 1 runs without it)
+TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large",
+        "train.aux_disturbance_coeff=0", "train.disturbance_bias=0"]
 WARM = ["train.warm_start=dobc", "train.warm_start_rounds=2", "train.warm_start_epochs=1",
         "train.warm_start_minibatch_envs=2", "train.warm_start_polish_epochs=1"]
 

@@ -226,3 +226,22 @@ def test_the_default_auxiliary_loss_is_a_no_op_for_methods_without_an_embedding(
     assert getattr(make_loss(cfg, actor, critic), "disturbance_readout", None) is None
     train(cfg)
     assert (tmp_path / "final.pt").is_file()
+
+
+def test_a_checkpoint_from_before_the_options_resumes_without_them(tmp_path):
+    """A checkpoint whose config predates the pure-RL aids trained without them: its resume goes on without them,
+    not with today's defaults (which switch them on)."""
+    args = ["+method=dobnet_n64", *TINY, "train.distance_reward=0", "train.aux_disturbance_coeff=0",
+            "train.disturbance_bias=0", "train.total_frames=160"]
+    train(compose(args + [f"train.run_dir={tmp_path}"]))
+    state = torch.load(tmp_path / "final.pt", weights_only=True)
+    for key in ("distance_reward", "aux_disturbance_coeff", "disturbance_bias", "normalize_return", "desired_kl"):
+        del state["cfg"]["train"][key]
+    torch.save(state, tmp_path / "final.pt")
+    train(compose(["+method=dobnet_n64", f"train.resume={tmp_path}", "train.total_frames=320",
+                   "train.progress_bar=false", "logger=none"]))
+    resumed = load_checkpoint(tmp_path / "final.pt")
+    assert resumed["frames"] == 320 and "disturbance_readout" not in resumed
+    t = resumed["cfg"]["train"]
+    assert (t["distance_reward"], t["aux_disturbance_coeff"], t["disturbance_bias"], t["normalize_return"],
+            t["desired_kl"]) == (0.0, 0.0, 0.0, False, None)
