@@ -543,8 +543,8 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         # The clone before any RL (frames 0): evaluable like any checkpoint, and a resume from it goes on with RL.
         # Taken before the collector exists, so the env's RNG state is the one its first reset will draw from.
         save_checkpoint(run_dir / f"checkpoint_{0:012d}.pt",
-                        _run_state(cfg_dict, 0, 0, actor, critic, optimizer, env.base_env.get_rng_state(), True, [],
-                                   warm))
+                        {**_run_state(cfg_dict, 0, 0, actor, critic, optimizer, env.base_env.get_rng_state(), True,
+                                      [], warm), **_aid_states(readout, normalizer)})
         progress.unlink(missing_ok=True)  # the clone is written: its DAgger state (up to 1 GB) is not needed
     critic_only_updates = int(t.warm_start_critic_updates) if warm is not None else 0
     frames_per_batch = num_envs * int(t.frames_per_env)
@@ -569,11 +569,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             env_rng = recorder.state_before_reset if at_boundary else env.base_env.get_rng_state()
         path = run_dir / name
         state = _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary, rewards, warm)
-        if readout is not None:  # training-only read-out (train.aux_disturbance_coeff): a resume needs it
-            state["disturbance_readout"] = readout.state_dict()
-        if normalizer is not None:  # train.normalize_return's running statistics
-            state["return_normalizer"] = normalizer.state_dict()
-        save_checkpoint(path, state)
+        save_checkpoint(path, {**state, **_aid_states(readout, normalizer)})
         return path
 
     from tqdm import tqdm
@@ -646,6 +642,17 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     _say(f"done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
          f"checkpoint {last_ckpt}")
     return last_reward
+
+
+def _aid_states(readout: "DisturbanceReadout | None", normalizer: "ReturnNormalizer | None") -> dict:
+    """The training-only modules a resume needs besides the networks: train.aux_disturbance_coeff's read-out and
+    train.normalize_return's running statistics (absent when off)."""
+    states = {}
+    if readout is not None:
+        states["disturbance_readout"] = readout.state_dict()
+    if normalizer is not None:
+        states["return_normalizer"] = normalizer.state_dict()
+    return states
 
 
 def _run_state(cfg_dict: dict, frames: int, updates: int, actor, critic, optimizer, env_rng, at_boundary: bool,

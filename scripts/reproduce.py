@@ -53,10 +53,11 @@ METHODS = ["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobn
 SCENARIOS = ["small", "large"]
 SEEDS = [0, 1, 2]
 FRAMES = 50_000_000  # the paper: 16 agents x 43.4 h of 0.05 s steps
-# RL frames per seed when --frames is not given: the paper's budget for the RL recipes; the default recipe is the
-# DAgger clone with no RL after it (conf/config.yaml train.total_frames: 0; tests/test_reproduce.py ties the two):
-# RL after the clone measured worse (docs/warm-start.md), so the paper's 50 M frames would reproduce a worse recipe.
-RECIPE_FRAMES: dict[str, int] = {"default": 0, "ppo": FRAMES, "warm_mpc": FRAMES, "a2c": FRAMES, "paper": FRAMES}
+# RL frames per seed when --frames is not given: the paper's budget for the paper's and the older RL recipes; the
+# default recipe's own (conf/config.yaml train.total_frames; tests/test_reproduce.py ties the two); the
+# distillation recipe is the DAgger clone with no RL after it (RL after the clone measured worse, docs/warm-start.md).
+RECIPE_FRAMES: dict[str, int] = {"default": 5_000_000, "distill": 0, "ppo": FRAMES, "warm_mpc": FRAMES,
+                                  "a2c": FRAMES, "paper": FRAMES}
 EVALUATION = ["episodes=100", "seed=1000"]  # the comparison's realisations (docs/results.md)
 ALSO_EVALUATED_ON = {"large": ["collected"]}  # large-trained models also face the measured records
 CLASSICAL = ["rise", "dobc", "predictive_mpc", "trajopt"]

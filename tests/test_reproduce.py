@@ -53,15 +53,15 @@ def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch(
     watched = [REPO / "runs", REPO / "results", REPO / "pretrained", REPO / "docs"]
     before = _snapshot(*watched)
     # a fourth seed: the committed reproduction holds seeds 0-2 of every group, so seed 3 is what a plan trains
-    code = ("import sys, runpy; sys.argv = ['reproduce.py', '--dry-run', '--jobs', '2', '--seeds', '0', '1', '2', "
-            "'3']\n"
+    code = ("import sys, runpy; sys.argv = ['reproduce.py', '--dry-run', '--recipe', 'distill', '--jobs', '2', "
+            "'--seeds', '0', '1', '2', '3']\n"
             "try:\n    runpy.run_path(%r, run_name='__main__')\n"
             "except SystemExit as e:\n    assert e.code == 0, e.code\n"
             "print('TORCH_IMPORTED', 'torch' in sys.modules)\n" % str(SCRIPT))
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     text = out.stdout
-    # the default recipe: the clone, no RL frames (RECIPE_FRAMES), and the DAgger stage in the estimate
+    # the distillation recipe: the clone, no RL frames (RECIPE_FRAMES), and the DAgger stage in the estimate
     assert "14 method x scenario groups, 56 seed runs of 0 RL frames" in text
     # every seed not done yet (the committed seed files count as done) is one warm start to run
     states = re.findall(r"s\d (done|missing|partial|final)", text)
@@ -79,12 +79,19 @@ def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, san
     ppo = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "1000", "--recipe", "ppo"]))[0]
     assert [t.kind for t in ppo.tasks] == ["population"] and ppo.tasks[0].seeds == [0, 1, 2]
     assert "train.learners=3" in ppo.tasks[0].cmd and "train.learners_seeds=[0,1,2]" in ppo.tasks[0].cmd
-    # the default recipe and warm_mpc start with a DAgger warm start, which a population runs for all its learners
-    for recipe, marker in (("default", "+method=dobnet_n64"), ("warm_mpc", "preset=warm_mpc")):
+    # distill and warm_mpc start with a DAgger warm start, which a population runs for all its learners
+    for recipe, marker in (("distill", "preset=distill"), ("warm_mpc", "preset=warm_mpc")):
         warm = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large", "--recipe", recipe]))[0]
         assert warm.population_refused == []
         assert [t.kind for t in warm.tasks] == ["population"] and marker in warm.tasks[0].cmd
         assert "train.learners_seeds=[0,1,2]" in warm.tasks[0].cmd
+    # the default (pure RL) recipe's auxiliary loss is DOB-Net's and one-learner only: DOB-Net's seeds train as
+    # separate processes, a method without an embedding still as one population
+    dob = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large"]))[0]
+    assert dob.population_refused == ["train.aux_disturbance_coeff > 0"]
+    assert [t.kind for t in dob.tasks] != ["population"] and len(dob.tasks) == 3
+    a2c = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large"]))[0]
+    assert a2c.population_refused == [] and [t.kind for t in a2c.tasks] == ["population"]
 
 
 def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
@@ -175,9 +182,11 @@ def test_clones_without_rl_are_chosen_by_their_cloning_loss():
 def test_default_recipe_frames_follow_the_config_and_the_clone_cost_formula(rp):
     from dobnet_trl.config import compose
 
-    # the default recipe trains what conf/config.yaml trains: the clone, train.total_frames RL frames after it
-    assert rp.RECIPE_FRAMES["default"] == int(compose([]).train.total_frames) == 0
-    assert rp.parse_args([]).frames == 0 and rp.parse_args(["--recipe", "ppo"]).frames == rp.FRAMES
+    # the default recipe trains what conf/config.yaml trains (pure RL, train.total_frames); distill: the clone
+    assert rp.RECIPE_FRAMES["default"] == int(compose([]).train.total_frames) > 0
+    assert rp.RECIPE_FRAMES["distill"] == int(compose(["preset=distill"]).train.total_frames) == 0
+    assert rp.parse_args([]).frames == rp.RECIPE_FRAMES["default"]
+    assert rp.parse_args(["--recipe", "distill"]).frames == 0 and rp.parse_args(["--recipe", "ppo"]).frames == rp.FRAMES
     with pytest.raises(SystemExit, match="--frames 0 trains nothing"):
         rp.plan(rp.parse_args(["--recipe", "ppo", "--frames", "0", "--methods", "a2c", "--scenarios", "large"]))
     # 2 rounds of 4 envs in minibatches of 2, 1 epoch each, 3 polish epochs: (2 + 4) + 3 x 4 = 18 steps
@@ -254,8 +263,8 @@ def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp,
     # results of one method and scenario only (as after `--methods a2c --scenarios small`): the page keeps
     # judging the shipped models, the subset's claims go beside its results
     monkeypatch.setattr(rp, "RESULTS", tmp_path)
-    args = rp.parse_args(["--report-only"])
-    out_root = rp.results_dir(args, rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "small"])))
+    args = rp.parse_args(["--recipe", "distill", "--report-only"])
+    out_root = rp.results_dir(args, rp.plan(rp.parse_args(["--recipe", "distill", "--methods", "a2c", "--scenarios", "small"])))
     out_root.mkdir(parents=True)
     (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"chosen_seed": 0, "seeds": []}}}))
     written = []
@@ -283,14 +292,14 @@ def _reproduction_cfg(method: str = "a2c", scenario: str = "small", seed: int = 
 
     from dobnet_trl.config import compose
 
-    return OmegaConf.to_container(compose([f"+method={method}", f"disturbance={scenario}", "logger=csv",
+    return OmegaConf.to_container(compose([f"+method={method}", f"disturbance={scenario}", "preset=distill", "logger=csv",
                                            "train.progress_bar=false", "train.total_frames=0", f"seed={seed}"]),
                                   resolve=True)
 
 
 def test_a_fresh_clone_finds_the_committed_seed_files_instead_of_training_again(rp, sandbox):
     # runs/ is not in git: a seed shipped to pretrained/seeds/ by an earlier invocation is done on a fresh clone
-    args = rp.parse_args(["--methods", "a2c", "--scenarios", "small"])
+    args = rp.parse_args(["--recipe", "distill", "--methods", "a2c", "--scenarios", "small"])
     gdir = rp.group_dir(args, "a2c", "small", 64)
     committed = rp.seed_file(gdir, 1)
     assert committed == sandbox / "pretrained" / "seeds" / "a2c-small-s1-distill-0M-64envs.pt"
@@ -318,7 +327,7 @@ def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox)
     ckpt.write_bytes(b"a2c seed 0")
     finals = {("a2c", "small"): {0: {"seed": 0, "reward": None, "clone_loss": 0.04, "frames": 0, "recipe": "r",
                                      "checkpoint": str(ckpt)}}}
-    rp.ship(finals, rp.parse_args(["--methods", "a2c"]), out_root)
+    rp.ship(finals, rp.parse_args(["--recipe", "distill", "--methods", "a2c"]), out_root)
     record = json.loads((out_root / "training.json").read_text())
     assert record["small"]["hwa2c_x"] == earlier["small"]["hwa2c_x"]
     # the record names the committed seed file (loadable from a clone), not the run folder
@@ -329,7 +338,7 @@ def test_a_subset_invocation_keeps_the_other_groups_training_record(rp, sandbox)
     ckpt1.write_bytes(b"a2c seed 1")
     finals = {("a2c", "small"): {1: {"seed": 1, "reward": None, "clone_loss": 0.03, "frames": 0, "recipe": "r",
                                      "checkpoint": str(ckpt1)}}}
-    rp.ship(finals, rp.parse_args(["--methods", "a2c", "--seeds", "1", "--replace-shipped"]), out_root)
+    rp.ship(finals, rp.parse_args(["--recipe", "distill", "--methods", "a2c", "--seeds", "1", "--replace-shipped"]), out_root)
     a2c = json.loads((out_root / "training.json").read_text())["small"]["a2c"]
     assert [r["seed"] for r in a2c["seeds"]] == [0, 1] and a2c["chosen_seed"] == 1  # the lower cloning loss
     assert (sandbox / "pretrained" / "a2c-small.pt").read_bytes() == b"a2c seed 1"
@@ -347,7 +356,7 @@ def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
     # adopt: copied to the seed file, recorded, then found as done; a different existing seed file is never replaced
     src = _checkpoint(sandbox / "elsewhere" / "final.pt", cfg, 1280)
     bad = _checkpoint(sandbox / "elsewhere" / "r40.pt", other, 0)
-    args = rp.parse_args(["--methods", "a2c", "--scenarios", "small"])
+    args = rp.parse_args(["--recipe", "distill", "--methods", "a2c", "--scenarios", "small"])
     with pytest.raises(SystemExit, match="warm_start_rounds: 40"):
         rp.adopt([src, bad], args)
     assert not (sandbox / "pretrained").exists()  # nothing adopted when any one is refused
@@ -369,7 +378,7 @@ def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
 def test_the_estimate_is_calibrated_on_the_recipes_finished_clones(rp, sandbox):
     """training.json's recorded DAgger wall-clock calibrates the estimate: a method with finished clones costs its
     own median per missing seed, the others the bench's estimate times the median measured / bench ratio."""
-    args = rp.parse_args(["--methods", "a2c", "ra2c_x", "--scenarios", "small", "large"])
+    args = rp.parse_args(["--recipe", "distill", "--methods", "a2c", "ra2c_x", "--scenarios", "small", "large"])
     groups = rp.plan(args)
     out_root = rp.results_dir(args, groups)
     out_root.mkdir(parents=True)

@@ -17,7 +17,10 @@ from dobnet_trl.train import TrainingError, a2c_update, load_checkpoint, make_en
     make_optimizer, train
 from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
 
-TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large"]
+# total_frames 0 (the clone alone) unless a test gives its RL frames: these tests were written when that was the
+# default; the distillation recipe (preset=distill) still has it
+TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large",
+        "train.total_frames=0"]
 NO_WARM = ["train.warm_start=null"]  # the default recipe's DAgger stage, off where a test does not exercise it
 WARM = ["train.warm_start=dobc", "train.warm_start_rounds=2", "train.warm_start_epochs=1",
         "train.warm_start_minibatch_envs=2", "train.warm_start_polish_epochs=0"]
@@ -183,7 +186,7 @@ def test_warm_start_from_a_clone_loads_its_actor_and_record(tmp_path):
 
 
 def test_warm_start_from_replaces_the_dagger_warm_start(tmp_path, capsys):
-    """The default recipe has a DAgger warm start; train.warm_start_from replaces it (no teacher runs)."""
+    """A DAgger warm start (here dobc) is replaced by train.warm_start_from (no teacher runs)."""
     train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=0", f"train.run_dir={tmp_path / 'a'}"]))
     capsys.readouterr()
     clone = tmp_path / "a" / "final.pt"
@@ -196,7 +199,7 @@ def test_warm_start_from_replaces_the_dagger_warm_start(tmp_path, capsys):
 
 
 def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
-    cfg, env, actor, critic = _setup(["train.actor_lr_scale=0.1", "train.lr=1e-3"])
+    cfg, env, actor, critic = _setup(["train.actor_lr_scale=0.1", "train.lr=1e-3", "train.aux_disturbance_coeff=0"])
     optimizer = make_optimizer(cfg, make_loss(cfg, actor, critic))
     groups = optimizer.param_groups
     assert [g["lr"] for g in groups] == pytest.approx([1e-4, 1e-3])
@@ -221,13 +224,13 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
     assert cfg.env.num_envs == default.env.num_envs == 64
 
 
-def test_the_default_recipe_is_the_studys_default_clone():
-    """conf/config.yaml's recipe = the study's clone DEFAULT_CLONE (preset=warm_mpc + its keys) with no RL frames:
-    the numbers measured for that clone are the default's."""
+def test_preset_distill_is_the_studys_default_clone():
+    """preset=distill's recipe = the study's clone DEFAULT_CLONE (preset=warm_mpc + its keys) with no RL frames:
+    the numbers measured for that clone are the preset's."""
     study = _study()
     clone = compose(["+method=dobnet_n64", "preset=warm_mpc",
                      *(f"{k}={v}" for k, v in study.CLONES[study.DEFAULT_CLONE].items())])
-    default = compose(["+method=dobnet_n64"])
+    default = compose(["+method=dobnet_n64", "preset=distill"])
     warm_keys = [k for k in default.train if k.startswith("warm_start")]
     assert len(warm_keys) > 10
     for key in warm_keys + ["actor_lr_scale", "entropy_coeff"]:  # the DAgger stage, and the RL keys after it
@@ -354,8 +357,9 @@ def test_clones_of_two_seeds_go_on_with_rl_as_one_population(tmp_path, capsys):
     of an ordinary run come with it (the recipe's 200: after one update the actor is still exactly the clone)."""
     clones = []
     for seed in (0, 1):
+        # without the auxiliary loss, which a population does not continue (population_unsupported)
         train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=0", f"seed={seed}",
-                       f"train.run_dir={tmp_path / f's{seed}'}"]))
+                       "train.aux_disturbance_coeff=0", f"train.run_dir={tmp_path / f's{seed}'}"]))
         clones.append(tmp_path / f"s{seed}" / "final.pt")
     capsys.readouterr()
     train(compose(["+method=dobnet_n64", f"train.resume=[{clones[0]},{clones[1]}]", "train.total_frames=80",
