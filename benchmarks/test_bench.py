@@ -165,6 +165,7 @@ def test_plain_loop_is_the_same_dynamics_as_the_env(make_cfg):
     assert rows[0]["num_envs"] == 2 and rows[0]["torchrl_steps_per_s"] > 0
 
 
+@pytest.mark.heavy
 def test_the_documented_command_runs():
     """`python -m benchmarks.bench env ...` from the repository root (README, docs/performance.md)."""
     proc = subprocess.run([sys.executable, "-m", "benchmarks.bench", "env", "--num-envs", "2", "--steps", "3",
@@ -174,6 +175,7 @@ def test_the_documented_command_runs():
     assert "| 2 |" in proc.stdout
 
 
+@pytest.mark.heavy
 def test_clone_bench_measures_both_costs_and_writes_its_rows(tmp_path):
     """`python -m benchmarks.bench clone` (scripts/reproduce.py's DAgger estimate reads its JSON rows)."""
     out = tmp_path / "clone.json"

@@ -30,7 +30,7 @@ sys.path.insert(0, str(REPO))
 # Keys that say where and how a run was watched, not what it trained.
 NOT_TRAINING = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
                 "train.checkpoint_every_frames", "logger", "threads")
-PRESETS = (None, "ppo", "a2c", "paper", "warm_mpc")
+PRESETS = (None, "distill", "ppo", "a2c", "paper", "warm_mpc")
 STUDY_ARM = "ppo_privileged_stable"  # the study's arm of preset=ppo, the default recipe before the warm start
 # pretrained/seeds/{method}-{scenario}-s{seed}-{tag}.pt: the study arm a tag names (no tag: STUDY_ARM)
 TAG_ARMS = {"warm_mpc": "warm_mpc_finetune"}
@@ -85,8 +85,12 @@ def as_one_run(stored: dict, warm_start: dict | None) -> dict:
 
 def derive_command(stored: dict) -> tuple[str, str | None, list[str]]:
     """(command, preset, keys the checkpoint predates): the closest of today's bases plus the differing keys."""
+    from dobnet_trl.train import ABSENT_MEANS
+
     method, scenario = stored["method"]["name"], stored["disturbance"]["name"]
     flat = {k: v for k, v in _flatten(stored).items() if _training(k)}
+    # an option newer than the checkpoint whose default is on: the run trained without it (train.resume_config)
+    flat.update({k: v for k, v in ABSENT_MEANS.items() if k not in flat})
     best = None
     for preset in PRESETS:
         base = _base(method, scenario, preset)

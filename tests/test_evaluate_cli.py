@@ -35,6 +35,7 @@ def _random_checkpoint(tmp_path: Path, method: str) -> Path:
     return path
 
 
+@pytest.mark.heavy
 def test_every_kind_of_method_faces_the_same_realisations(tmp_path):
     ckpt = _random_checkpoint(tmp_path, "dobnet_n3")
     prints, first_states = {}, {}
@@ -68,6 +69,7 @@ def test_wrong_method_checkpoint_is_refused(tmp_path):
         evaluate(_eval_cfg("ra2c_x", f"checkpoint={ckpt}"))
 
 
+@pytest.mark.heavy
 def test_cli_writes_the_metrics_contract_and_never_overwrites(tmp_path):
     oracle, out = tmp_path / "trajopt.json", tmp_path / "rise.json"
     base = [sys.executable, "-m", "dobnet_trl.evaluate", "disturbance=large", "episodes=4", "seed=3"]
@@ -93,6 +95,7 @@ def test_cli_writes_the_metrics_contract_and_never_overwrites(tmp_path):
 SHIPPED = sorted(PRETRAINED_DIR.glob("*-*.pt"))
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_shipped_models_load_and_run(path):
     method, scenario = path.stem.rsplit("-", 1)

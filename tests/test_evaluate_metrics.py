@@ -82,6 +82,7 @@ def test_linear_probe_recovers_a_linear_map():
     np.testing.assert_allclose(pred, target, atol=1e-8)
 
 
+@pytest.mark.heavy
 def test_constant_push_integral_action_holds_it_a_memoryless_clone_keeps_an_offset(tmp_path):
     """constant_push_error (0.5 u_max = 60 N on x): RISE's integral action and DOBC's disturbance observer hold the
     target to under a millimetre; the default recipe's A2C clone (no memory: a proportional offset) does not."""

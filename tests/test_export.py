@@ -59,6 +59,7 @@ def _replay(step_fn, td, input_names, hidden_sizes, reset=True):
     return torch.stack(actions, 1), states
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("method,extra", [
     ("dobnet_n64", ()), ("ra2c_xu", ()), ("a2c", ()),
     ("dobnet_n64", ("method.distribution=tanh_normal",)),

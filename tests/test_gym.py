@@ -26,6 +26,7 @@ def _check(env):
     assert not unexpected, unexpected
 
 
+@pytest.mark.heavy
 def test_registered_and_passes_the_checker():
     assert GYM_ID in gymnasium.registry
     env = gymnasium.make(GYM_ID)

@@ -40,6 +40,7 @@ def test_train_help_is_unchanged():
     assert _help_header("config").startswith("dobnet_trl.train")
 
 
+@pytest.mark.heavy
 def test_evaluate_help_on_the_command_line():
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.evaluate", "--help"], cwd=REPO, capture_output=True,
                           text=True, timeout=600)

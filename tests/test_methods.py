@@ -53,6 +53,7 @@ def test_a_method_file_with_a_wrong_name_or_kind_is_refused(tmp_path, monkeypatc
         config.method_registry.cache_clear()
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("command", ["dobnet_trl.train", "dobnet_trl.evaluate"])
 def test_every_command_refuses_an_unknown_method_listing_the_names(command, tmp_path):
     proc = subprocess.run([sys.executable, "-m", command, "+method=dobnet", f"hydra.run.dir={tmp_path}"],
@@ -61,6 +62,7 @@ def test_every_command_refuses_an_unknown_method_listing_the_names(command, tmp_
     assert "dobnet" in proc.stderr and all(name in proc.stderr for name in METHODS)  # hydra's list, or ours
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("method", ["rise", "predictive_mpc", "a2c", "trajopt"])
 def test_one_policy_factory_serves_every_kind(method):
     """policies.make_policy builds any method (classical, learned from its shipped checkpoint, the oracle), as

@@ -24,6 +24,7 @@ def _zoo():
     return module
 
 
+@pytest.mark.heavy
 def test_the_page_is_current_and_lists_every_checkpoint():
     zoo = _zoo()
     text = zoo.build()
@@ -33,9 +34,15 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     listed = [line.split(" | ")[0].strip("|` ") for line in text.splitlines() if line.startswith("| `pretrained/")]
     assert listed == shipped
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/dobnet_n64-large.pt`"))
-    # the default recipe's clone, trained with one critic-only update after it (train.total_frames=1)
+    # the distillation recipe's clone, trained with one critic-only update after it (train.total_frames=1)
     assert "| 1,280 | 64 | 0 | ppo |" in row and "large 0.118 m" in row and "sha256" in row
-    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large train.total_frames=1 seed=0` |")
+    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=distill "
+                        "train.total_frames=1 seed=0` |")
+    # the pure-RL default's seeds (trained as scripts/rl_study.py's ppo64_precaux arm, which set the training push
+    # as disturbance.bias before train.disturbance_bias existed: the same training, test_rl_options.py)
+    row = next(line for line in text.splitlines() if line.startswith("| `pretrained/rl/dobnet_n64-large-s1.pt`"))
+    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large disturbance.bias=0.25 "
+                        "train.disturbance_bias=0.0 seed=1` |")
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/seeds/dobnet_n64-large-s2-warm_mpc"))
     # fine-tuned from a clone (train.warm_start_from, a local path): shown as the one run that does both stages
     assert "large 0.170 m" in row

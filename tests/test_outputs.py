@@ -34,6 +34,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 
 # ------------------------------------------------------------------------------------------------------ compare
+@pytest.mark.heavy
 def test_compare_refuses_results_of_other_settings(tmp_path):
     run_comparison(_compare_cfg(tmp_path))
     before = _snapshot(tmp_path)
@@ -48,6 +49,7 @@ def test_compare_refuses_results_of_other_settings(tmp_path):
     assert json.loads((tmp_path / "rise.json").read_text())["episodes"] == 5
 
 
+@pytest.mark.heavy
 def test_compare_reuses_matching_results_and_says_so(tmp_path, capsys):
     run_comparison(_compare_cfg(tmp_path))
     rise = (tmp_path / "rise.json").read_bytes()
@@ -62,6 +64,7 @@ def test_compare_reuses_matching_results_and_says_so(tmp_path, capsys):
     assert "warning" not in capsys.readouterr().out
 
 
+@pytest.mark.heavy
 def test_compare_refuses_an_npz_of_other_realisations(tmp_path):
     run_comparison(_compare_cfg(tmp_path))
     shutil.copy(tmp_path / "rise.npz", tmp_path / "keep.npz")
@@ -86,6 +89,7 @@ def test_compare_refuses_results_of_another_checkpoint(tmp_path):
         run_comparison(_compare_cfg(out, "methods=[a2c]", f"checkpoint_dir={ckpt_dir}"))
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("scenario", ["large", "small"])
 def test_shipped_results_are_reused_by_their_own_command(tmp_path, scenario):
     """`compare disturbance=S episodes=100 seed=1000 out_dir=results/S` reuses the committed JSONs unchanged."""

@@ -359,6 +359,7 @@ def test_population_folder_resumes_in_place_and_an_extension_keeps_every_checkpo
     assert any((aside / ".hydra").is_dir() for aside in run.glob("replaced-*"))
 
 
+@pytest.mark.heavy
 def test_population_resume_refuses_checkpoints_that_are_not_one_runs_learners(make_cfg, tmp_path):
     """Learners from different points or runs are refused with the files named, before any folder is written;
     K ordinary runs of one config resume as one population (their own episodes are not replayed)."""
@@ -399,6 +400,7 @@ def test_list_learning_rates_are_refused_before_anything_is_written(make_cfg, tm
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.heavy
 def test_cli_refuses_a_list_rate_for_one_learner_without_leaving_a_folder(tmp_path):
     """Under hydra (which makes its run folder before train runs) the refusal leaves no folder either."""
     import os

@@ -108,6 +108,7 @@ def test_train_learners_with_a_warm_start_clones_each_learner_and_resumes_for_rl
             assert torch.equal(value, resumed["critic"][key]), key
 
 
+@pytest.mark.heavy
 def test_sigterm_during_a_populations_warm_start_saves_it_and_the_same_command_continues(tmp_path):
     """`python -m dobnet_trl.train ... train.learners=2` stopped by SIGTERM in its DAgger stage exits 128 + 15 with
     one message (the interruption is the same class under `python -m`, where train.py is __main__) and its progress

@@ -94,6 +94,7 @@ def test_rollout_state_round_trip_and_causal_inputs():
     assert torch.isfinite(td["next", "observation"]).all()
 
 
+@pytest.mark.heavy
 def test_future_disturbance_does_not_change_past_actions():
     """Two vehicles with the same start and the same d up to step 60, different afterwards: identical actions
     through step 60 (the controller cannot see the future)."""
@@ -113,6 +114,7 @@ def test_future_disturbance_does_not_change_past_actions():
     assert not torch.equal(out["action"][0, 61:], out["action"][1, 61:])
 
 
+@pytest.mark.heavy
 def test_predictive_mpc_beats_dobc_on_large():
     """Seeded, 6 episodes of `large`: the median distance over steps 101-200 falls below DOBC's."""
     from dobnet_trl.evaluate import evaluate

@@ -99,6 +99,7 @@ def test_ppo_with_one_epoch_one_minibatch_is_the_a2c_update():
         torch.testing.assert_close(ppo[k], a2c[k], rtol=1e-4, atol=1e-7)
 
 
+@pytest.mark.heavy
 def test_ppo_trains_and_resumes_like_a2c(tmp_path):
     # PPO alone (no warm start: the default recipe's DAgger stage has its own resume tests)
     args = ["+method=dobnet_n64", "train.warm_start=null", "env.num_envs=4", "env.max_steps=20",

@@ -35,6 +35,7 @@ def test_classical_method_writes_a_gif_with_one_frame_per_state(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["dobc.gif"]  # no staging file left
 
 
+@pytest.mark.heavy
 def test_stride_keeps_the_last_state_and_the_refusal_to_overwrite(tmp_path):
     out = tmp_path / "a.gif"
     cfg = _cfg("+method=rise", f"out={out}", "stride=3", "dpi=40")
@@ -87,6 +88,7 @@ def test_mp4_without_ffmpeg_names_the_fix(tmp_path, monkeypatch):
         replay.output_path(_cfg("+method=dobc", f"out={tmp_path / 'x.mp4'}"))
 
 
+@pytest.mark.heavy
 @pytest.mark.skipif(not replay.ffmpeg_available(), reason="ffmpeg is not installed")
 def test_mp4_with_ffmpeg(tmp_path):
     out = tmp_path / "x.mp4"
@@ -99,6 +101,7 @@ def test_mp4_with_ffmpeg(tmp_path):
         assert probe.stdout.strip() == "720,360,9"
 
 
+@pytest.mark.heavy
 def test_command_line_help_and_errors(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.replay", "--help"], cwd=REPO, capture_output=True,
                           text=True, timeout=600)

@@ -49,6 +49,7 @@ def _snapshot(*folders: Path) -> dict[str, float]:
     return {str(p): p.stat().st_mtime_ns for f in folders if f.exists() for p in [f, *f.rglob("*")]}
 
 
+@pytest.mark.heavy
 def test_dry_run_prints_the_plan_and_estimate_writes_nothing_and_needs_no_torch():
     watched = [REPO / "runs", REPO / "results", REPO / "pretrained", REPO / "docs"]
     before = _snapshot(*watched)

@@ -127,6 +127,7 @@ def test_disturbance_readout_target_is_the_true_disturbance_in_thrust_limit_unit
         assert readout(batch) == pytest.approx(float((target ** 2).mean()), rel=1e-5)
 
 
+@pytest.mark.heavy
 def test_training_with_every_option_logs_and_resumes_bit_for_bit(tmp_path):
     args = ["+method=dobnet_n64", *TINY, "train.distance_reward=1.0", "train.aux_disturbance_coeff=1.0",
             "train.desired_kl=0.01", "train.lr_schedule=constant", "train.normalize_return=true"]

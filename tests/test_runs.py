@@ -37,6 +37,7 @@ def sweep(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.mark.heavy
 def test_runs_are_found_and_read(sweep):
     found = runs.find_runs(sweep)
     assert sorted(p.relative_to(sweep).as_posix() for p in found) == [

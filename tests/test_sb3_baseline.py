@@ -41,6 +41,7 @@ def test_an_existing_output_is_not_replaced_silently(tmp_path, capsys):
     assert out.read_text() == "{}"
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("algo, extra", [
     ("ppo", ["--n-envs", "2", "--n-steps", "128", "--batch-size", "64", "--n-epochs", "1"]),
     ("sac", ["--n-envs", "2", "--learning-starts", "100", "--batch-size", "32", "--buffer-size", "1000"]),

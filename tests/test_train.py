@@ -33,6 +33,7 @@ def _params_close(a: dict, b: dict, atol=1e-6) -> float:
     return max((a[k].float() - b[k].float()).abs().max().item() for k in a)
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("method", LEARNED)
 def test_every_learned_method_trains_and_writes_wandb_run_and_checkpoint(method, tmp_path):
     cfg = compose([f"+method={method}", *TINY, f"train.run_dir={tmp_path}"])
@@ -48,6 +49,7 @@ def test_every_learned_method_trains_and_writes_wandb_run_and_checkpoint(method,
     assert _params_close(initial["actor"], state["actor"]) > 0  # it learned something between the two
 
 
+@pytest.mark.heavy
 def test_resume_matches_uninterrupted_run(tmp_path):
     """An uninterrupted run vs the same run resumed from its first checkpoint: identical parameters."""
     base = ["+method=dobnet_n3", "train.warm_start=null", "env.num_envs=4", "env.max_steps=40",
@@ -133,6 +135,7 @@ def test_threads_auto_and_bad_values(monkeypatch, tmp_path):
     assert not list(tmp_path.iterdir())  # refused before anything was written
 
 
+@pytest.mark.heavy
 def test_cli_trains_and_rejects_bad_input(tmp_path):
     """The real command line: one short training run, the same folder again (refused), an unknown method, --help."""
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}

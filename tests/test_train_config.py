@@ -27,6 +27,7 @@ def test_a_required_key_can_be_set_from_the_command_line():
         check_overrides(["+method=dobc", "disturbance=recorded", "disturbance.pth=good.csv"])
 
 
+@pytest.mark.heavy
 def test_train_on_a_recorded_disturbance_end_to_end(tmp_path):
     record = tmp_path / "good.csv"
     record.write_text("time_s,fx_N,fy_N,fz_N\n" + "\n".join(f"{i * 0.05:.2f},{50.0},{-20.0},{10.0}" for i in range(400)) + "\n")
@@ -45,6 +46,7 @@ def test_unknown_choices_are_reported_whatever_the_argument_order(argv):
         check_overrides(argv)
 
 
+@pytest.mark.heavy
 def test_cli_unknown_method_after_a_key_is_a_short_error():
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "seed=1", "+method=foo"], cwd=REPO, env=ENV,
                           capture_output=True, text=True, timeout=600)
@@ -77,6 +79,7 @@ def test_the_shipped_configs_pass_without_a_warning(recwarn):
     assert not [w for w in recwarn if "train." in str(w.message)]
 
 
+@pytest.mark.heavy
 def test_cli_refused_config_value_is_one_error_line_without_a_traceback(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.train", "+method=a2c", "train.frames_per_env=0",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -20,6 +21,7 @@ def _greedy_return(cfg, actor_state=None) -> float:
     return td["next", "episode_reward"][:, -1].mean().item()
 
 
+@pytest.mark.heavy
 def test_a2c_improves_on_trivial_task(tmp_path):
     torch.set_num_threads(1)
     cfg = compose(["+method=a2c", "preset=a2c", "disturbance=none", "env.num_envs=32", "env.max_steps=40",

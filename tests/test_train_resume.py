@@ -64,6 +64,7 @@ def _run_until_killed(run: Path, stage: str, nth: int) -> str:
     return marker.read_text()
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("stage", ["written", "renamed"], ids=["inside-checkpoint-write", "after-checkpoint-write"])
 def test_sigkill_then_resume(tmp_path, stage, straight):
     run = tmp_path / "run"

@@ -163,6 +163,7 @@ def test_wandb_records_the_interruption_and_prints_the_sync_command(tmp_path, mo
     assert "wandb sync" in capsys.readouterr().out
 
 
+@pytest.mark.heavy
 def test_cli_sigint_checkpoints_and_its_resume_command_finishes_in_place(tmp_path):
     run = tmp_path / "run"
     args = [a for a in TINY if not a.startswith("train.total_frames")] + ["train.total_frames=400000"]

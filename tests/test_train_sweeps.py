@@ -38,12 +38,14 @@ def test_sweep_grids_cover_methods_scenarios_and_seeds():
                                                      if not isinstance(d, str)]
 
 
+@pytest.mark.heavy
 def test_joblib_sweep_runs_jobs(tmp_path):
     proc = _sweep("learned_methods", tmp_path, "+method=a2c,ra2c_x", *TINY)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "a2c-none-s0" / "final.pt").is_file() and (tmp_path / "ra2c_x-none-s0" / "final.pt").is_file()
 
 
+@pytest.mark.heavy
 def test_submitit_local_sweep_runs_jobs(tmp_path):
     """The cluster launcher's code path (submitit), run by submitit's local executor."""
     proc = _sweep("learned_methods", tmp_path, "hydra/launcher=submitit_local", "+method=dobnet_n3", *TINY)

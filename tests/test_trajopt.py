@@ -48,6 +48,7 @@ def large_setup():
     return cfg, env, rng, real, costs, result
 
 
+@pytest.mark.heavy
 def test_oracle_beats_every_other_method(large_setup):
     cfg, _, _, _, costs, result = large_setup
     u_max = torch.tensor(cfg.env.u_max, dtype=torch.float64)
@@ -94,6 +95,7 @@ def test_replay_reproduces_the_trajectory(large_setup):
     assert torch.allclose(ret, result.cost, rtol=1e-5)
 
 
+@pytest.mark.heavy
 def test_oracle_policy_through_rollout_with_partial_replan():
     cfg = compose(["+method=trajopt", "disturbance=small", "method.max_iter=15"])
     env = make_env_from_config(cfg, num_envs=2, seed=5, history=False)
@@ -117,6 +119,7 @@ def test_oracle_policy_through_rollout_with_partial_replan():
                                                                  max_iter=15).controls)
 
 
+@pytest.mark.heavy
 def test_mpc_preview_degrades_gracefully(large_setup):
     cfg, _, _, real, _, result = large_setup
     sub = {k: v[:2] for k, v in real.items()}
@@ -131,6 +134,7 @@ def test_mpc_preview_degrades_gracefully(large_setup):
     assert (result.cost[:2] <= long.cost * (1 + 1e-6)).all()  # the full-horizon oracle is the best
 
 
+@pytest.mark.heavy
 def test_mpc_mode_through_config_and_rollout():
     cfg = compose(["+method=trajopt", "disturbance=large", "method.mode=mpc", "method.horizon=10",
                    "method.replan_every=10", "method.mpc.max_iter=3"])

@@ -96,6 +96,7 @@ def test_set_log_std_sets_the_exploration_std():
     torch.testing.assert_close(td["scale"], torch.full_like(td["scale"], torch.tensor(-2.0).exp().item()))
 
 
+@pytest.mark.heavy
 def test_dagger_moves_the_student_towards_the_teacher():
     cfg, env, actor, _ = _setup([*WARM, "train.warm_start_rounds=3", "train.warm_start_epochs=10",
                                  "train.warm_start_lr=3e-3"])
@@ -169,6 +170,7 @@ def test_unknown_teacher_is_refused_before_anything_is_written(tmp_path, teacher
     assert not run_dir.exists()
 
 
+@pytest.mark.heavy
 def test_warm_start_from_a_clone_loads_its_actor_and_record(tmp_path):
     first = tmp_path / "first"
     train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.total_frames=80", f"train.run_dir={first}"]))
@@ -207,6 +209,7 @@ def test_actor_lr_scale_gives_the_actor_its_own_rate_through_the_schedule():
     assert {id(p) for p in groups[1]["params"]} == {id(p) for p in critic.parameters()}
 
 
+@pytest.mark.heavy
 def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
     """preset=warm_mpc in one run = the study's DAgger arm's warm-start keys + the fine-tuning arm's RL keys."""
     study = _study()
@@ -239,6 +242,7 @@ def test_preset_distill_is_the_studys_default_clone():
     assert default.env.num_envs == clone.env.num_envs == study.NUM_ENVS == 64
 
 
+@pytest.mark.heavy
 def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_path, monkeypatch, capsys):
     import os
     import signal
@@ -379,6 +383,7 @@ def _same_history(a: list[dict], b: list[dict]) -> bool:
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN-aware (both print NaN)
 
 
+@pytest.mark.heavy
 def test_an_interrupted_warm_start_continues_from_its_progress_file_to_the_same_clone(tmp_path):
     """A stop after round 2 of 3 saves the DAgger state; a second call continues from it and ends with the
     uninterrupted warm start's clone, loss history and RNG state, bit for bit."""
