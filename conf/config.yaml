@@ -15,6 +15,10 @@ seed: 0
 # evaluate, compare and the parallel sweeps also use (the published metrics were computed with it).
 threads: 1
 
+# The paper's 16 parallel agents (conf/env/auv.yaml's 64 is the presets' count: ppo, warm_mpc, distill).
+env:
+  num_envs: 16
+
 # The default recipe is pure RL, as the paper trains DOB-Net: PPO from scratch, no teacher and no model
 # (docs/training-recipe.md; measured in results/study/rl/table.md). Privileged simulator information enters only
 # where the deployed actor never reads it: the asymmetric critic's disturbance preview and the auxiliary loss that
@@ -24,13 +28,13 @@ threads: 1
 # (the earlier PPO recipe, 5 M frames), preset=a2c (this project's first A2C recipe), preset=warm_mpc (DAgger
 # then gentle PPO).
 train:
-  total_frames: 5_000_000       # RL frames (after the warm start, if any; preset=paper: 16 agents x 43.4 h ~= 50 M)
+  total_frames: 50_000_000      # RL frames (after the warm start, if any): the paper's 16 agents x 43.4 h ~= 50 M
   frames_per_env: 20            # rollout length per update (paper: 20-step k-step returns)
   gamma: 0.99
   gae_lambda: 1.0               # lambda = 1: exactly Algorithm 1's k-step returns
-  lr: 3.0e-4                    # paper (A2C, RMSprop): 7e-4
-  lr_schedule: linear           # constant | linear (to 0 at total_frames; without it PPO collapsed after 4.4 M)
-  optimizer: adam               # adam | rmsprop (paper)
+  lr: 7.0e-4                    # the paper's (A2C, RMSprop); the actor's: x actor_lr_scale
+  lr_schedule: linear           # constant (the paper's) | linear (to 0 at total_frames; without it PPO collapsed after 4.4 M)
+  optimizer: rmsprop            # rmsprop (the paper's) | adam
   rmsprop_alpha: 0.99
   rmsprop_eps: 1.0e-5
   max_grad_norm: 0.5
@@ -41,7 +45,7 @@ train:
   # the return scale (hundreds) for thousands of updates and the policy gradient is mostly baseline noise.
   # Measured (dobnet_n64, large, eval return): 256 envs/3 M frames: 1 -> -308, 10 -> -300, 100 -> -470;
   # 16 envs/0.72 M frames: 1 -> collapse (-8288), 10 -> -923, 100 -> -430 (preset=paper uses 100).
-  value_scale: 10.0
+  value_scale: 100.0            # at 16 environments (preset=paper's); 10 at 64-256
   reward_scale: 1.0             # rewards x this before the returns (the critic's targets); logs stay unscaled
   # Divide the rewards by the running std of the discounted return (SB3's VecNormalize reward normalisation),
   # so the critic fits values of order 1 whatever the return scale; set train.value_scale=1 with it.
@@ -56,7 +60,7 @@ train:
   # in training only as "disturbance_preview"). The actor stays causal and is the same network; only the critic,
   # which exists only in training, knows the future push that explains most of a return's spread.
   critic_preview_steps: [0, 5, 10, 20, 40]
-  algorithm: ppo                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
+  algorithm: a2c                # a2c (the paper's Algorithm 1) | ppo (torchrl ClipPPOLoss, epochs over each batch)
   ppo_epochs: 4                 # ppo only: passes over each collected batch
   ppo_minibatches: 4            # ppo only: minibatches per pass, split over environments (whole sequences)
   ppo_clip: 0.2                 # ppo only: clip epsilon of the probability ratio
@@ -68,17 +72,16 @@ train:
   # paper's quadratic cost barely pays for the last centimetres (0.1 m costs 0.01 per step); a linear term pays
   # as much for 0.2 -> 0.1 m as for 1.1 -> 1.0 m, which is what the reported distance measures. Logged returns
   # and every evaluation keep the paper's reward. 0: the paper's reward.
-  distance_reward: 1.0
+  distance_reward: 0.0
   # Training-only constant push: the training episodes' disturbances carry a constant offset per episode and axis,
   # U(-b, b) x u_max (disturbance.bias, set for the training env only; evaluations keep their scenario). A policy
   # that never met a steady push keeps a steady offset under one (the paper's sinusoids average to zero).
-  disturbance_bias: 0.25
+  disturbance_bias: 0.0
   # DOB-Net only: an auxiliary loss that makes the observer's embedding ("dhat_embedding") a disturbance
   # estimate, the paper's premise: coeff x MSE(linear(embedding_t), d_t / u_max), d_t the true disturbance of the
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no
   # privileged input, and the linear read-out is not part of it. 0: off (the paper's A2C).
-  # For the methods without an embedding this default does nothing (naming it for them is an error).
-  aux_disturbance_coeff: 1.0
+  aux_disturbance_coeff: 0.0
   # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)
@@ -92,9 +95,10 @@ train:
   warm_start_log_std: -2.0      # the actor's log std (thrust-limit units) from the warm start on
   warm_start_critic_updates: 200   # first RL updates after a warm start: critic only (the actor keeps the clone)
   warm_start_from: null         # or a checkpoint: RL starts from its actor instead of a DAgger warm start
-  # the actor's learning rate = train.lr x this (the critic's: train.lr). After a warm start (preset=distill,
-  # warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)
-  actor_lr_scale: 1.0
+  # the actor's learning rate = train.lr x this (the critic's: train.lr). 0.05: the stabiliser the paper's 16-agent
+  # A2C needs here (at 1 it collapsed, at 0.1 one seed swung 2x: docs/training-recipe.md). After a warm start
+  # (preset=distill, warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)
+  actor_lr_scale: 0.05
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
   # Population (dobnet_trl/population.py): K independent learners of the method in one process, each an ordinary
   # run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage

@@ -302,9 +302,8 @@ class DisturbanceReadout(torch.nn.Module):
 
 
 def make_disturbance_readout(cfg: DictConfig, actor) -> DisturbanceReadout | None:
-    """The read-out of train.aux_disturbance_coeff, for the methods with a disturbance embedding (DOB-Net); the
-    others have none, so the default coefficient does nothing for them (naming it on their command line is an
-    error: validate_config)."""
+    """The read-out of train.aux_disturbance_coeff, for the methods with a disturbance embedding (DOB-Net; for the
+    others validate_config refuses the option)."""
     coeff = float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0)
     if coeff <= 0 or cfg.method.get("arch") != "dobnet":
         return None
@@ -1181,8 +1180,7 @@ def validate_config(cfg: DictConfig) -> None:
     if float(cfg.train.get("disturbance_bias", 0.0) or 0.0) and float(cfg.disturbance.get("bias", 0.0) or 0.0):
         raise TrainingError(f"train.disturbance_bias ({cfg.train.disturbance_bias}) and disturbance.bias "
                             f"({cfg.disturbance.bias}) both set the training push: pass one of them")
-    if (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet"
-            and "train.aux_disturbance_coeff" in _given_keys(cfg)):
+    if float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet":
         raise TrainingError(f"train.aux_disturbance_coeff fits DOB-Net's disturbance embedding; {cfg.method.name} "
                             "has none (dobnet_n3, dobnet_n64 have): pass train.aux_disturbance_coeff=0")
     if teacher is not None and not cfg.train.get("warm_start_from"):

@@ -41,7 +41,7 @@ sys.path.insert(0, str(REPO))  # run as a script from a checkout: this checkout'
 # The training recipe: hydra overrides on top of `+method=M disturbance=S`. "default" is the project's default config
 # (conf/config.yaml, no extra overrides); the others are named alternatives (--recipe NAME). Edit here.
 RECIPES: dict[str, list[str]] = {
-    "default": [],                     # the project's default config (conf/config.yaml): pure RL, no teacher
+    "default": [],                     # the project's default config (conf/config.yaml): the paper's A2C + stabiliser
     "distill": ["preset=distill"],     # DAgger clone of the predictive MPC, no RL frames (the default until the RL one)
     "ppo": ["preset=ppo"],             # PPO from scratch, the default before the warm start
     "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/warm-start.md)
@@ -53,10 +53,10 @@ METHODS = ["a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobn
 SCENARIOS = ["small", "large"]
 SEEDS = [0, 1, 2]
 FRAMES = 50_000_000  # the paper: 16 agents x 43.4 h of 0.05 s steps
-# RL frames per seed when --frames is not given: the paper's budget for the paper's and the older RL recipes; the
-# default recipe's own (conf/config.yaml train.total_frames; tests/test_reproduce.py ties the two); the
-# distillation recipe is the DAgger clone with no RL after it (RL after the clone measured worse, docs/warm-start.md).
-RECIPE_FRAMES: dict[str, int] = {"default": 5_000_000, "distill": 0, "ppo": FRAMES, "warm_mpc": FRAMES,
+# RL frames per seed when --frames is not given: the paper's budget for the RL recipes (the default's is its
+# conf/config.yaml train.total_frames; tests/test_reproduce.py ties the two); the distillation recipe is the DAgger
+# clone with no RL after it (RL after the clone measured worse, docs/warm-start.md).
+RECIPE_FRAMES: dict[str, int] = {"default": FRAMES, "distill": 0, "ppo": FRAMES, "warm_mpc": FRAMES,
                                   "a2c": FRAMES, "paper": FRAMES}
 EVALUATION = ["episodes=100", "seed=1000"]  # the comparison's realisations (docs/results.md)
 ALSO_EVALUATED_ON = {"large": ["collected"]}  # large-trained models also face the measured records

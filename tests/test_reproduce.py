@@ -86,13 +86,9 @@ def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, san
         assert warm.population_refused == []
         assert [t.kind for t in warm.tasks] == ["population"] and marker in warm.tasks[0].cmd
         assert "train.learners_seeds=[0,1,2]" in warm.tasks[0].cmd
-    # the default (pure RL) recipe's auxiliary loss is DOB-Net's and one-learner only: DOB-Net's seeds train as
-    # separate processes, a method without an embedding still as one population
+    # the default (pure-RL) recipe trains three seeds as one population too; the one-learner options do not
     dob = rp.plan(rp.parse_args(["--methods", "dobnet_n64", "--scenarios", "large"]))[0]
-    assert dob.population_refused == ["train.aux_disturbance_coeff > 0"]
-    assert [t.kind for t in dob.tasks] != ["population"] and len(dob.tasks) == 3
-    a2c = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large"]))[0]
-    assert a2c.population_refused == [] and [t.kind for t in a2c.tasks] == ["population"]
+    assert dob.population_refused == [] and [t.kind for t in dob.tasks] == ["population"]
 
 
 def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):

@@ -144,7 +144,7 @@ def test_training_with_every_option_logs_and_resumes_bit_for_bit(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["+method=ra2c_xu", "train.aux_disturbance_coeff=2.0"], "has none"),
+    (["+method=ra2c_xu", "train.aux_disturbance_coeff=1.0"], "has none"),
     (["+method=dobnet_n64", "train.desired_kl=0.01", "train.algorithm=a2c", "train.lr_schedule=constant"],
      "needs train.algorithm=ppo"),
     (["+method=dobnet_n64", "train.desired_kl=0.01", "train.lr_schedule=linear"], "train.lr_schedule=constant"),
@@ -183,26 +183,27 @@ def test_preset_distill_is_the_recipe_of_the_shipped_distilled_seeds():
     assert cfg.train.warm_start == "predictive_mpc" and int(cfg.train.total_frames) == 0
 
 
-def test_the_studys_shipped_arm_is_the_default_recipe():
-    """scripts/rl_study.py's ppo64_precaux arm (every key spelled out; the shipped pretrained/rl/ seeds) trains
-    what `python -m dobnet_trl.train +method=dobnet_n64` trains: the two composed configs agree on every train
-    and env key and on the training push (disturbance.bias there, train.disturbance_bias in the default)."""
-    import importlib.util
+def test_the_shipped_rl_seeds_were_trained_by_the_main_commands_recipe():
+    """pretrained/rl/dobnet_n64-large-s{0,1,2}.pt were trained with exactly what `python -m dobnet_trl.train
+    +method=dobnet_n64` trains today (= preset=paper_stable): every training key of their stored config is the
+    default's, and the keys they predate mean what their run did (train.ABSENT_MEANS, all off by default)."""
+    from omegaconf import OmegaConf
 
-    spec = importlib.util.spec_from_file_location("rl_study", REPO / "scripts" / "rl_study.py")
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
-    keys = dict(study.ARMS["ppo64_precaux"])
-    arm = compose([f"{k}={v}" for k, v in keys.items() if k not in ("logger", "train.progress_bar")])
-    default = compose(["+method=dobnet_n64"])
-    assert float(arm.disturbance.bias) == float(default.train.disturbance_bias) > 0
-    assert float(default.disturbance.bias) == 0.0 and float(arm.train.disturbance_bias) == 0.0
-    for section in ("train", "env", "method"):
-        a, d = dict(arm[section]), dict(default[section])
-        a.pop("disturbance_bias", None), d.pop("disturbance_bias", None)
-        a.pop("total_frames", None), d.pop("total_frames", None)  # the study passes its budget (--frames) on the command line
-        assert a == d, section
-    assert int(default.train.total_frames) == 5_000_000
+    from dobnet_trl.train import ABSENT_MEANS, _flatten
+
+    default = _flatten(OmegaConf.to_container(compose(["+method=dobnet_n64"]), resolve=True))
+    assert default == _flatten(OmegaConf.to_container(compose(["+method=dobnet_n64", "preset=paper_stable"]),
+                                                      resolve=True))
+    bookkeeping = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
+                   "train.checkpoint_every_frames", "train.learners", "logger", "threads", "seed", "hydra")
+    for seed in (0, 1, 2):
+        state = load_checkpoint(REPO / "pretrained" / "rl" / f"dobnet_n64-large-s{seed}.pt")
+        stored = {**ABSENT_MEANS, **_flatten(state["cfg"])}
+        differ = {k: (v, default.get(k)) for k, v in stored.items()
+                  if not k.startswith(bookkeeping) and v != default.get(k)}
+        assert differ == {}, seed
+        assert state["cfg"]["seed"] == seed and state["frames"] >= int(default["train.total_frames"])
+        assert state["warm_start"] is None  # no teacher, no clone
 
 
 def test_the_training_push_reaches_the_training_env_only():
@@ -217,16 +218,6 @@ def test_the_training_push_reaches_the_training_env_only():
     assert not isinstance(evaluation_env.disturbance, BiasedDisturbance)
     with pytest.raises(TrainingError, match="both set the training push"):
         train(compose(["+method=dobnet_n64", *TINY, "train.disturbance_bias=0.3", "disturbance.bias=0.2"]))
-
-
-def test_the_default_auxiliary_loss_is_a_no_op_for_methods_without_an_embedding(tmp_path):
-    cfg = compose(["+method=ra2c_xu", *TINY, f"train.run_dir={tmp_path}"])
-    assert cfg.train.aux_disturbance_coeff > 0
-    env = make_method_env(cfg)
-    actor, critic = make_models(cfg, env)
-    assert getattr(make_loss(cfg, actor, critic), "disturbance_readout", None) is None
-    train(cfg)
-    assert (tmp_path / "final.pt").is_file()
 
 
 def test_a_checkpoint_from_before_the_options_resumes_without_them(tmp_path):

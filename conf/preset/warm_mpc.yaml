@@ -3,7 +3,18 @@
 # episode per environment, 384 k frames at 64 environments), then the default PPO recipe fine-tuning the clone
 # gently: the actor at 0.1 x the critic's learning rate, no entropy bonus, the first 200 updates critic only.
 # On `large` the plain default recipe after the same warm start lost the clone (0.21 m -> 0.70 m in 1.5 M frames).
+env:
+  num_envs: 64
 train:
+  # PPO (the pure-RL default is the paper's A2C): Adam 3e-4 annealed, the critic's output scale for 64 envs
+  algorithm: ppo
+  optimizer: adam
+  lr: 3.0e-4
+  lr_schedule: linear
+  value_scale: 10.0
+  normalize_advantage: true
+  clip_grad: separate
+  critic_preview_steps: [0, 5, 10, 20, 40]
   # none of the pure-RL default's training-only ingredients (distance reward, push, auxiliary loss)
   distance_reward: 0.0
   disturbance_bias: 0.0
