@@ -94,7 +94,9 @@ def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, san
 def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
     monkeypatch.setattr(rp, "RUNS", tmp_path)
     args = rp.parse_args(["--methods", "a2c", "--scenarios", "small", "--frames", "5000"])
-    gdir = rp.group_dir(args, "a2c", "small", 64)
+    from dobnet_trl.config import compose
+
+    gdir = rp.group_dir(args, "a2c", "small", int(compose(["+method=a2c"]).env.num_envs))  # the recipe's env count
     pop = gdir / "pop-s0_1_2"
     for k, files in enumerate([["checkpoint_000000002000.pt", "final.pt"], ["checkpoint_000000002000.pt"], []]):
         (pop / f"learner_{k}").mkdir(parents=True)
