@@ -53,6 +53,10 @@ PRECISION = {"train.distance_reward": "1.0", "disturbance.bias": "0.25"}
 AUX = {"train.aux_disturbance_coeff": "1.0"}
 RETURN_NORM = {"train.normalize_return": "true", "train.value_scale": "1.0"}
 ARMS: dict[str, dict[str, str]] = {
+    # the default recipe (= preset=paper_stable): the paper's A2C at 16 agents, 50 M frames, with the stabiliser;
+    # its three seeds are the stability study's (python scripts/study.py stability), shipped as pretrained/rl/
+    "paper_stable": {"+method": "dobnet_n64", "disturbance": "large", "logger": "csv", "train.progress_bar": "false",
+                     "preset": "paper_stable", "env.num_envs": "16"},
     "parity": PARITY,
     "parity_prec": {**PARITY, **PRECISION},
     "parity_precaux": {**PARITY, **PRECISION, **AUX},
@@ -202,7 +206,7 @@ def _span(values: list[float], scale: float = 1.0, fmt: str = "{:.3f}") -> str:
     if not values:
         return "-"
     v = [x * scale for x in values]
-    return f"{fmt.format(statistics.median(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
+    return f"{fmt.format(statistics.median(v))} ({fmt.format(min(v))} to {fmt.format(max(v))})"
 
 
 def cmd_table(args: argparse.Namespace) -> None:
@@ -213,7 +217,11 @@ def cmd_table(args: argparse.Namespace) -> None:
     for r in records:
         arms.setdefault(r["arm"], []).append(r)
     lines = ["# Pure-RL recipe study: DOB-Net n=64 on `large`", "",
-             "No teacher, no model: PPO from scratch (scripts/rl_study.py, `ARMS`). The checkpoint is chosen on "
+             "No teacher, no model: RL from scratch, PPO or the paper's A2C (scripts/rl_study.py, `ARMS`). "
+             "`paper_stable` is the default recipe (its seeds: the stability study's 50 M runs, three learners in "
+             "one population process, 8,994 s on one core; pretrained/rl/). The same PPO as `ppo64_precaux` "
+             "without its three aids (preset=ppo, results/study/table.md `ppo_privileged_stable`, seeds 0-2, 5 M "
+             "frames at 64 environments) scored 0.287 (0.251 to 0.308) m. The checkpoint is chosen on "
              f"held-out episodes (seed {SELECT_SEED}, {SELECT_EPISODES} episodes); it is then measured on the "
              f"comparison's {COMPARE_EPISODES} episodes (seed {COMPARE_SEED}): median distance over steps 101-200, "
              "converged radius, the paper's return, the `large` model on the measured records (`collected`) and "

@@ -38,11 +38,10 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     assert "| 1,280 | 64 | 0 | ppo |" in row and "large 0.118 m" in row and "sha256" in row
     assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=distill "
                         "train.total_frames=1 seed=0` |")
-    # the pure-RL default's seeds (trained as scripts/rl_study.py's ppo64_precaux arm, which set the training push
-    # as disturbance.bias before train.disturbance_bias existed: the same training, test_rl_options.py)
+    # the pure-RL default's seeds: the main command, seed for seed
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/rl/dobnet_n64-large-s1.pt`"))
-    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large disturbance.bias=0.25 "
-                        "train.disturbance_bias=0.0 seed=1` |")
+    assert "| 50,000,000 | 16 | 1 | a2c |" in row and "large 0.211 m" in row
+    assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large seed=1` |")
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/seeds/dobnet_n64-large-s2-warm_mpc"))
     # fine-tuned from a clone (train.warm_start_from, a local path): shown as the one run that does both stages
     assert "large 0.170 m" in row
