@@ -31,15 +31,18 @@ def _one_thread():
 # entropy bonus; a case of test_population_update_equals_each_learners_own_update covers the slower actor)
 # (and none of the pure-RL default's training aids: the population refuses the auxiliary loss; the distance
 # reward and the training push have their own case below)
+# PPO as preset=ppo trains it, but at the default rate and env count (a resume that does not repeat them must not
+# see them as conflicting overrides)
+PPO_KEYS = ["train.algorithm=ppo", "train.optimizer=adam", "train.value_scale=10.0"]
 PLAIN_RL = ["train.actor_lr_scale=1.0", "train.entropy_coeff=0.01", "train.total_frames=5000000",
             "train.aux_disturbance_coeff=0", "train.distance_reward=0", "train.disturbance_bias=0"]
 
 
 @pytest.fixture
 def make_cfg(make_cfg):
-    """conftest's make_cfg without the default recipe's DAgger warm start (K learners do not run one; a test
-    that wants one passes train.warm_start=... after, which wins)."""
-    return lambda *overrides: make_cfg("train.warm_start=null", *PLAIN_RL, *overrides)
+    """conftest's make_cfg with the PPO keys these tests were written for (a test passes its own preset or keys
+    after, which win) and no DAgger warm start (a test that wants one passes train.warm_start=...)."""
+    return lambda *overrides: make_cfg("train.warm_start=null", *PPO_KEYS, *PLAIN_RL, *overrides)
 
 
 def _setup(make_cfg, method: str = "dobnet_n64", max_steps: int = 200):
@@ -338,7 +341,7 @@ def test_population_folder_resumes_in_place_and_an_extension_keeps_every_checkpo
     run = tmp_path / "run"
     T.train(make_cfg(*RESUMABLE, "train.total_frames=160", f"train.run_dir={run}"))
     first = _learner_states(run)
-    T.train(make_cfg("+method=dobnet_n64", "train.warm_start=null", *PLAIN_RL[:2], "train.total_frames=320",
+    T.train(make_cfg("+method=dobnet_n64", "train.warm_start=null", *PPO_KEYS, *PLAIN_RL[:2], "train.total_frames=320",
                      "logger=none", "train.progress_bar=false", f"train.resume={run}"))
     assert "in place" in capsys.readouterr().out
     for k in range(2):

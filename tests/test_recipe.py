@@ -90,7 +90,7 @@ def test_ppo_with_one_epoch_one_minibatch_is_the_a2c_update():
     with one epoch of one minibatch (and plain SGD-like RMSprop state), both updates move the weights alike."""
     # with an entropy bonus: without one the std's gradient is ~1e-8, and Adam's first step (~lr x g / (|g| + eps))
     # turns float noise between the two losses' sums into different steps of that one parameter
-    common = ["+method=dobnet_n3", *TINY, "train.normalize_advantage=true", "train.entropy_coeff=0.01"]
+    common = ["+method=dobnet_n3", "preset=ppo", *TINY, "train.normalize_advantage=true", "train.entropy_coeff=0.01"]
     a2c = _first_update_grads(compose(common + ["train.algorithm=a2c"]))
     ppo = _first_update_grads(compose(common + ["train.algorithm=ppo", "train.ppo_epochs=1",
                                                 "train.ppo_minibatches=1"]))

@@ -51,11 +51,11 @@ def finished(tmp_path) -> Path:
 
 def test_resume_refuses_overrides_that_conflict_with_the_checkpoint(finished, tmp_path):
     before = _digests(finished)
-    overrides = ["train.lr=1e-2", "env.num_envs=16", "disturbance=small", "seed=99", f"train.resume={finished}"]
+    overrides = ["train.lr=1e-2", "env.num_envs=32", "disturbance=small", "seed=99", f"train.resume={finished}"]
     with pytest.raises(TrainingError, match="conflict with the config") as err:
         train(compose(TINY + overrides))
     message = str(err.value)
-    for part in ("train.lr=0.01 (checkpoint: 0.0007)", "env.num_envs=16 (checkpoint: 4)", "seed=99 (checkpoint: 0)",
+    for part in ("train.lr=0.01 (checkpoint: 0.0007)", "env.num_envs=32 (checkpoint: 4)", "seed=99 (checkpoint: 0)",
                  "disturbance=small (checkpoint: large)", "may change on resume: train.total_frames"):
         assert part in message
     assert "disturbance.periods" not in message  # a changed group option is named once
