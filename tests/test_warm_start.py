@@ -219,7 +219,7 @@ def test_preset_warm_mpc_is_the_measured_two_stage_recipe():
                    # the fine-tuning arm replaces the warm start by its clone (warm_start_from)
                    if k not in ("train.warm_start", "train.warm_start_from", "train.checkpoint_every_frames")}}
     cfg = compose(["+method=dobnet_n64", "preset=warm_mpc"])
-    default = compose(["+method=dobnet_n64"])
+    default = compose(["+method=dobnet_n64", "preset=distill"])  # the DAgger recipe's env count
     for key, value in expected.items():
         got = OmegaConf.select(cfg, key)
         want = OmegaConf.select(compose(["+method=dobnet_n64", f"{key}={value}"]), key)
