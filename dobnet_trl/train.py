@@ -496,20 +496,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     readout = getattr(loss_module, "disturbance_readout", None)
     normalizer = getattr(loss_module, "return_normalizer", None)
     if resume is not None:
-        if normalizer is not None:
-            if "return_normalizer" not in resume:
-                raise TrainingError("train.normalize_return=true, but the checkpoint to resume was trained without "
-                                    "it (no return statistics to continue): resume it with "
-                                    "train.normalize_return=false, or start a new run")
-            normalizer.load_state_dict(resume["return_normalizer"])
+        _restore_aid(resume, normalizer, "return_normalizer", "train.normalize_return=true", "false")
         actor.load_state_dict(resume["actor"])
         critic.load_state_dict(resume["critic"])
-        if readout is not None:
-            if "disturbance_readout" not in resume:
-                raise TrainingError("train.aux_disturbance_coeff > 0, but the checkpoint to resume was trained "
-                                    "without the auxiliary disturbance loss (no read-out to continue): resume it "
-                                    "with train.aux_disturbance_coeff=0, or start a new run")
-            readout.load_state_dict(resume["disturbance_readout"])
+        _restore_aid(resume, readout, "disturbance_readout", "train.aux_disturbance_coeff > 0", "0")
         optimizer.load_state_dict(resume["optimizer"])
         frames, updates = int(resume["frames"]), int(resume["updates"])
         if resume.get("env_rng") is not None:
@@ -641,6 +631,17 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     _say(f"done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
          f"checkpoint {last_ckpt}")
     return last_reward
+
+
+def _restore_aid(resume: dict, module: torch.nn.Module | None, key: str, option: str, off: str) -> None:
+    """Load a training-only module's state (_aid_states) from the checkpoint being resumed."""
+    if module is None:
+        return
+    if key not in resume:
+        name = option.split("=")[0].split(" ")[0]
+        raise TrainingError(f"{option}, but the checkpoint to resume was trained without it (no {key} state to "
+                            f"continue): resume it with {name}={off}, or start a new run")
+    module.load_state_dict(resume[key])
 
 
 def _aid_states(readout: "DisturbanceReadout | None", normalizer: "ReturnNormalizer | None") -> dict:

@@ -237,3 +237,12 @@ def test_a_checkpoint_from_before_the_options_resumes_without_them(tmp_path):
     t = resumed["cfg"]["train"]
     assert (t["distance_reward"], t["aux_disturbance_coeff"], t["disturbance_bias"], t["normalize_return"],
             t["desired_kl"]) == (0.0, 0.0, 0.0, False, None)
+
+
+def test_resuming_with_an_aid_the_checkpoint_lacks_is_refused_with_its_name(tmp_path):
+    args = ["+method=dobnet_n64", *TINY, "train.total_frames=160"]
+    train(compose(args + [f"train.run_dir={tmp_path}"]))
+    with pytest.raises(TrainingError, match=r"train.aux_disturbance_coeff=1.0 \(checkpoint: 0.0\)"):
+        train(compose(["+method=dobnet_n64", f"train.resume={tmp_path}", "train.total_frames=320",
+                       "train.aux_disturbance_coeff=1.0", "train.progress_bar=false", "logger=none"]))
+    assert load_checkpoint(tmp_path / "final.pt")["frames"] == 160  # nothing written over
