@@ -120,7 +120,7 @@ hydra:
     app_name: dobnet_trl.train
     header: |-
       == ${hydra.help.app_name} ==
-      Reinforcement-learning training (PPO by default, train.algorithm=a2c: the paper's A2C) of the learned methods
+      Reinforcement-learning training (the paper's A2C by default, train.algorithm=ppo: PPO) of the learned methods
       of DOB-Net (Wang et al.) on the batched AUV environment; preset=distill: DAgger from the predictive MPC.
       Usage: python -m dobnet_trl.train +method=NAME [disturbance=small|large|...] [env.num_envs=N]
              [train.total_frames=F] [train.resume=PATH] [seed=S] [hydra.run.dir=DIR]
