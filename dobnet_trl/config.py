@@ -96,7 +96,7 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     unsupported = {
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
-        # the two options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
+        # the three options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
         "train.aux_disturbance_coeff > 0": (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0
                                             and cfg.method.get("arch") == "dobnet"),
         "train.desired_kl": cfg.train.get("desired_kl") is not None,

@@ -496,10 +496,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     readout = getattr(loss_module, "disturbance_readout", None)
     normalizer = getattr(loss_module, "return_normalizer", None)
     if resume is not None:
-        _restore_aid(resume, normalizer, "return_normalizer", "train.normalize_return=true", "false")
+        _restore_aid(resume, normalizer, "return_normalizer", "train.normalize_return", "false")
         actor.load_state_dict(resume["actor"])
         critic.load_state_dict(resume["critic"])
-        _restore_aid(resume, readout, "disturbance_readout", "train.aux_disturbance_coeff > 0", "0")
+        _restore_aid(resume, readout, "disturbance_readout", "train.aux_disturbance_coeff", "0")
         optimizer.load_state_dict(resume["optimizer"])
         frames, updates = int(resume["frames"]), int(resume["updates"])
         if resume.get("env_rng") is not None:
@@ -634,13 +634,13 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
 
 
 def _restore_aid(resume: dict, module: torch.nn.Module | None, key: str, option: str, off: str) -> None:
-    """Load a training-only module's state (_aid_states) from the checkpoint being resumed."""
+    """Load a training-only module's state (_aid_states) from the checkpoint being resumed; `option` is the config
+    key that switches the module on, `off` its value that switches it off."""
     if module is None:
         return
     if key not in resume:
-        name = option.split("=")[0].split(" ")[0]
-        raise TrainingError(f"{option}, but the checkpoint to resume was trained without it (no {key} state to "
-                            f"continue): resume it with {name}={off}, or start a new run")
+        raise TrainingError(f"{option} is on, but the checkpoint to resume was trained without it (no {key} state "
+                            f"to continue): resume it with {option}={off}, or start a new run")
     module.load_state_dict(resume[key])
 
 
@@ -1128,8 +1128,8 @@ def resume_config(cfg: DictConfig, state: dict, path: Path | str = "the checkpoi
     return resumed
 
 
-# Training options newer than some checkpoints whose default is not "off": a checkpoint without the key trained
-# without the option, so its resume goes on without it (today's default would silently change the run).
+# Training options newer than some checkpoints: a checkpoint without the key trained without the option, so its
+# resume goes on without it (should a default ever switch one on, it would otherwise change the run silently).
 ABSENT_MEANS = {"train.distance_reward": 0.0, "train.disturbance_bias": 0.0, "train.aux_disturbance_coeff": 0.0,
                 "train.normalize_return": False, "train.desired_kl": None}
 
