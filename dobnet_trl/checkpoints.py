@@ -64,6 +64,27 @@ class CheckpointError(TrainingError):
     """A checkpoint file that cannot be read (empty, truncated, not a checkpoint); the message names the file."""
 
 
+class CheckpointWriteError(TrainingError):
+    """A checkpoint that could not be written (disk full, permissions); its staging file is already removed."""
+
+
+def write_failure_reason(path: Path, err: BaseException) -> str:
+    """Why writing `path` failed, in words: ENOSPC (said as such, with the space left) when the error or the disk
+    says so, else the error itself. torch.save reports a full disk as a C++ stream error that names neither."""
+    import errno
+    import shutil
+
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError:
+        free = None
+    full = getattr(err, "errno", None) == errno.ENOSPC or (free is not None and free < 16 * 2 ** 20)
+    if full:
+        left = f", {free / 2 ** 20:.1f} MiB left on the device of {path.parent}" if free is not None else ""
+        return f"no space left on the device (ENOSPC{left}); free some space"
+    return f"{type(err).__name__}: {err}"
+
+
 class ResetRNGRecorder(Transform):
     """Remembers the base env's RNG state just before each reset.
 
@@ -124,8 +145,12 @@ def save_checkpoint(path: Path, state: dict) -> None:
     """Write NAME.tmp<pid>, then rename: a reader never sees a half-written file. A SIGKILL in between leaves the
     temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
     hook = checkpoint_write_hook
-    write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
-                 before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
+    try:
+        write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
+                     before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
+    except (OSError, RuntimeError) as err:  # torch.save on a full disk: "basic_ios::clear: iostream error"
+        raise CheckpointWriteError(f"could not write checkpoint {path}: {write_failure_reason(Path(path), err)}"
+                                   ) from err
     if hook is not None:
         hook("renamed", Path(path))
 

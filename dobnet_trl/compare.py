@@ -17,22 +17,61 @@ from typing import Any
 import hydra
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from dobnet_trl import files, plotting
+from dobnet_trl.checkpoints import TrainingError
 from dobnet_trl.config import CONF_DIR, METHODS, compose, method_kind, resolve_threads
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation
+from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation, settings_fingerprint
 from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
+
+
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(tree, dict):
+        return {prefix[:-1]: tree}
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        out.update(_flat(value, f"{prefix}{key}."))
+    return out
+
+
+def scenario_overrides(cfg: DictConfig) -> list[str]:
+    """`env.K=V` / `disturbance.K=V` for every vehicle or scenario key of this comparison that differs from its
+    defaults: each method's evaluation composes its own config, and once ran on the default vehicle whatever
+    env.u_max= or env.mass= the comparison was given."""
+    base = compose([f"disturbance={cfg.disturbance.name}"], config_name="compare")
+    overrides = []
+    for section in ("env", "disturbance"):
+        given = _flat(OmegaConf.to_container(cfg[section], resolve=True))
+        default = _flat(OmegaConf.to_container(base[section], resolve=True))
+        for key, value in given.items():
+            if key not in default:
+                overrides.append(f"++{section}.{key}={_literal(value)}")
+            elif value != default[key]:
+                overrides.append(f"{section}.{key}={_literal(value)}")
+    return overrides
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_literal(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{_literal(v)}" for k, v in value.items()) + "}"
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, str):
+        return json.dumps(value)  # quoted: a path or a name with any character
+    return repr(value)
 
 
 def _method_cfg(cfg: DictConfig, method: str, out: Path, oracle: Path | None, checkpoint: Path | None) -> DictConfig:
     overrides = [
         f"+method={method}", f"disturbance={cfg.disturbance.name}", f"episodes={int(cfg.episodes)}",
         f"seed={int(cfg.seed)}", f"out={out}", f"overwrite={str(bool(cfg.overwrite)).lower()}",
-    ] + [str(o) for o in cfg.get("extra_overrides", [])]
-    if cfg.disturbance.get("path") not in (None, "???") and cfg.disturbance.name == "recorded":
-        overrides.append(f"disturbance.path={cfg.disturbance.path}")
+    ] + scenario_overrides(cfg) + [str(o) for o in cfg.get("extra_overrides", [])]
     if oracle is not None:
         overrides.append(f"oracle={oracle}")
     if checkpoint is not None:
@@ -48,13 +87,23 @@ def realisation_sha256(cfg: DictConfig) -> str:
     return realisation_fingerprint(env.base_env.episode_realisation())
 
 
-def stale_reasons(stored: dict[str, Any], expected: dict[str, Any]) -> list[str]:
-    """Why a stored metrics JSON is not the result this comparison would compute (empty: it is)."""
+def stale_reasons(stored: dict[str, Any], expected: dict[str, Any], default_settings: str | None = None) -> list[str]:
+    """Why a stored metrics JSON is not the result this comparison would compute (empty: it is).
+    default_settings: the settings fingerprint of this method without any override; a JSON written before
+    settings were fingerprinted counts as made with those (it is then reused only when no override is given)."""
     reasons = []
     for key, want in expected.items():
         if key == "checkpoint_sha256" and key not in stored:
             continue  # written before checkpoints were fingerprinted (the shipped results): settings decide
-        if stored.get(key) != want:
+        if key == "settings_sha256" and key not in stored:
+            if want != default_settings:
+                reasons.append("it records no settings fingerprint (an older result, made with the default vehicle, "
+                               "scenario and method settings), while this comparison changes them")
+            continue
+        if key == "settings_sha256" and stored.get(key) != want:
+            reasons.append(f"made with other vehicle, scenario or method settings (env, disturbance, method, "
+                           f"extra_overrides; settings_sha256 {str(stored.get(key))[:12]}, not {want[:12]})")
+        elif stored.get(key) != want:
             reasons.append(f"{key} {stored.get(key)!r}, not {want!r}")
     return reasons
 
@@ -78,6 +127,9 @@ def plan_comparison(cfg: DictConfig, order: list[str], ckpt_dir: Path, out_dir: 
     file that does not match is a conflict: refused unless overwrite=true."""
     scenario, episodes, seed = str(cfg.disturbance.name), int(cfg.episodes), int(cfg.seed)
     plan: dict[str, Any] = {"actions": {}, "checkpoints": {}, "skipped": {}, "conflicts": []}
+    # this comparison without any override (its scenario's recording kept): what an unfingerprinted JSON was made with
+    default_cfg = compose([f"disturbance={scenario}"] + ([f"disturbance.path={_literal(str(cfg.disturbance.path))}"]
+                                                         if scenario == "recorded" else []), config_name="compare")
     for method in order:
         out = out_dir / f"{method}.json"
         npz = out.with_suffix(".npz")
@@ -90,10 +142,12 @@ def plan_comparison(cfg: DictConfig, order: list[str], ckpt_dir: Path, out_dir: 
                 continue
             plan["checkpoints"][method] = checkpoint
             expected["checkpoint_sha256"] = hashlib.sha256(checkpoint.read_bytes()).hexdigest()
+        expected["settings_sha256"] = settings_fingerprint(_method_cfg(cfg, method, out, None, None))
         action = "run"
         if out.exists():
             try:
-                reasons = stale_reasons(json.loads(out.read_text()), expected)
+                default = settings_fingerprint(_method_cfg(default_cfg, method, out, None, None))
+                reasons = stale_reasons(json.loads(out.read_text()), expected, default)
             except (OSError, ValueError) as err:
                 reasons = [f"unreadable ({err})"]
             if not reasons:
@@ -133,7 +187,7 @@ def run_comparison(cfg: DictConfig) -> dict[str, Any]:
     plan = plan_comparison(cfg, order, ckpt_dir, out_dir, sha)
     if plan["conflicts"] and not cfg.overwrite:
         raise FileExistsError(
-            f"compare: {out_dir} holds results of other settings than disturbance={scenario} episodes={cfg.episodes} "
+            f"{out_dir} holds results of other settings than disturbance={scenario} episodes={cfg.episodes} "
             f"seed={cfg.seed} (realisation {sha[:12]}), nothing was run or written:\n  - "
             + "\n  - ".join(plan["conflicts"])
             + "\nChoose another out_dir=, or add overwrite=true to recompute and replace them.")
@@ -254,8 +308,11 @@ def _read_curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
 
 @hydra.main(config_path=str(CONF_DIR), config_name="compare", version_base=None)
 def main(cfg: DictConfig) -> None:
-    torch.set_num_threads(resolve_threads(cfg))
-    run_comparison(cfg)
+    try:
+        torch.set_num_threads(resolve_threads(cfg))
+        run_comparison(cfg)
+    except (OSError, ValueError, TrainingError) as err:  # a refusal or bad input: its message, no traceback
+        raise SystemExit(f"compare: error: {err}") from None
 
 
 if __name__ == "__main__":

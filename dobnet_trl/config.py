@@ -96,11 +96,12 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     unsupported = {
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
-        # the three options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
+        # the options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
         "train.aux_disturbance_coeff > 0": (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0
                                             and cfg.method.get("arch") == "dobnet"),
         "train.desired_kl": cfg.train.get("desired_kl") is not None,
         "train.normalize_return=true": bool(cfg.train.get("normalize_return", False)),
+        "train.warm_start_critic=true": bool(cfg.train.get("warm_start_critic", False)),
     }
     return [name for name, value in unsupported.items() if value]
 

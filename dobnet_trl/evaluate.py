@@ -19,11 +19,12 @@ from typing import Any
 import hydra
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import files
+from dobnet_trl.checkpoints import TrainingError
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
@@ -99,8 +100,17 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     return rollout, info
 
 
+def settings_fingerprint(cfg: DictConfig) -> str:
+    """sha256 of what decides an evaluation besides its realisation and its weights: the vehicle (env), the scenario
+    (disturbance) and the method's own settings (e.g. a controller's gains). compare reuses a stored result only
+    when it matches (an override such as method.wn=0.5 or env.mass=200 once reused the default's result)."""
+    content = {key: OmegaConf.to_container(cfg[key], resolve=True) for key in ("env", "disturbance", "method")}
+    return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
+
+
 def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Metrics JSON content and per-episode arrays (for plots) of one method on one scenario."""
+    settings = settings_fingerprint(cfg)  # before anything below fills in the config
     episodes, seed = int(cfg.episodes), int(cfg.seed)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -125,6 +135,7 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         episodes=episodes,
         seed=seed,
         realisation_sha256=realisation_fingerprint(info["realisation"]),
+        settings_sha256=settings,
         return_mean=float(ret.mean()),
         return_median=float(ret.median()),
         cost_mean=float(-ret.mean()),
@@ -270,6 +281,26 @@ def summary_line(metrics: dict[str, Any]) -> str:
 
 def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
     """Evaluate, attach the oracle ratio when an oracle result on the same realisations is given, write out."""
+    lock = None
+    if cfg.get("out"):
+        out = Path(str(cfg.out))
+        files.check_writable_folder(out.parent, f"out={out}")  # also: a parent that is a file, named as such
+        # One writer per out=: a second evaluation of the same file is refused while the first runs (both passed
+        # the existence check, and the later rename replaced the earlier result).
+        lock = files.FileLock(files.lock_path_for(out), f"out={out}",
+                              say=lambda message: print(f"evaluate: {message}"))
+        try:
+            lock.acquire()
+        except files.LockHeld as err:
+            raise FileExistsError(f"{err} (another evaluation is writing it)") from None
+    try:
+        return _run_evaluation(cfg, quiet)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_evaluation(cfg: DictConfig, quiet: bool) -> dict[str, Any]:
     if cfg.get("out"):  # temporaries of an earlier, killed write of this out= (issue: stale files)
         remove_stale_outputs(Path(str(cfg.out)))
     paths = output_paths(cfg)  # before the run: a refusal after minutes of rollouts helps nobody
@@ -294,8 +325,11 @@ def run_evaluation(cfg: DictConfig, quiet: bool = False) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     if "method" not in cfg:
         raise SystemExit(f"evaluate: choose a method with +method=NAME, NAME one of: {', '.join(METHODS)}")
-    torch.set_num_threads(resolve_threads(cfg))
-    run_evaluation(cfg)
+    try:
+        torch.set_num_threads(resolve_threads(cfg))
+        run_evaluation(cfg)
+    except (OSError, ValueError, TrainingError) as err:  # bad input or a refused out=: one line, no traceback
+        raise SystemExit(f"evaluate: error: {err}") from None
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -36,7 +38,9 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from dobnet_trl.checkpoints import actor_from_checkpoint, load_checkpoint, make_method_env
+from dobnet_trl import files
+from dobnet_trl.checkpoints import (FINAL_NAME, TrainingError, actor_from_checkpoint, latest_checkpoint,
+                                   load_checkpoint, make_method_env)
 from dobnet_trl.config import method_kind
 # FastPolicy and GRUStep lived here before dobnet_trl.plain_actor: re-exported for code that imports them from here.
 from dobnet_trl.plain_actor import FastPolicy, GRUStep, PlainActor  # noqa: F401
@@ -154,7 +158,8 @@ def export_program(step: ControllerStep, path: str | Path | None = None, batch: 
         program = torch.export.export(step, args, dynamic_shapes=_dynamic_shapes(step, dynamic_batch))
     if path is not None:
         extra = {INTERFACE_FILE: json.dumps(dict(info or interface(step)), indent=2)}
-        torch.export.save(program, str(path), extra_files=extra)
+        # a file object is written as is (a staging name need not end in .pt2, which a path must)
+        torch.export.save(program, path if hasattr(path, "write") else str(path), extra_files=extra)
     return program
 
 
@@ -230,6 +235,35 @@ def _check(step: ControllerStep, program, onnx_path: Path | None, batch: int = 3
     return lines
 
 
+def output_paths(checkpoint: str | Path, out: str | Path, onnx: str | Path | None, force: bool) -> list[Path]:
+    """The files export will write, checked before anything is exported: never the checkpoint it reads (nor any
+    training checkpoint), never the same file twice, and an existing file only with --force. Raises ValueError or
+    FileExistsError naming the file."""
+    source = Path(checkpoint)
+    source = latest_checkpoint(source) if source.is_dir() else source
+    targets = [Path(out)] + ([Path(onnx)] if onnx else [])
+    if len(targets) == 2 and os.path.abspath(targets[0]) == os.path.abspath(targets[1]):
+        raise ValueError(f"--out and --onnx name the same file {targets[0]}: give the ONNX model its own name")
+    for target in targets:
+        if target.is_dir():
+            raise IsADirectoryError(f"{target} is a folder: name the file to write, e.g. {target / 'controller.pt2'}")
+        if os.path.abspath(target) == os.path.abspath(source) or (target.exists() and source.exists()
+                                                                   and os.path.samefile(target, source)):
+            raise ValueError(f"{target} is the checkpoint being exported: writing the controller there would "
+                             "destroy it; choose another --out (e.g. controller.pt2)")
+        if target.exists() and _is_training_checkpoint_name(target):
+            raise ValueError(f"{target} is a training checkpoint: export never replaces one (not even with --force); "
+                             "choose another name")
+        if target.exists() and not force:
+            raise FileExistsError(f"{target} exists: choose another name, or add --force to replace it")
+        files.check_writable_folder(target.parent if str(target.parent) else Path("."), str(target))
+    return targets
+
+
+def _is_training_checkpoint_name(path: Path) -> bool:
+    return path.name == FINAL_NAME or re.fullmatch(r"checkpoint_\d{12}\.pt", path.name) is not None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dobnet_trl.export", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -238,18 +272,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--onnx", default=None, help="also write this ONNX file")
     parser.add_argument("--static-batch", type=int, default=None,
                         help="export for this fixed batch size (default: dynamic batch)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace existing --out / --onnx files (a training checkpoint is never replaced)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    step, info = controller_from_checkpoint(args.checkpoint)
+    try:
+        out, *onnx = output_paths(args.checkpoint, args.out, args.onnx, args.force)
+        step, info = controller_from_checkpoint(args.checkpoint)
+    except (OSError, ValueError, TrainingError) as err:  # a refusal or an unreadable checkpoint: one line
+        print(f"export: error: {err}", file=sys.stderr)
+        return 1
     dynamic = args.static_batch is None
-    program = export_program(step, args.out, batch=args.static_batch or 2, dynamic_batch=dynamic, info=info)
-    onnx_path = export_onnx(step, args.onnx, info=info, batch=args.static_batch or 1, dynamic_batch=dynamic) \
-        if args.onnx else None
+    # Each file is written under a temporary name and renamed into place once complete (dobnet_trl.files): an
+    # export that fails half-way leaves the earlier file, if any, as it was.
+    program = None
+
+    def write_program(tmp: Path) -> None:
+        nonlocal program
+        with tmp.open("wb") as handle:
+            program = export_program(step, handle, batch=args.static_batch or 2, dynamic_batch=dynamic, info=info)
+
+    files.write_atomic(out, write_program)
+    onnx_path = None
+    if onnx:
+        files.write_atomic(onnx[0], lambda tmp: export_onnx(step, tmp, info=info, batch=args.static_batch or 1,
+                                                           dynamic_batch=dynamic))
+        onnx_path = onnx[0]
     signature = ", ".join(step.input_names + step.hidden_names)
     outputs = ", ".join(["action"] + [f"next_{k}" for k in step.hidden_names])
     print(f"[export] {info['method']}: step({signature}) -> ({outputs}); hidden sizes "
           f"{[h for _, h in step.actor.hidden_shapes]}, zeros at an episode start")
-    print(f"[export] wrote {args.out}" + (f" and {onnx_path}" if onnx_path else ""))
+    print(f"[export] wrote {out}" + (f" and {onnx_path}" if onnx_path else ""))
     for line in _check(step, program, onnx_path, batch=1 if not dynamic else 3):
         print(f"[export] {line}")
     return 0

@@ -81,6 +81,9 @@ def check_writable_folder(folder: Path, what: str) -> None:
     """Create `folder` if needed and prove that a file can be created in it (before a long run, not after).
 
     A real test file rather than os.access: access() says yes to root even on a read-only mount."""
+    blocker = next((p for p in [folder, *folder.parents] if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise NotADirectoryError(f"{what}: {blocker} is a file, not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
@@ -153,3 +156,85 @@ def remove_stale_temporaries(folder: Path, name_pattern: str = "", names: Iterab
             continue
         removed.append(path)
     return removed
+
+
+# ---------------------------------------------------------------------------------------------------- locks
+# Two processes writing the same run folder or the same out= file both believed they owned it (issue 30): the
+# second one's files silently replaced the first's. A lock is a file holding its owner's pid, locked with flock:
+# the kernel releases an flock when its process dies (SIGKILL included), so a lock file nobody holds is stale,
+# whatever pid it names, and is taken over with one line saying so.
+LOCK_NAME = ".lock"
+
+
+class LockHeld(RuntimeError):
+    """Another live process holds the lock; the message names the path and the process."""
+
+
+class FileLock:
+    """An exclusive, non-blocking lock on `path` (a lock file), released by release() or at process exit."""
+
+    def __init__(self, path: str | os.PathLike, what: str, say: Callable[[str], None] | None = None):
+        self.path, self.what, self._say = Path(path), what, say or (lambda message: None)
+        self._fd: int | None = None
+
+    def acquire(self) -> "FileLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(5):  # retried only when the file was replaced between open and flock
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                owner = _read_pid(fd)
+                os.close(fd)
+                raise LockHeld(f"{self.what} is in use by another process ({f'pid {owner}' if owner else 'pid unknown'}"
+                               f", lock file {self.path}): wait for it to finish, or choose another one") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # its holder released (unlinked) it meanwhile: lock the new file instead
+                os.close(fd)
+                continue
+            stale = _read_pid(fd)
+            if stale and stale != os.getpid():
+                self._say(f"cleared a stale lock of process {stale} (no longer running) on {self.what}")
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            self._fd = fd
+            import atexit
+
+            atexit.register(self.release)
+            return self
+        raise LockHeld(f"could not lock {self.path}: it keeps being replaced by another process")
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            self.path.unlink(missing_ok=True)  # unlinked while still locked: nobody can take a file being removed
+        finally:
+            os.close(self._fd)  # closing releases the flock
+            self._fd = None
+
+    def __enter__(self) -> "FileLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 64).decode(errors="replace").strip()
+        return int(text) if text.isdigit() else None
+    except OSError:
+        return None
+
+
+def lock_path_for(target: str | os.PathLike) -> Path:
+    """The lock file of an output file: beside it, `<name>.lock`."""
+    target = Path(target)
+    return target.with_name(f"{target.name}.lock")

@@ -41,7 +41,8 @@ from dobnet_trl.config import population_unsupported
 from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
-from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, NonFiniteError,
+from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, CheckpointWriteError,
+                              NonFiniteError, checkpoint_write_failed,
                               ResetRNGRecorder, TrainingError, TrainingInterrupted, _checkpoints, _finish_wandb, _flatten, _say,
                               _StopOnSignal, _under, checkpoint_interval, compute_advantages, learner_learning_rates,
                               learning_rate, load_checkpoint, make_env, make_logger, make_loss, make_models,
@@ -775,6 +776,13 @@ def load_population_resume(cfg) -> tuple[dict | None, list[Path]]:
     and the learning rate only. "exact": they are one population's checkpoints in their order, with the shared
     env's RNG state, so the resumed run continues it (at an episode boundary: equal to an uninterrupted run)."""
     paths = population_resume_paths(cfg.train.get("resume"))
+    if paths is None and cfg.train.get("resume"):
+        # once ignored: a fresh population with the defaults started in a new folder, the resume silently dropped
+        raise TrainingError(
+            f"train.resume={cfg.train.resume} is a one-learner run (not a population's folder with learner_0/ ... "
+            f"inside, nor a list of one checkpoint per learner), but train.learners={cfg.train.learners}: resume "
+            "it without train.learners, or start K learners from its actor with "
+            f"train.warm_start_from={cfg.train.resume} (a new run)")
     if paths is None:
         return None, []
     if len(paths) < 2:
@@ -952,7 +960,11 @@ def _train_population(cfg, run_dir: Path, seeds: list[int], lrs: list[float], st
                 "population": {"learners": k_count, "learner": k, "seeds": seeds, "lrs": lrs, "seed": int(cfg.seed),
                                "env_rng": env_rng, "generator": pop.generators[k].get_state()},
             }
-            save_checkpoint(dirs[k] / name, state)
+            try:
+                save_checkpoint(dirs[k] / name, state)
+            except CheckpointWriteError as err:
+                raise TrainingError(checkpoint_write_failed(err, cfg, dirs[k], frames, resume_dir=Path(run_dir))
+                                    ) from None
             paths.append(dirs[k] / name)
         return paths
 

@@ -35,13 +35,15 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 # The checkpoint and model-building names are re-exported here: this module used to define them.
-from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError, ResetRNGRecorder,
-                                    TrainingError, TrainingInterrupted, actor_from_checkpoint, checkpoint_interval,
+from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError,
+                                    CheckpointWriteError, ResetRNGRecorder, TrainingError, TrainingInterrupted, actor_from_checkpoint, checkpoint_interval,
                                     critic_preview_steps, latest_checkpoint, load_checkpoint, make_method_env,
                                     make_models, save_checkpoint)
 from dobnet_trl.config import (CONF_DIR, METHODS, compose, group_choices, method_kind, resolve_threads,
                                unknown_method_message)
+from dobnet_trl.envs.physics import check_vehicle_config
 from dobnet_trl.evaluate import run_evaluation
+from dobnet_trl import files
 from dobnet_trl.files import remove_stale_temporaries, write_atomic
 from dobnet_trl.models import hidden_keys
 from dobnet_trl.plain_actor import FastPolicy
@@ -514,8 +516,17 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
         # compared on one and the same clone. Its warm-start record comes along (the frames it cost).
         actor_state, warm = warm_start_source(t.warm_start_from, cfg.method.name)
         actor.load_state_dict(actor_state)
+        if t.get("warm_start_critic", False):
+            # RL fine-tuning of an RL run: its critic fits this actor's values already; a fresh one (the default,
+            # right for a clone, which has no critic worth keeping) needs many updates before its advantages help
+            try:
+                critic.load_state_dict(load_checkpoint(t.warm_start_from)["critic"])
+            except (KeyError, RuntimeError) as err:
+                raise TrainingError(f"train.warm_start_critic=true: the critic of {t.warm_start_from} does not fit "
+                                    f"this run's critic (its inputs or sizes differ: {str(err).splitlines()[0]}); "
+                                    "pass train.warm_start_critic=false") from None
         _say(f"warm start from {t.warm_start_from} ({warm['from_frames']:,} RL frames, "
-             f"{int(warm.get('frames', 0)):,} warm-start frames)")
+             f"{int(warm.get('frames', 0)):,} warm-start frames{', with its critic' if t.get('warm_start_critic') else ''})")
     elif resume is None and t.warm_start:
         # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
@@ -558,7 +569,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
             env_rng = recorder.state_before_reset if at_boundary else env.base_env.get_rng_state()
         path = run_dir / name
         state = _run_state(cfg_dict, frames, updates, actor, critic, optimizer, env_rng, at_boundary, rewards, warm)
-        save_checkpoint(path, {**state, **_aid_states(readout, normalizer)})
+        try:
+            save_checkpoint(path, {**state, **_aid_states(readout, normalizer)})
+        except CheckpointWriteError as err:
+            raise TrainingError(checkpoint_write_failed(err, cfg, run_dir, frames)) from None
         return path
 
     from tqdm import tqdm
@@ -631,6 +645,17 @@ def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
     _say(f"done: {frames:,} frames ({fps:,.0f} frames/s), mean episode reward {last_reward:.2f}; "
          f"checkpoint {last_ckpt}")
     return last_reward
+
+
+def checkpoint_write_failed(err: Exception, cfg: DictConfig, folder: Path, frames: int,
+                            resume_dir: Path | None = None) -> str:
+    """The message of a checkpoint write into `folder` that failed at `frames`: why, the last good checkpoint, how
+    to go on (resume_dir: the folder a resume names, a population's above its learner folders; default folder)."""
+    good = _checkpoints(folder)
+    last = f"the last good checkpoint is {good[-1]}" if good else "no earlier checkpoint of this run exists"
+    again = (f"resume with: {resume_command(cfg, resume_dir or folder)}" if good else
+             "start the run again with the same command")
+    return f"{err} (at {frames:,} frames); {last}, which is kept as it was. Once the cause is fixed, {again}"
 
 
 def _restore_aid(resume: dict, module: torch.nn.Module | None, key: str, option: str, off: str) -> None:
@@ -760,11 +785,14 @@ class Run:
     folder, the checkpoint it resumes (or None) and the log file attached for it (close() detaches it)."""
 
     def __init__(self, cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str,
-                 log_handler: logging.Handler | None):
+                 log_handler: logging.Handler | None, lock: "files.FileLock | None" = None):
         self.cfg, self.run_dir, self.resume, self.start_note = cfg, run_dir, resume, start_note
-        self._log_handler = log_handler
+        self._log_handler, self._lock = log_handler, lock
 
     def close(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
         if self._log_handler is not None:
             _RUN_LOG.removeHandler(self._log_handler)
             self._log_handler.close()
@@ -782,6 +810,8 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
     <run dir>/learner_k/; a resume then loads one checkpoint per learner (population.load_population_resume) and
     run.resume is {"cfg": the population's config, "frames", "learners": the K states, "paths": their files}."""
     hydra_dir = _hydra_output_dir()
+    lock: files.FileLock | None = None
+    created = False
     try:
         if population:
             from dobnet_trl.population import load_population_resume
@@ -796,14 +826,32 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
         torch.set_num_threads(resolve_threads(cfg))
         home = _resume_home(resume_paths, population)
         run_dir = _run_dir(cfg, home)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise TrainingError(f"the run folder {run_dir} is a file, not a folder: choose another hydra.run.dir "
+                                "(or train.run_dir)")
+        # One writer per run folder: a second start (or resume) there while the first runs is refused, before
+        # it looks at the folder's checkpoints (both would otherwise see none and write over each other).
+        created = not run_dir.exists()
+        lock = files.FileLock(run_dir / files.LOCK_NAME, f"run folder {run_dir}", say=_say)
+        try:
+            lock.acquire()
+        except files.LockHeld as err:
+            raise TrainingError(f"{err} (two trainings in one folder would overwrite each other's checkpoints)"
+                                ) from None
         in_place = home is not None and _same_dir(home, run_dir)
         folders = _checkpoint_folders(cfg, run_dir, population)
         for folder in folders:
             _refuse_existing(folder, resume_paths[0] if resume_paths else None, in_place,
                              overwrite=bool(cfg.train.overwrite), home=run_dir)
+        if resume is not None:
+            _refuse_finished(cfg, resume, resume_paths)
         run_dir.mkdir(parents=True, exist_ok=True)
     except BaseException:
         try:
+            if lock is not None:
+                lock.release()
+                if created:
+                    _discard_if_empty(run_dir)
             _discard_if_empty(hydra_dir)
         except OSError:  # tidying up must not hide the reason the start failed
             pass
@@ -814,7 +862,7 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
     handler = logging.FileHandler(run_dir / RUN_LOG_NAME, mode="a", encoding="utf-8")
     handler.setFormatter(logging.Formatter("[%(asctime)s] %(message)s"))
     _RUN_LOG.addHandler(handler)
-    run = Run(cfg, run_dir, resume, "", handler)
+    run = Run(cfg, run_dir, resume, "", handler, lock)
     try:
         if in_place:
             run.start_note = f"; resuming {resume_paths[0].name} ({int(resume['frames']):,} frames) in place"
@@ -835,6 +883,18 @@ def start_run(cfg: DictConfig, population: bool = False) -> Run:
         run.close()
         raise
     return run
+
+
+def _refuse_finished(cfg: DictConfig, resume: dict, paths: list[Path]) -> None:
+    """A resume with nothing left to train (its frames >= train.total_frames) is refused: it used to rewrite the
+    finished run's final.pt (a new file recording the lower budget), which a later extension then diverged from."""
+    done, total = int(resume["frames"]), int(cfg.train.total_frames)
+    if done >= total:
+        names = ", ".join(map(str, paths))
+        raise TrainingError(
+            f"{names} already holds {done:,} frames and train.total_frames={total}: nothing to train, and the "
+            f"finished run is left as it is. To train it further, pass train.total_frames above {done} "
+            f"(e.g. train.total_frames={2 * done if done else 1})")
 
 
 def _hydra_output_dir() -> Path | None:
@@ -1030,8 +1090,16 @@ def _load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:
     if not cfg.train.get("resume"):
         return None, None
     path = Path(cfg.train.resume)
+    if not path.exists():
+        raise TrainingError(f"train.resume={path}: no such file or folder (name a run folder or a checkpoint .pt)")
     if path.is_dir():
-        path = latest_checkpoint(path)
+        try:
+            path = latest_checkpoint(path)
+        except FileNotFoundError:
+            raise TrainingError(
+                f"train.resume={path}: the folder holds no checkpoint (final.pt or {CHECKPOINT_GLOB}), so there is "
+                "nothing to resume: a run stopped before its first checkpoint (train.checkpoint_every_frames) "
+                f"starts again from frame 0 with the same command and hydra.run.dir={path}") from None
     state = load_checkpoint(path)
     if state.get("method") != cfg.method.name:
         raise TrainingError(f"train.resume checkpoint {path} is for method {state.get('method')!r}, "
@@ -1131,7 +1199,7 @@ def resume_config(cfg: DictConfig, state: dict, path: Path | str = "the checkpoi
 # Training options newer than some checkpoints: a checkpoint without the key trained without the option, so its
 # resume goes on without it (should a default ever switch one on, it would otherwise change the run silently).
 ABSENT_MEANS = {"train.distance_reward": 0.0, "train.disturbance_bias": 0.0, "train.aux_disturbance_coeff": 0.0,
-                "train.normalize_return": False, "train.desired_kl": None}
+                "train.normalize_return": False, "train.desired_kl": None, "train.warm_start_critic": False}
 
 
 def _run_evaluation_instead(cfg: DictConfig) -> float:
@@ -1157,11 +1225,33 @@ def _run_evaluation_instead(cfg: DictConfig) -> float:
 
 
 # ---------------------------------------------------------------------------------------------------- config checks
+MAX_FRAMES = 1e13  # frames budgets above this are typos (1e30 once overflowed deep in the collector)
+
+
 def validate_config(cfg: DictConfig) -> None:
     if "method" not in cfg or cfg.method is None:
         raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
     if cfg.method.get("name") not in METHODS:
         raise TrainingError(unknown_method_message(cfg.method.get("name")))
+    try:  # before any folder or file: a vehicle that cannot be simulated, named by its key
+        check_vehicle_config(cfg.env)
+    except ValueError as err:
+        raise TrainingError(str(err)) from None
+    for key in ("total_frames", "frames_per_env", "checkpoint_every_frames"):
+        value = cfg.train.get(key)
+        if value is None and key == "checkpoint_every_frames":
+            continue
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise TrainingError(f"train.{key} must be a whole number of frames, got {value!r}") from None
+        if not math.isfinite(number) or number != int(number) or number > MAX_FRAMES:
+            raise TrainingError(f"train.{key} must be a whole number of frames up to {MAX_FRAMES:.0e} (about 50 "
+                                f"years at 6,000 frames/s), got {value!r}")
+    source = cfg.train.get("warm_start_from")
+    if source and not Path(str(source)).exists():
+        raise TrainingError(f"train.warm_start_from={source}: no such file or folder (name a checkpoint .pt or a "
+                            "run folder)")
     if int(cfg.train.frames_per_env) < 1:
         raise TrainingError(f"train.frames_per_env must be >= 1, got {cfg.train.frames_per_env}")
     # 0 RL frames is a run of the warm start alone: its clone is the final.pt (resume it with more frames for RL)
@@ -1281,6 +1371,12 @@ def check_overrides(overrides: list[str]) -> None:
     key_overrides = []
     for ov in parsed:
         key = ov.key_or_group
+        if key in ("hydra.run.dir", "hydra.sweep.dir") and not ov.is_sweep_override():
+            folder = Path(str(ov.value()))
+            blocker = next((p for p in [folder, *folder.parents] if p.exists() and not p.is_dir()), None)
+            if blocker is not None:  # hydra would fail creating it, with a traceback (FileExistsError)
+                raise TrainingError(f"{key}={folder}: {blocker} is a file, not a folder; choose another {key}")
+            continue
         if key.startswith("hydra") or ov.package:
             continue
         if key == "method":

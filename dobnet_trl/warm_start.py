@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Callable
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -61,6 +61,21 @@ class WarmStartResult:
     rounds: int = 0
     seconds: float = 0.0
     history: list[dict] = field(default_factory=list)  # per round: loss, the student's median distance 101-200...
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _short(value, limit: int = 160) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + " ..."
 
 
 def warm_start_source(path: str, method: str) -> tuple[dict, dict]:
@@ -263,13 +278,22 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
                  "num_envs": num_envs, "steps": steps,
                  "warm_start": {k: (str(v) if k == "warm_start" else v) for k, v in t.items()
                                 if str(k).startswith("warm_start") and k not in ("warm_start_from",
-                                                                                 "warm_start_critic_updates")}}
+                                                                                 "warm_start_critic_updates")},
+                 # the episodes' vehicle and disturbances, and the student itself: a continuation under another
+                 # disturbance= or env.u_max= once mixed both configs' episodes in one clone (issue 30, item 4)
+                 "env": OmegaConf.to_container(cfg.env, resolve=True),
+                 "disturbance": OmegaConf.to_container(cfg.disturbance, resolve=True),
+                 "disturbance_bias": float(t.get("disturbance_bias", 0.0) or 0.0),
+                 "method_cfg": OmegaConf.to_container(cfg.method, resolve=True)}
     first_round, first_epoch, elapsed = 0, 0, 0.0
     if progress is not None and Path(progress).is_file():
         state = load_checkpoint(progress)
         if state.get("signature") != signature:
-            raise TrainingError(f"{progress} holds the DAgger progress of another configuration "
-                                f"({state.get('signature')}, not {signature}): move it away to start afresh")
+            saved, now = _flat(state.get("signature") or {}), _flat(signature)
+            differ = [f"{k}: {_short(saved.get(k))} there, {_short(now.get(k))} now"
+                      for k in sorted(now.keys() | saved.keys()) if saved.get(k) != now.get(k)]
+            raise TrainingError(f"{progress} holds the DAgger progress of another configuration ({'; '.join(differ)})"
+                                ": continue it with that configuration, or move the file away to start afresh")
         actor.load_state_dict(state["actor"])
         optimizer.load_state_dict(state["optimizer"])
         for g, g_state in zip(generators, state["generators"]):

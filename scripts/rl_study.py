@@ -85,6 +85,21 @@ ARMS: dict[str, dict[str, str]] = {
     "parity_precaux_nr_kl": {**PARITY, **PRECISION, **AUX, **RETURN_NORM, "train.desired_kl": "0.01",
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},
 }
+# RL fine-tuning of the shipped pure-RL seeds (pretrained/rl/, the default recipe's 50 M frames): the same A2C goes
+# on from seed k's actor ("{seed}" below) with a fresh critic, fitted alone for its first 2,000 updates. Still pure
+# RL: the source actor never saw a teacher. The control arm only trains longer; the precision arm adds the two
+# training-only aids aimed at what the default misses (the last centimetres, steady pushes).
+FINE_TUNE = {**ARMS["paper_stable"], "train.warm_start_from": "pretrained/rl/dobnet_n64-large-s{seed}.pt",
+             "train.warm_start_critic_updates": "2000", "train.lr": "3.5e-4", "train.checkpoint_every_frames": "2000000"}
+ARMS["ft_cont"] = FINE_TUNE
+ARMS["ft_prec"] = {**FINE_TUNE, "train.distance_reward": "1.0", "train.disturbance_bias": "0.3"}
+# the same with the source run's critic (train.warm_start_critic) and half the rate: at 4 M frames the two arms
+# above had lost ground (held-out 0.261 / 0.282 m against the source's 0.215 m), the fresh critic's advantages
+# being the likely cause
+FINE_TUNE_CRITIC = {**FINE_TUNE, "train.warm_start_critic": "true", "train.warm_start_critic_updates": "200",
+                    "train.lr": "1.75e-4"}
+ARMS["ftc_cont"] = FINE_TUNE_CRITIC
+ARMS["ftc_prec"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "1.0", "train.disturbance_bias": "0.3"}
 
 
 def run_dir(arm: str, seed: int) -> Path:
@@ -92,7 +107,8 @@ def run_dir(arm: str, seed: int) -> Path:
 
 
 def train_command(arm: str, seed: int, frames: int) -> list[str]:
-    keys = {**ARMS[arm], "train.total_frames": str(frames), "seed": str(seed)}
+    keys = {**{k: v.replace("{seed}", str(seed)) for k, v in ARMS[arm].items()}, "train.total_frames": str(frames),
+            "seed": str(seed)}
     folder = run_dir(arm, seed)
     resume = [f"train.resume={folder}"] if any(folder.glob("*.pt")) else []
     return [sys.executable, "-m", "dobnet_trl.train", *[f"{k}={v}" for k, v in keys.items()], *resume,

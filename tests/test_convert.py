@@ -221,6 +221,25 @@ def test_record_cli_roundtrip_and_no_overwrite(tmp_path, capsys):
     assert float(read_force_csv(out)[1][399, 1]) == pytest.approx(-798.0)
 
 
+def test_record_cli_short_and_coarse_records_get_their_statistics(tmp_path, capsys):
+    """A 2-row, 20-s record once wrote its CSV and then crashed in peak_summary (issue 30, item 9): the window
+    statistics are now taken on the episodes' 0.05-s grid, and a record shorter than one window has none."""
+    import json
+
+    for rows, windows in ((["0,100,0,0", "20000,100,0,0"], 2), (["0,100,0,0", "5000,100,0,0"], 0)):
+        src, out = tmp_path / f"short{windows}.csv", tmp_path / f"short{windows}_force.csv"
+        write_user_record(src, rows)
+        capsys.readouterr()
+        assert run_cli("record", "--in", src, "--time-col", "t_ms", "--time-scale", "0.001", "--fx-col", "Fx",
+                       "--out", out) == 0
+        stats = json.loads(capsys.readouterr().out)["stats"]
+        assert out.is_file() and stats["windows"] == windows
+        if windows:
+            assert stats["peak_over_umax"]["max"] == pytest.approx(100 / 120, abs=1e-3)  # u_max 120 N
+        else:
+            assert stats["peak_over_umax"] is None and "shorter than one" in stats["note"]
+
+
 def test_record_cli_acceleration_uses_vehicle_inertia(tmp_path):
     src = tmp_path / "imu.csv"
     src.write_text("time,ax,ay,az\n" + "\n".join(f"{i * 0.1:.1f},1,2,-1" for i in range(200)) + "\n")

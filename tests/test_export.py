@@ -236,3 +236,43 @@ def test_training_env_takes_the_lean_path_with_the_same_batches(make_cfg, method
         starts = b["is_init"][:, 1:].reshape(*read.shape[:2], 1, 1)
         assert torch.equal(read, torch.where(starts, 0.0, written)), key
         assert written.abs().sum() > 0
+
+
+def _checkpoint_file(make_cfg, tmp_path, name="final.pt"):
+    from dobnet_trl.checkpoints import save_checkpoint
+
+    *_, checkpoint = _rollout(make_cfg, "a2c", steps=1)
+    path = tmp_path / name
+    save_checkpoint(path, checkpoint)
+    return path
+
+
+def test_export_never_writes_over_the_checkpoint_it_reads(make_cfg, tmp_path, capsys):
+    """`export run/final.pt --out run/final.pt` once replaced the checkpoint by the .pt2 (issue 30, item 1)."""
+    ckpt = _checkpoint_file(make_cfg, tmp_path)
+    before = ckpt.read_bytes()
+    for argv in ([str(ckpt), "--out", str(ckpt)], [str(ckpt), "--out", str(ckpt), "--force"],
+                 [str(tmp_path), "--out", str(ckpt), "--force"],  # the run folder names the same final.pt
+                 [str(ckpt), "--out", str(tmp_path / "c.pt2"), "--onnx", str(ckpt), "--force"]):
+        assert main(argv) == 1
+        assert "is the checkpoint being exported" in capsys.readouterr().err
+    other = tmp_path / "checkpoint_000000003200.pt"
+    other.write_bytes(before)
+    assert main([str(ckpt), "--out", str(other), "--force"]) == 1
+    assert "never replaces one" in capsys.readouterr().err
+    assert ckpt.read_bytes() == before and other.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint_000000003200.pt", "final.pt"]
+
+
+def test_export_replaces_an_existing_file_only_with_force(make_cfg, tmp_path, capsys):
+    ckpt = _checkpoint_file(make_cfg, tmp_path)
+    out = tmp_path / "controller.pt2"
+    out.write_text("an earlier export")
+    assert main([str(ckpt), "--out", str(out)]) == 1
+    assert f"{out} exists" in capsys.readouterr().err and out.read_text() == "an earlier export"
+    assert main([str(ckpt), "--out", str(out), "--force"]) == 0
+    module, info = load_exported(out)
+    assert info["method"] == "a2c"
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]  # staged, then renamed: no temporary left
+    assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt2")]) == 1
+    assert "no checkpoint at" in capsys.readouterr().err

@@ -127,7 +127,8 @@ def test_evaluate_checks_the_out_folder_before_the_run(tmp_path, monkeypatch):
     monkeypatch.setattr(ev, "evaluate", lambda cfg: ran.append(1))
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("x")
-    with pytest.raises(PermissionError, match="cannot write in folder"):
+    # once "cannot write in folder ...: File exists" (issue 30, item 11): the file in the way is named as such
+    with pytest.raises(NotADirectoryError, match="not_a_folder is a file, not a folder"):
         ev.run_evaluation(_eval_cfg(blocker / "rise.json"))
     assert not ran
 

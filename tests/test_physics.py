@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch
 
@@ -49,8 +51,17 @@ def test_params_validation(make_cfg):
         VehicleParams.from_config(c.env)
     c = make_cfg()
     c.env.linear_drag = -1.0
-    with pytest.raises(ValueError, match="non-negative"):
+    with pytest.raises(ValueError, match="env.linear_drag must be >= 0"):
         VehicleParams.from_config(c.env)
+    # issue 30, item 10: a negative mass once trained (mass + added mass was still > 0), u_max=1e30 ended in NaN
+    # actions blamed on the policy
+    for key, value, message in (("mass", -1.0, "env.mass must be > 0"), ("u_max", [1e30] * 3, "at most 1e+06 N"),
+                                ("u_max", [float("nan"), 1.0, 1.0], "env.u_max must be finite"),
+                                ("dt", 0.0, "env.dt must be > 0"), ("num_envs", 0, "env.num_envs must be an integer")):
+        c = make_cfg()
+        c.env[key] = value
+        with pytest.raises(ValueError, match=re.escape(message)):
+            VehicleParams.from_config(c.env)
 
 
 def test_free_decay_pure_linear_drag(make_base_env):

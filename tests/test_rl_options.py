@@ -246,3 +246,24 @@ def test_resuming_with_an_aid_the_checkpoint_lacks_is_refused_with_its_name(tmp_
         train(compose(["+method=dobnet_n64", f"train.resume={tmp_path}", "train.total_frames=320",
                        "train.aux_disturbance_coeff=1.0", "train.progress_bar=false", "logger=none"]))
     assert load_checkpoint(tmp_path / "final.pt")["frames"] == 160  # nothing written over
+
+
+def test_warm_start_critic_starts_the_fine_tuning_from_the_source_runs_critic(tmp_path):
+    """train.warm_start_critic (RL fine-tuning of an RL run): the critic comes from the source with the actor. At a
+    vanishing rate, one update leaves it the source's; without the option the critic is a fresh one."""
+    base = ["+method=a2c", *TINY, "train.algorithm=a2c"]
+    train(compose(base + [f"train.run_dir={tmp_path / 'source'}"]))
+    source = load_checkpoint(tmp_path / "source" / "final.pt")
+    for flag in (True, False):
+        run = tmp_path / f"tuned-{flag}"
+        train(compose(base + [f"train.run_dir={run}", f"train.warm_start_from={tmp_path / 'source' / 'final.pt'}",
+                              f"train.warm_start_critic={str(flag).lower()}", "train.total_frames=80", "seed=7",
+                              "train.lr=1e-9", "train.warm_start_critic_updates=0"]))
+        tuned = load_checkpoint(run / "final.pt")
+        for key, value in source["actor"].items():
+            torch.testing.assert_close(tuned["actor"][key], value, atol=1e-6, rtol=0)
+        same = all(torch.allclose(tuned["critic"][k], v, atol=1e-6) for k, v in source["critic"].items())
+        assert same is flag
+    with pytest.raises(TrainingError, match="train.warm_start_critic=true"):  # by name, for a population
+        train(compose(base + [f"train.run_dir={tmp_path / 'pop'}", "train.learners=2", "train.warm_start_critic=true",
+                              f"train.warm_start_from={tmp_path / 'source' / 'final.pt'}"]))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -409,6 +410,12 @@ def test_an_interrupted_warm_start_continues_from_its_progress_file_to_the_same_
     other = compose(["+method=dobnet_n64", *TINY, *overrides, "train.warm_start_lr=2e-3"])
     with pytest.raises(TrainingError, match="DAgger progress of another configuration"):
         warm_start(other, actor, lambda **kw: make_env(other, **kw), say=lambda _: None, progress=progress)
+    # another scenario or vehicle once continued silently, mixing both configs' episodes in one clone (issue 30)
+    for change, named in (("disturbance=small", "disturbance.name: 'large' there, 'small' now"),
+                          ("env.u_max=[60,60,60]", "env.u_max"), ("train.disturbance_bias=0.2", "disturbance_bias")):
+        other = compose(["+method=dobnet_n64", *TINY, *overrides, change])
+        with pytest.raises(TrainingError, match=re.escape(named)):
+            warm_start(other, actor, lambda **kw: make_env(other, **kw), say=lambda _: None, progress=progress)
 
 
 def test_a_population_warm_start_stopped_in_its_polish_continues_to_the_same_clones(tmp_path):

@@ -7,6 +7,7 @@ so every parameter is a per-axis vector and every operation is element-wise over
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -29,6 +30,7 @@ class VehicleParams:
     def from_config(
         cls, env_cfg: Mapping[str, Any], device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
     ) -> "VehicleParams":
+        check_vehicle_config(env_cfg)
         def vec(key: str) -> torch.Tensor:
             value = torch.as_tensor(env_cfg[key], dtype=dtype, device=device)
             if value.numel() == 1:
@@ -193,3 +195,60 @@ def quadratic_cost(state: torch.Tensor, force: torch.Tensor | None, state_cost: 
     if force is not None:
         cost = cost + (force.pow(2) * action_cost).sum(-1, keepdim=True)
     return cost
+
+
+# A thrust limit above this is not a thruster: at 1e30 N the float32 simulation overflows to NaN on the first step,
+# which was then reported as the policy's fault ("action is NaN or infinite"). 1e6 N is ~10,000x the paper's 120 N.
+U_MAX_LIMIT = 1.0e6
+
+
+def check_vehicle_config(env_cfg: Mapping[str, Any]) -> None:
+    """Refuse a vehicle that cannot be simulated, naming the key: non-finite or out-of-range numbers (mass <= 0,
+    negative added mass, drag or area, u_max <= 0 or above U_MAX_LIMIT, dt <= 0, ...). Raises ValueError."""
+    def numbers(key: str, size: int | None = 3) -> list[float]:
+        raw = env_cfg.get(key)
+        try:
+            out = [float(v) for v in torch.as_tensor(
+                list(raw) if not isinstance(raw, (str, int, float, torch.Tensor)) else raw, dtype=torch.float64
+            ).reshape(-1)]
+        except (TypeError, ValueError, RuntimeError):
+            raise ValueError(f"env.{key} must be numbers, got {raw!r}") from None
+        if size is not None and len(out) not in (1, size):
+            raise ValueError(f"env.{key} must be a number or a list of {size} numbers, got {raw!r}")
+        if not all(math.isfinite(v) for v in out):
+            raise ValueError(f"env.{key} must be finite, got {raw!r}")
+        return out
+
+    checks = {  # key: (size, lowest allowed, lowest inclusive, what it is)
+        "mass": (None, 0.0, False, "the rigid-body mass [kg]"),
+        "added_mass": (3, 0.0, True, "[kg]"),
+        "u_max": (3, 0.0, False, "the thrust limit [N]"),
+        "linear_drag": (3, 0.0, True, "[N s/m]"),
+        "drag_coefficient": (3, 0.0, True, ""),
+        "projected_area": (3, 0.0, True, "[m^2]"),
+        "water_density": (None, 0.0, True, "[kg/m^3]"),
+        "restoring_force": (3, -math.inf, True, "[N]"),
+    }
+    for key, (size, low, inclusive, what) in checks.items():
+        if key not in env_cfg:
+            continue
+        values = numbers(key, size)
+        if any(v < low or (v == low and not inclusive) for v in values):
+            sign = ">=" if inclusive else ">"
+            where = " on every axis" if size else ""
+            raise ValueError(f"env.{key} must be {sign} {low:g}{where} ({what}), got {env_cfg.get(key)!r}"
+                             .replace(" ()", ""))
+    if "u_max" in env_cfg and max(numbers("u_max")) > U_MAX_LIMIT:
+        raise ValueError(f"env.u_max must be at most {U_MAX_LIMIT:g} N per axis (a thrust limit; far larger values "
+                         f"overflow the simulation), got {env_cfg.get('u_max')!r}")
+    for key in ("dt",):
+        if key in env_cfg and not numbers(key, None)[0] > 0:
+            raise ValueError(f"env.{key} must be > 0 (the control period [s]), got {env_cfg.get(key)!r}")
+    for key in ("substeps", "max_steps", "num_envs"):
+        if key in env_cfg and env_cfg.get(key) is not None:
+            value = numbers(key, None)[0]
+            if value < 1 or value != int(value):
+                raise ValueError(f"env.{key} must be an integer >= 1, got {env_cfg.get(key)!r}")
+    for key in ("init_position_range", "init_velocity_range"):
+        if key in env_cfg and numbers(key, None)[0] < 0:
+            raise ValueError(f"env.{key} must be >= 0, got {env_cfg.get(key)!r}")

@@ -13,6 +13,8 @@ from dobnet_trl.records.common import ConvertError, OUTPUT_COLUMNS, WINDOW_STEPS
 from dobnet_trl.records.csv_input import uniform_resample
 from dobnet_trl.records.vehicle import load_vehicle
 
+STATS_DT = 0.05  # s: the grid of the window statistics (the episodes' step, env.dt)
+
 
 def window_peaks(force: np.ndarray, u_max: np.ndarray, steps: int = WINDOW_STEPS) -> np.ndarray:
     """Peak |d_i| / u_max_i per axis over consecutive non-overlapping windows of `steps` periods ([W, 3]).
@@ -68,7 +70,12 @@ def quantiles(x: np.ndarray, qs: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
 def peak_summary(peaks: np.ndarray) -> dict[str, Any]:
-    """peaks [W, 3] per-axis window peak / u_max -> distribution of the max over axes, and per axis."""
+    """peaks [W, 3] per-axis window peak / u_max -> distribution of the max over axes, and per axis. A record shorter
+    than one window has no window statistics (None), said in "note"."""
+    if len(peaks) == 0:
+        return {"windows": 0, "peak_over_umax": None, "fraction_in_1.0_1.5": None, "fraction_above_1.0": None,
+                "per_axis_median_peak_over_umax": None,
+                "note": f"shorter than one {WINDOW_STEPS * STATS_DT:g}-s window: no window-peak statistics"}
     overall = peaks.max(axis=1)
     return {
         "windows": int(len(peaks)),
@@ -79,9 +86,15 @@ def peak_summary(peaks: np.ndarray) -> dict[str, Any]:
     }
 
 
-def record_stats(time: np.ndarray, force: np.ndarray, u_max: np.ndarray) -> dict[str, Any]:
-    """Duration, per-axis rms/mean and the distribution of the 10-s window peak (non-overlapping windows)."""
-    peaks = window_peaks(force, u_max)
+def record_stats(time: np.ndarray, force: np.ndarray, u_max: np.ndarray, grid_dt: float = STATS_DT) -> dict[str, Any]:
+    """Duration, per-axis rms/mean and the distribution of the 10-s window peak (non-overlapping windows, on the
+    0.05-s grid the episodes replay: a record sampled otherwise is interpolated onto it for the peaks)."""
+    steps = np.diff(time)
+    if len(time) > 1 and not np.allclose(steps, grid_dt, rtol=1e-6, atol=1e-9):
+        _, gridded = uniform_resample(time, force, grid_dt)
+    else:
+        gridded = force
+    peaks = window_peaks(gridded, u_max)
     return {
         "duration_s": round(float(time[-1] - time[0]), 2),
         "samples": int(len(time)),
@@ -121,7 +134,7 @@ def run_stats(args: argparse.Namespace) -> dict[str, Any]:
         if np.max(np.abs(np.diff(t) - args.dt)) > 1e-6:
             t, f = uniform_resample(t, f, args.dt)
         records.append(f)
-        report["files"][str(name)] = record_stats(t, f, vehicle.u_max)
+        report["files"][str(name)] = record_stats(t, f, vehicle.u_max, grid_dt=args.dt)
     if len(records) > 1:
         report["sum_random_offsets"] = summed_window_stats(records, vehicle.u_max, args.windows, args.seed)
     return report

@@ -36,8 +36,8 @@ def convert_record(args: argparse.Namespace) -> dict[str, Any]:
     if args.dt is not None:
         time, values = uniform_resample(time, values, args.dt)
     time = time - time[0]
+    stats = record_stats(time, values, vehicle.u_max)  # before the write: a failure here leaves no output behind
     write_force_csv(args.out, time, values, args.force, precision=args.precision, time_precision=6)
     if time[-1] < WINDOW_STEPS * 0.05:
         print(f"warning: {args.out} lasts {time[-1]:.2f} s, shorter than one 10-s episode", file=sys.stderr)
-    return {"kind": "record", "input": Path(args.input).name, "quantity": args.quantity,
-            "stats": record_stats(time, values, vehicle.u_max)}
+    return {"kind": "record", "input": Path(args.input).name, "quantity": args.quantity, "stats": stats}
