@@ -44,4 +44,5 @@ hydra:
     dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null
   job:
+    name: compare          # as under python -m dobnet_trl.compare, also for the dobnet-compare command
     chdir: false

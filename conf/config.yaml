@@ -114,6 +114,8 @@ train:
   log_every_updates: 50
 
 hydra:
+  job:
+    name: train             # as under python -m dobnet_trl.train, also for the dobnet-train command
   # train writes .hydra/ itself, once the run folder checks passed (a refused run must not rewrite the record of
   # the run beside its checkpoints; a resumed run records the checkpoint's config): dobnet_trl.train._write_hydra_files
   output_subdir: null

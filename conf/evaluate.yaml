@@ -42,4 +42,5 @@ hydra:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null
   job:
+    name: evaluate          # as under python -m dobnet_trl.evaluate, also for the dobnet-evaluate command
     chdir: false

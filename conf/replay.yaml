@@ -41,4 +41,5 @@ hydra:
     dir: outputs/replay/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null
   job:
+    name: replay          # as under python -m dobnet_trl.replay, also for the dobnet-replay command
     chdir: false

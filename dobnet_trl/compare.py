@@ -313,6 +313,8 @@ def main(cfg: DictConfig) -> None:
         run_comparison(cfg)
     except (OSError, ValueError, TrainingError) as err:  # a refusal or bad input: its message, no traceback
         raise SystemExit(f"compare: error: {err}") from None
+    finally:
+        files.discard_hydra_folder()  # hydra's outputs/compare/<time>/ holds nothing (the results go to out_dir=)
 
 
 if __name__ == "__main__":

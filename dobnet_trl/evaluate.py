@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -330,7 +331,21 @@ def main(cfg: DictConfig) -> None:
         run_evaluation(cfg)
     except (OSError, ValueError, TrainingError) as err:  # bad input or a refused out=: one line, no traceback
         raise SystemExit(f"evaluate: error: {err}") from None
+    finally:
+        files.discard_hydra_folder()  # hydra's outputs/evaluate/<time>/ holds nothing (the results go to out=)
+
+
+def cli(argv: list[str] | None = None) -> None:
+    """`python -m dobnet_trl.evaluate`: an unknown +method= is one line with the valid names (hydra would print a
+    schema traceback), then the hydra app."""
+    from dobnet_trl.config import unknown_method_message
+
+    for arg in sys.argv[1:] if argv is None else argv:
+        key, _, value = arg.lstrip("+").partition("=")
+        if key == "method" and value not in METHODS:
+            raise SystemExit(f"evaluate: error: {unknown_method_message(value)}")
+    main()
 
 
 if __name__ == "__main__":
-    main()
+    cli()

@@ -6,9 +6,9 @@ dobnet_trl/models.py) becomes a plain `nn.Module` with the recurrent state as ex
     step(*inputs, *hiddens) -> (action, *next_hiddens)
 
 `inputs` are the method's input keys in its order (DOB-Net: observation [B, 6], prev_action [B, 3] = the applied
-force u_{t-1}, zero at an episode start) and `hiddens` its GRU states in order, each [B, H] (DOB-Net: h_observer,
-h_dynamics). So for DOB-Net: `step(observation, prev_action, h_observer, h_dynamics) -> (action, h_observer',
-h_dynamics')`. Resetting at an episode start is the caller's job: pass zeros. The action is the deterministic
+force u_{t-1}, zero at an episode start) and `hiddens` its GRU states in order, each [B, H], named as in the
+TorchRL actor (DOB-Net: observer_hidden, dynamics_hidden). So for DOB-Net: `step(observation, prev_action,
+observer_hidden, dynamics_hidden) -> (action, next_observer_hidden, next_dynamics_hidden)`. Resetting at an episode start is the caller's job: pass zeros. The action is the deterministic
 one, exactly what TorchRL's `ExplorationType.DETERMINISTIC` gives (`deterministic_sample`), in newtons: for the
 Gaussian head (`method.distribution: normal`, an IndependentNormal on u_max * tanh(.)) its mean; for the TanhNormal
 head the Normal's mean through its transforms, u_max * clamp(tanh(loc), +-(1 - 1e-6)). Both stay inside +-u_max,
@@ -278,6 +278,12 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     try:
         out, *onnx = output_paths(args.checkpoint, args.out, args.onnx, args.force)
+        if onnx:
+            try:
+                import onnx as _onnx  # noqa: F401  (the [export] extra: checked before anything is written)
+            except ImportError:
+                raise ValueError("--onnx needs the onnx package (and onnxruntime to check the model): "
+                                 "pip install -e '.[export]'") from None
         step, info = controller_from_checkpoint(args.checkpoint)
     except (OSError, ValueError, TrainingError) as err:  # a refusal or an unreadable checkpoint: one line
         print(f"export: error: {err}", file=sys.stderr)

@@ -8,6 +8,7 @@ into place only once everything is written.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import tempfile
@@ -238,3 +239,52 @@ def lock_path_for(target: str | os.PathLike) -> Path:
     """The lock file of an output file: beside it, `<name>.lock`."""
     target = Path(target)
     return target.with_name(f"{target.name}.lock")
+
+
+# ---------------------------------------------------------------------------------------------------- hydra's folders
+def hydra_output_dir() -> Path | None:
+    """The running hydra job's output folder, or None outside a hydra app."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except (ImportError, ValueError):
+        return None
+
+
+def discard_if_empty(folder: Path | None) -> None:
+    """Remove a folder that holds nothing but empty log files (what hydra creates before train runs), and
+    hydra's default folders above it (outputs/<date>/) when they are left empty too."""
+    if folder is None or not folder.is_dir():
+        return
+    entries = list(folder.iterdir())
+    if any(not (e.is_file() and not e.is_symlink() and e.suffix == ".log" and e.stat().st_size == 0)
+           for e in entries):
+        return
+    for handler in list(logging.getLogger().handlers):  # hydra's file handler keeps the log open
+        if isinstance(handler, logging.FileHandler) and _same_dir(Path(handler.baseFilename).parent, folder):
+            logging.getLogger().removeHandler(handler)
+            handler.close()
+    for entry in entries:
+        entry.unlink()
+    folder.rmdir()
+    # hydra's default folders above it (outputs/<date>/, outputs/<command>/) when they are left empty too
+    parent = folder.parent
+    while "outputs" in parent.parts and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        if parent.name == "outputs":
+            break
+        parent = parent.parent
+
+
+def _same_dir(a: Path, b: Path) -> bool:
+    return os.path.abspath(a) == os.path.abspath(b)
+
+
+def discard_hydra_folder() -> None:
+    """At a command's end: hydra's folder of this job (outputs/<command>/<time>/) if it holds nothing but empty
+    logs (evaluate, compare and replay print; they write their results where out= / out_dir= say)."""
+    try:
+        discard_if_empty(hydra_output_dir())
+    except OSError:
+        pass

@@ -202,6 +202,8 @@ def main(cfg: DictConfig) -> None:
         run_replay(cfg)
     except (ValueError, OSError, CheckpointError) as err:  # bad input: ReplayError, a checkpoint's method, out=
         raise SystemExit(f"replay: error: {err}") from None
+    finally:
+        files.discard_hydra_folder()  # hydra's outputs/replay/<time>/ holds nothing (the animation goes to out=)
 
 
 if __name__ == "__main__":

@@ -1063,26 +1063,7 @@ def _move_hydra_log(hydra_dir: Path, run_dir: Path) -> None:
 
 
 def _discard_if_empty(folder: Path | None) -> None:
-    """Remove a folder that holds nothing but empty log files (what hydra creates before train runs), and
-    hydra's default folders above it (outputs/<date>/) when they are left empty too."""
-    if folder is None or not folder.is_dir():
-        return
-    entries = list(folder.iterdir())
-    if any(not (e.is_file() and not e.is_symlink() and e.suffix == ".log" and e.stat().st_size == 0)
-           for e in entries):
-        return
-    for handler in list(logging.getLogger().handlers):  # hydra's file handler keeps the log open
-        if isinstance(handler, logging.FileHandler) and _same_dir(Path(handler.baseFilename).parent, folder):
-            logging.getLogger().removeHandler(handler)
-            handler.close()
-    for entry in entries:
-        entry.unlink()
-    folder.rmdir()
-    parent = folder.parent
-    if re.fullmatch(r"\d{4}-\d{2}-\d{2}", parent.name) and not any(parent.iterdir()):
-        parent.rmdir()
-        if parent.parent.name == "outputs" and not any(parent.parent.iterdir()):
-            parent.parent.rmdir()
+    files.discard_if_empty(folder)
 
 
 def _load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:

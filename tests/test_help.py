@@ -58,3 +58,17 @@ def test_plotting_help_and_table(capsys):
     assert table.splitlines()[2].startswith("| RISE | 0.361 | 0.175 |") and "| Traj. opt. |" in table
     shipped = (REPO / "docs" / "results.md").read_text()  # the shipped models' table there, row for row
     assert all(shipped.count(row) == 1 for row in table.strip().splitlines()[2:])
+
+
+def test_every_command_has_a_console_script_pointing_at_its_entry_point():
+    """`dobnet-train`, `dobnet-evaluate`, ... (pyproject [project.scripts]) are the `python -m` commands."""
+    import importlib
+    import tomllib
+    from pathlib import Path
+
+    scripts = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())["project"]["scripts"]
+    for name in ("train", "evaluate", "compare", "replay", "export", "convert"):
+        target = scripts[f"dobnet-{name}"]
+        module, _, function = target.partition(":")
+        assert module == f"dobnet_trl.{name}"
+        assert callable(getattr(importlib.import_module(module), function)), target

@@ -227,3 +227,31 @@ def test_compare_reuses_a_result_only_for_the_same_vehicle_and_method_settings(t
     assert "dobc: reusing" in capsys.readouterr().out
     with pytest.raises(FileExistsError, match="records no settings fingerprint"):
         _compare(out, "env.mass=200")
+
+
+@pytest.mark.heavy
+def test_evaluate_refusals_are_one_error_line(finished, tmp_path):
+    """Issue 30 item 11 and issue 31 item 4: hydra tracebacks of 12-36 lines became one `evaluate: error:` line."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    blocker = tmp_path / "file.pt"
+    blocker.write_text("x")
+    cases = [
+        ([f"out={blocker}/x.json"], "is a file, not a folder"),
+        ([f"checkpoint={finished / 'final.pt'}"], "holds method 'a2c', not 'dobnet_n64'"),
+        ([f"checkpoint={tmp_path / 'missing.pt'}"], "does not exist"),
+        (["disturbance=recorded", f"disturbance.path={tmp_path / 'missing.csv'}"], "file not found"),
+    ]
+    for extra, message in cases:
+        method = "+method=rise" if "disturbance=recorded" in extra or "out=" in extra[0] else "+method=dobnet_n64"
+        done = subprocess.run([sys.executable, "-m", "dobnet_trl.evaluate", method, "episodes=2", *extra],
+                              cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 1, (extra, done.stderr)
+        assert done.stderr.startswith("evaluate: error:") and message in done.stderr, (extra, done.stderr)
+        assert done.stderr.strip().count("\n") == 0, done.stderr
+    done = subprocess.run([sys.executable, "-m", "dobnet_trl.evaluate", "+method=nosuch"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1 and done.stderr.startswith("evaluate: error: unknown method 'nosuch'")
+    ok = subprocess.run([sys.executable, "-m", "dobnet_trl.evaluate", "+method=rise", "episodes=2"], cwd=tmp_path,
+                        env=env, capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0 and "rise on large" in ok.stdout
+    assert not (tmp_path / "outputs").exists()  # issue 31, item 6: no empty outputs/evaluate/<time>/ left behind
