@@ -16,6 +16,16 @@ overwrite: false        # reuse existing per-method JSONs unless true
 example_episode: 0      # the episode drawn in the 3-D and observer figures
 boxplot_log: false      # a log distance axis in distance_boxplot.png (on small the distances span decades)
 extra_overrides: []     # passed to every evaluate call
+# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/robustness.md): the simulated vehicle, sensors and
+# sea differ from what the controllers were built or trained for; the controllers keep their nominal model.
+perturb:
+  mass_scale: 1.0        # mass and added mass x this
+  drag_scale: 1.0        # linear and quadratic drag x this
+  thrust_scale: 1.0      # the real thrust limit x this (the controllers still believe u_max)
+  amplitude_scale: 1.0   # every disturbance sample x this
+  position_noise: 0.0    # std of the position the controller reads [m]
+  velocity_noise: 0.0    # std of the velocity it reads [m/s]
+  delay_steps: 0         # the controller reads the state of this many control periods ago
 
 hydra:
   help:

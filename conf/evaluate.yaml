@@ -14,6 +14,16 @@ out: null            # metrics JSON (an .npz of trajectories is written beside i
 overwrite: false     # ... unless overwrite=true
 oracle: null         # path of the trajopt JSON on the same realisations -> median_ratio_to_oracle
 save_arrays: true
+# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/robustness.md): the simulated vehicle, sensors and
+# sea differ from what the controllers were built or trained for; the controllers keep their nominal model.
+perturb:
+  mass_scale: 1.0        # mass and added mass x this
+  drag_scale: 1.0        # linear and quadratic drag x this
+  thrust_scale: 1.0      # the real thrust limit x this (the controllers still believe u_max)
+  amplitude_scale: 1.0   # every disturbance sample x this
+  position_noise: 0.0    # std of the position the controller reads [m]
+  velocity_noise: 0.0    # std of the velocity it reads [m/s]
+  delay_steps: 0         # the controller reads the state of this many control periods ago
 
 hydra:
   help:

@@ -42,7 +42,7 @@ def scenario_overrides(cfg: DictConfig) -> list[str]:
     env.u_max= or env.mass= the comparison was given."""
     base = compose([f"disturbance={cfg.disturbance.name}"], config_name="compare")
     overrides = []
-    for section in ("env", "disturbance"):
+    for section in ("env", "disturbance", "perturb"):
         given = _flat(OmegaConf.to_container(cfg[section], resolve=True))
         default = _flat(OmegaConf.to_container(base[section], resolve=True))
         for key, value in given.items():

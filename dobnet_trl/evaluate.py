@@ -28,6 +28,8 @@ from dobnet_trl import files
 from dobnet_trl.checkpoints import TrainingError
 from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
 from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.envs.perturb import NOMINAL as PERTURB_KEYS
+from dobnet_trl.envs.perturb import TRUE_OBSERVATION, apply_perturbation, check_perturbation, is_nominal
 from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
@@ -90,6 +92,8 @@ def rollout_method(cfg: DictConfig, episodes: int, seed: int, checkpoint: str | 
     env = make_env_from_config(cfg, num_envs=episodes, seed=seed, history=True)
     base = env.base_env
     policy = make_policy(cfg, env, checkpoint)  # may append primers: reset after
+    # perturb.*: built from the nominal env, the policy now meets another vehicle, sensors or sea
+    apply_perturbation(env, cfg.get("perturb"), cfg.env, seed)
     td0 = env.reset()
     info: dict[str, Any] = {"realisation": base.episode_realisation()}
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -106,11 +110,14 @@ def settings_fingerprint(cfg: DictConfig) -> str:
     (disturbance) and the method's own settings (e.g. a controller's gains). compare reuses a stored result only
     when it matches (an override such as method.wn=0.5 or env.mass=200 once reused the default's result)."""
     content = {key: OmegaConf.to_container(cfg[key], resolve=True) for key in ("env", "disturbance", "method")}
+    if not is_nominal(cfg.get("perturb")):  # nominal: the same fingerprint as before perturb existed
+        content["perturb"] = check_perturbation(cfg.get("perturb"))
     return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Metrics JSON content and per-episode arrays (for plots) of one method on one scenario."""
+    perturb = check_perturbation(cfg.get("perturb"))  # a bad perturb.* key or value: before any rollout
     settings = settings_fingerprint(cfg)  # before anything below fills in the config
     episodes, seed = int(cfg.episodes), int(cfg.seed)
     if episodes < 1:
@@ -124,7 +131,9 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     start = time.perf_counter()
     rollout, info = rollout_method(cfg, episodes, seed, checkpoint)
     wall = time.perf_counter() - start
-    position = rollout["next", "observation"][..., :3]
+    # the true state (with perturb's noise or delay, "observation" is what the controller read)
+    truth = TRUE_OBSERVATION if TRUE_OBSERVATION in rollout["next"].keys() else "observation"
+    position = rollout["next", truth][..., :3]
     distance = position.norm(dim=-1)
     if not torch.isfinite(distance).all():
         raise FloatingPointError(f"method {cfg.method.name}: the rollout produced non-finite states")
@@ -141,13 +150,16 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         return_median=float(ret.median()),
         cost_mean=float(-ret.mean()),
         action_saturation_fraction=float(
-            (rollout["next", "applied_action"].abs() >= rollout.get("action").new_tensor(cfg.env.u_max) - 1e-3).float().mean()
+            (rollout["next", "applied_action"].abs() >= rollout.get("action").new_tensor(cfg.env.u_max)
+             * perturb["thrust_scale"] - 1e-3).float().mean()  # the limit the vehicle clips at
         ),
         disturbance_peak_over_umax=_quantiles(
             rollout["next", "disturbance"].abs().amax(1) / rollout["action"].new_tensor(cfg.env.u_max)
         ),
         wall_time_s=wall,
     )
+    if not is_nominal(perturb):
+        metrics["perturb"] = perturb
     if kind == "learned":  # which weights: compare reuses a learned method's result only for the same file
         metrics.update(checkpoint=str(checkpoint), checkpoint_sha256=hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest())
     if "solve_time_s" in info:
@@ -344,6 +356,9 @@ def cli(argv: list[str] | None = None) -> None:
         key, _, value = arg.lstrip("+").partition("=")
         if key == "method" and value not in METHODS:
             raise SystemExit(f"evaluate: error: {unknown_method_message(value)}")
+        if key.startswith("perturb.") and key.split(".", 1)[1] not in PERTURB_KEYS:
+            raise SystemExit(f"evaluate: error: unknown key {key!r}; valid: "
+                             f"{', '.join('perturb.' + k for k in PERTURB_KEYS)}")
     main()
 
 

@@ -118,6 +118,17 @@ class AUVEnv(EnvBase):
         self._preview_inv_u_max = (1.0 / self.params.u_max).to(torch.float32).repeat(len(self.preview_steps))
         self.rng = torch.Generator(device=device)
         self._set_seed(0 if seed is None else seed)
+        self.disturbance_scale = 1.0
+        self.simulated_params = self.params  # the vehicle integrated; set_simulated_vehicle makes it differ
+
+    def set_simulated_vehicle(self, params: VehicleParams) -> None:
+        """Integrate (and clip the thrust to) `params` from now on, while `self.params` (what the controllers
+        built from this env read as their model, and the disturbance's u_max units) stays the nominal vehicle:
+        the evaluation-time model mismatch of `perturb.*` (dobnet_trl/envs/perturb.py)."""
+        self.simulated_params = params.to(device=self.device, dtype=self.sim_dtype)
+        self._integrate = Integrator(self.simulated_params, self.dt, self.substeps)
+        self._u_max = self.simulated_params.u_max
+        self._u_min = -self.simulated_params.u_max
 
     # ----------------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -189,6 +200,8 @@ class AUVEnv(EnvBase):
         pos = (2 * torch.rand(k, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_position_range
         vel = (2 * torch.rand(k, 3, generator=self.rng, device=dev, dtype=dt) - 1) * self.init_velocity_range
         table = self.disturbance.sample(k, self.rng, dev, dt)
+        if self.disturbance_scale != 1.0:  # perturb.amplitude_scale (evaluation only): the same draws, scaled
+            table = table * self.disturbance_scale
         return pos, vel, table
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

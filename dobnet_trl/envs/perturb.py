@@ -1,0 +1,122 @@
+"""Evaluation-time perturbations (`perturb.*` of evaluate and compare): the vehicle, its sensors and the sea differ
+from what the controllers were built or trained for, while every controller keeps its nominal model.
+
+- `mass_scale` (mass and added mass), `drag_scale` (linear and quadratic drag), `thrust_scale` (the real thrust
+  limit: the vehicle clips at thrust_scale x u_max, the controllers still believe u_max): the simulated vehicle
+  only (`AUVEnv.set_simulated_vehicle`); DOBC and the predictive MPC keep planning with the nominal one.
+- `amplitude_scale`: every disturbance sample x this (beyond the training range above 1).
+- `position_noise`, `velocity_noise` (std in m, m/s, Gaussian, independent per step and axis) and `delay_steps`
+  (the controller sees the state of k control periods ago; at an episode's start, its first state): what the
+  policy reads as "observation". The true state stays in "true_observation", which the metrics use.
+
+The defaults (all scales 1, no noise, no delay) leave the evaluation bit-identical to one without `perturb`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Transform
+
+from dobnet_trl.envs.physics import VehicleParams
+
+NOMINAL = {"mass_scale": 1.0, "drag_scale": 1.0, "thrust_scale": 1.0, "amplitude_scale": 1.0,
+           "position_noise": 0.0, "velocity_noise": 0.0, "delay_steps": 0}
+TRUE_OBSERVATION = "true_observation"
+
+
+def check_perturbation(perturb: Mapping[str, Any] | None) -> dict[str, float]:
+    """perturb.* as numbers, every key known and in range (ValueError naming the key otherwise)."""
+    given = dict(perturb or {})
+    unknown = sorted(set(given) - set(NOMINAL))
+    if unknown:
+        raise ValueError(f"unknown perturb key(s) {unknown}; valid: {', '.join(NOMINAL)}")
+    out: dict[str, float] = {}
+    for key, default in NOMINAL.items():
+        try:
+            value = float(given.get(key, default))
+        except (TypeError, ValueError):
+            raise ValueError(f"perturb.{key} must be a number, got {given.get(key)!r}") from None
+        if not math.isfinite(value):
+            raise ValueError(f"perturb.{key} must be finite, got {given.get(key)!r}")
+        if key.endswith("_scale") and value <= 0:
+            raise ValueError(f"perturb.{key} must be > 0 (1: nominal), got {value:g}")
+        if key.endswith("_noise") and value < 0:
+            raise ValueError(f"perturb.{key} must be >= 0 (a standard deviation), got {value:g}")
+        if key == "delay_steps" and (value < 0 or value != int(value)):
+            raise ValueError(f"perturb.delay_steps must be an integer >= 0, got {given.get(key)!r}")
+        out[key] = int(value) if key == "delay_steps" else value
+    return out
+
+
+def is_nominal(perturb: Mapping[str, Any] | None) -> bool:
+    return check_perturbation(perturb) == {k: (int(v) if k == "delay_steps" else float(v)) for k, v in NOMINAL.items()}
+
+
+def perturbed_vehicle(env_cfg: Mapping[str, Any], perturb: Mapping[str, float]) -> VehicleParams:
+    """The simulated vehicle: env_cfg's with its mass, drag and thrust limit scaled."""
+    def scaled(key: str, factor: float):
+        value = env_cfg[key]
+        return [float(v) * factor for v in value] if not isinstance(value, (int, float)) else float(value) * factor
+
+    cfg = dict(env_cfg)
+    cfg.update(mass=scaled("mass", perturb["mass_scale"]), added_mass=scaled("added_mass", perturb["mass_scale"]),
+               linear_drag=scaled("linear_drag", perturb["drag_scale"]),
+               drag_coefficient=scaled("drag_coefficient", perturb["drag_scale"]),
+               u_max=scaled("u_max", perturb["thrust_scale"]))
+    return VehicleParams.from_config(cfg)
+
+
+class CorruptObservation(Transform):
+    """What the controller reads: the state `delay_steps` control periods old, plus Gaussian noise (std
+    position_noise on the first three entries, velocity_noise on the last three), drawn from its own seeded
+    generator. The true observation is kept as "true_observation". Evaluation only: whole-batch resets."""
+
+    def __init__(self, position_noise: float, velocity_noise: float, delay_steps: int, seed: int):
+        super().__init__(in_keys=["observation"], out_keys=["observation"])
+        self.delay = int(delay_steps)
+        self.std = torch.tensor([position_noise] * 3 + [velocity_noise] * 3)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._history: torch.Tensor | None = None  # [delay + 1, N, 6], newest last
+
+    def _corrupt(self, td: TensorDictBase, fresh: bool) -> TensorDictBase:
+        true = td.get("observation")
+        if fresh or self._history is None:
+            self._history = true.unsqueeze(0).repeat(self.delay + 1, *([1] * true.dim()))
+        else:
+            self._history = torch.cat([self._history[1:], true.unsqueeze(0)], 0)
+        seen = self._history[0]
+        if bool((self.std > 0).any()):
+            noise = torch.randn(seen.shape, generator=self.generator, dtype=seen.dtype) * self.std.to(seen.dtype)
+            seen = seen + noise.to(seen.device)
+        td.set(TRUE_OBSERVATION, true.clone())
+        td.set("observation", seen)
+        return td
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._corrupt(next_tensordict, fresh=False)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._corrupt(tensordict_reset, fresh=True)
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec[TRUE_OBSERVATION] = observation_spec["observation"].clone()
+        return observation_spec
+
+
+def apply_perturbation(env, perturb: Mapping[str, Any] | None, env_cfg: Mapping[str, Any], seed: int) -> None:
+    """Perturb a built TransformedEnv in place, after its policy was built from the nominal env and before its
+    first reset; a no-op for the nominal perturbation."""
+    p = check_perturbation(perturb)
+    base = env.base_env
+    if (p["mass_scale"], p["drag_scale"], p["thrust_scale"]) != (1.0, 1.0, 1.0):
+        base.set_simulated_vehicle(perturbed_vehicle(env_cfg, p))
+    base.disturbance_scale = p["amplitude_scale"]
+    if p["position_noise"] or p["velocity_noise"] or p["delay_steps"]:
+        # first in the chain: every later transform (the previous action, history frames) and the policy see the
+        # corrupted observation
+        env.insert_transform(0, CorruptObservation(p["position_noise"], p["velocity_noise"], p["delay_steps"],
+                                                   seed=int(seed) + 7919))
