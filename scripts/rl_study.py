@@ -100,6 +100,10 @@ FINE_TUNE_CRITIC = {**FINE_TUNE, "train.warm_start_critic": "true", "train.warm_
                     "train.lr": "1.75e-4"}
 ARMS["ftc_cont"] = FINE_TUNE_CRITIC
 ARMS["ftc_prec"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "1.0", "train.disturbance_bias": "0.3"}
+# ftc_prec held 14.1 cm under the 0.5 u_max push (its source 8.7 cm): the training push up to the test's 0.5 u_max
+# and a 3x precision term, at the fresh-critic arms' rate
+ARMS["ftc_push"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "3.0", "train.disturbance_bias": "0.5",
+                    "train.lr": "3.5e-4"}
 
 
 def run_dir(arm: str, seed: int) -> Path:
@@ -243,7 +247,9 @@ def cmd_table(args: argparse.Namespace) -> None:
              "converged radius, the paper's return, the `large` model on the measured records (`collected`) and "
              "the steady error under a constant 0.5 u_max push. Median (min-max) over seeds. For scale: RISE "
              "0.175 m / R 0.400 m / return -47.5 / collected 0.006 m / push 0.05 cm; DOBC 0.199 m / 0.425 m / "
-             "-52.2 / 0.007 m / 0.00 cm; SB3 PPO (MLP, 2.46 M frames) 0.213 m.", "",
+             "-52.2 / 0.007 m / 0.00 cm; SB3 PPO (MLP, 2.46 M frames) 0.213 m. The `ft*` arms fine-tune the "
+             "shipped seeds (paper_stable, 50 M frames; seed k from seed k's model: s0 there measured 0.200 m / "
+             "R 0.346 m / -48.7 / collected 0.049 m / push 8.68 cm): their frames are on top of its 50 M.", "",
              "| arm | seeds | frames | chosen at | d 101-200 [m] | converged R [m] | return | collected [m] | "
              "push error [cm] | final ckpt: d 101-200 [m] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for arm, rs in arms.items():
