@@ -21,19 +21,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from dobnet_trl import files, plotting
 from dobnet_trl.checkpoints import TrainingError
-from dobnet_trl.config import CONF_DIR, METHODS, compose, method_kind, resolve_threads
+from dobnet_trl.config import CONF_DIR, METHODS, compose, flatten, method_kind, resolve_threads
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation, settings_fingerprint
 from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
-
-
-def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(tree, dict):
-        return {prefix[:-1]: tree}
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        out.update(_flat(value, f"{prefix}{key}."))
-    return out
 
 
 def scenario_overrides(cfg: DictConfig) -> list[str]:
@@ -43,8 +34,8 @@ def scenario_overrides(cfg: DictConfig) -> list[str]:
     base = compose([f"disturbance={cfg.disturbance.name}"], config_name="compare")
     overrides = []
     for section in ("env", "disturbance", "perturb"):
-        given = _flat(OmegaConf.to_container(cfg[section], resolve=True))
-        default = _flat(OmegaConf.to_container(base[section], resolve=True))
+        given = flatten(OmegaConf.to_container(cfg[section], resolve=True))
+        default = flatten(OmegaConf.to_container(base[section], resolve=True))
         for key, value in given.items():
             if key not in default:
                 overrides.append(f"++{section}.{key}={_literal(value)}")

@@ -106,6 +106,17 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
     return [name for name, value in unsupported.items() if value]
 
 
+def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    """A nested config dict as {"a.b.c": leaf}; an empty dict stays a leaf."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def kwargs_to_overrides(cfg_groups: dict[str, list[str]], **kwargs: Any) -> list[str]:
     """Map make_env-style keyword arguments onto hydra overrides: group names select a group option,
     seed is top level, anything else is looked up in env.* then disturbance.*."""

@@ -39,7 +39,7 @@ from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAM
                                     CheckpointWriteError, ResetRNGRecorder, TrainingError, TrainingInterrupted, actor_from_checkpoint, checkpoint_interval,
                                     critic_preview_steps, latest_checkpoint, load_checkpoint, make_method_env,
                                     make_models, save_checkpoint)
-from dobnet_trl.config import (CONF_DIR, METHODS, compose, group_choices, method_kind, resolve_threads,
+from dobnet_trl.config import (CONF_DIR, METHODS, compose, flatten, group_choices, method_kind, resolve_threads,
                                unknown_method_message)
 from dobnet_trl.envs.physics import check_vehicle_config
 from dobnet_trl.evaluate import run_evaluation
@@ -1091,13 +1091,7 @@ def _load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict) and value:
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
+    return flatten(tree, prefix)
 
 
 def _under(key: str, prefixes) -> bool:

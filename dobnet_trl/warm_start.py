@@ -42,7 +42,7 @@ from torchrl.modules import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoint
-from dobnet_trl.config import method_config
+from dobnet_trl.config import flatten, method_config
 from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
@@ -61,16 +61,6 @@ class WarmStartResult:
     rounds: int = 0
     seconds: float = 0.0
     history: list[dict] = field(default_factory=list)  # per round: loss, the student's median distance 101-200...
-
-
-def _flat(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict) and value:
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def _short(value, limit: int = 160) -> str:
@@ -289,7 +279,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
     if progress is not None and Path(progress).is_file():
         state = load_checkpoint(progress)
         if state.get("signature") != signature:
-            saved, now = _flat(state.get("signature") or {}), _flat(signature)
+            saved, now = flatten(state.get("signature") or {}), flatten(signature)
             differ = [f"{k}: {_short(saved.get(k))} there, {_short(now.get(k))} now"
                       for k in sorted(now.keys() | saved.keys()) if saved.get(k) != now.get(k)]
             raise TrainingError(f"{progress} holds the DAgger progress of another configuration ({'; '.join(differ)})"
