@@ -487,6 +487,9 @@ def train(cfg: DictConfig) -> float:
 def _train(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note: str, stop: "_StopOnSignal") -> float:
     t = cfg.train
     torch.manual_seed(int(cfg.seed))
+    if resume is None and t.get("warm_start") and not t.get("warm_start_from"):  # the run's first minutes: say where
+        _say(f"run folder {run_dir}: a DAgger warm start from {t.warm_start} comes first "
+             f"({t.warm_start_rounds} rounds), then {int(t.total_frames):,} RL frames")
 
     env = make_env(cfg)
     actor, critic = make_models(cfg, env)
