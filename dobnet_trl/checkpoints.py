@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
 from pathlib import Path
 from typing import Callable
 
@@ -35,6 +36,12 @@ __all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError",
 
 CHECKPOINT_GLOB = "checkpoint_*.pt"
 FINAL_NAME = "final.pt"
+CHECKPOINT_RE = re.compile(r"checkpoint_(\d{12})\.pt")  # a periodic checkpoint; group 1: its frames
+
+
+def is_run_checkpoint_name(name: str) -> bool:
+    """A name train writes a checkpoint under (final.pt, checkpoint_<frames>.pt)."""
+    return name == FINAL_NAME or CHECKPOINT_RE.fullmatch(name) is not None
 # The names save_checkpoint writes (their temporaries are NAME.tmp<pid>, dobnet_trl.files).
 CHECKPOINT_NAMES = r"checkpoint_\d{12}\.pt|final\.pt|warm_start_progress\.pt"  # and a warm start's DAgger state
 

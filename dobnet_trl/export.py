@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -39,7 +38,7 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from dobnet_trl import files
-from dobnet_trl.checkpoints import (FINAL_NAME, TrainingError, actor_from_checkpoint, latest_checkpoint,
+from dobnet_trl.checkpoints import (TrainingError, actor_from_checkpoint, is_run_checkpoint_name, latest_checkpoint,
                                    load_checkpoint, make_method_env)
 from dobnet_trl.config import method_kind
 # FastPolicy and GRUStep lived here before dobnet_trl.plain_actor: re-exported for code that imports them from here.
@@ -242,26 +241,21 @@ def output_paths(checkpoint: str | Path, out: str | Path, onnx: str | Path | Non
     source = Path(checkpoint)
     source = latest_checkpoint(source) if source.is_dir() else source
     targets = [Path(out)] + ([Path(onnx)] if onnx else [])
-    if len(targets) == 2 and os.path.abspath(targets[0]) == os.path.abspath(targets[1]):
+    if len(targets) == 2 and files.same_path(targets[0], targets[1]):
         raise ValueError(f"--out and --onnx name the same file {targets[0]}: give the ONNX model its own name")
     for target in targets:
         if target.is_dir():
             raise IsADirectoryError(f"{target} is a folder: name the file to write, e.g. {target / 'controller.pt2'}")
-        if os.path.abspath(target) == os.path.abspath(source) or (target.exists() and source.exists()
-                                                                   and os.path.samefile(target, source)):
+        if files.same_path(target, source) or (target.exists() and source.exists() and os.path.samefile(target, source)):
             raise ValueError(f"{target} is the checkpoint being exported: writing the controller there would "
                              "destroy it; choose another --out (e.g. controller.pt2)")
-        if target.exists() and _is_training_checkpoint_name(target):
+        if target.exists() and is_run_checkpoint_name(target.name):
             raise ValueError(f"{target} is a training checkpoint: export never replaces one (not even with --force); "
                              "choose another name")
         if target.exists() and not force:
             raise FileExistsError(f"{target} exists: choose another name, or add --force to replace it")
         files.check_writable_folder(target.parent if str(target.parent) else Path("."), str(target))
     return targets
-
-
-def _is_training_checkpoint_name(path: Path) -> bool:
-    return path.name == FINAL_NAME or re.fullmatch(r"checkpoint_\d{12}\.pt", path.name) is not None
 
 
 def main(argv: list[str] | None = None) -> int:

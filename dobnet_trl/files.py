@@ -78,11 +78,16 @@ def npz_writer(arrays: dict[str, Any]) -> Callable[[Path], None]:
     return write
 
 
+def file_in_the_way(folder: Path) -> Path | None:
+    """The first of `folder` and its parents that exists and is not a folder (it would make mkdir fail), or None."""
+    return next((p for p in [folder, *folder.parents] if p.exists() and not p.is_dir()), None)
+
+
 def check_writable_folder(folder: Path, what: str) -> None:
     """Create `folder` if needed and prove that a file can be created in it (before a long run, not after).
 
     A real test file rather than os.access: access() says yes to root even on a read-only mount."""
-    blocker = next((p for p in [folder, *folder.parents] if p.exists() and not p.is_dir()), None)
+    blocker = file_in_the_way(folder)
     if blocker is not None:
         raise NotADirectoryError(f"{what}: {blocker} is a file, not a folder")
     try:
@@ -262,7 +267,7 @@ def discard_if_empty(folder: Path | None) -> None:
            for e in entries):
         return
     for handler in list(logging.getLogger().handlers):  # hydra's file handler keeps the log open
-        if isinstance(handler, logging.FileHandler) and _same_dir(Path(handler.baseFilename).parent, folder):
+        if isinstance(handler, logging.FileHandler) and same_path(Path(handler.baseFilename).parent, folder):
             logging.getLogger().removeHandler(handler)
             handler.close()
     for entry in entries:
@@ -277,7 +282,8 @@ def discard_if_empty(folder: Path | None) -> None:
         parent = parent.parent
 
 
-def _same_dir(a: Path, b: Path) -> bool:
+def same_path(a: Path, b: Path) -> bool:
+    """The same place, as absolute paths (without resolving links)."""
     return os.path.abspath(a) == os.path.abspath(b)
 
 

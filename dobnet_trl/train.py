@@ -35,9 +35,10 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 # The checkpoint and model-building names are re-exported here: this module used to define them.
-from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, FINAL_NAME, CheckpointError,
-                                    CheckpointWriteError, ResetRNGRecorder, TrainingError, TrainingInterrupted, actor_from_checkpoint, checkpoint_interval,
-                                    critic_preview_steps, latest_checkpoint, load_checkpoint, make_method_env,
+from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, CHECKPOINT_NAMES, CHECKPOINT_RE, FINAL_NAME, CheckpointError,
+                                    CheckpointWriteError, ResetRNGRecorder, TrainingError, TrainingInterrupted,
+                                    actor_from_checkpoint, checkpoint_interval, critic_preview_steps,
+                                    is_run_checkpoint_name, latest_checkpoint, load_checkpoint, make_method_env,
                                     make_models, save_checkpoint)
 from dobnet_trl.config import (CONF_DIR, METHODS, compose, flatten, group_choices, method_kind, resolve_threads,
                                unknown_method_message)
@@ -769,7 +770,7 @@ RESUME_MAY_CHANGE = ("train.total_frames", "train.resume", "train.run_dir", "tra
                      "train.log_every_updates", "train.checkpoint_every_frames", "logger", "threads")
 RUN_LOG_NAME = "train.log"
 HYDRA_SUBDIR = ".hydra"
-_CHECKPOINT_RE = re.compile(r"checkpoint_(\d{12})\.pt")
+_CHECKPOINT_RE = CHECKPOINT_RE
 
 # The [train] lines go to the console (print) and, through this logger, to the run folder's train.log. It does not
 # propagate: under hydra the root logger's console handler would print every line twice.
@@ -900,13 +901,7 @@ def _refuse_finished(cfg: DictConfig, resume: dict, paths: list[Path]) -> None:
             f"(e.g. train.total_frames={2 * done if done else 1})")
 
 
-def _hydra_output_dir() -> Path | None:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        return Path(HydraConfig.get().runtime.output_dir)
-    except (ImportError, ValueError):  # not under a hydra app (dobnet_trl.config.compose)
-        return None
+_hydra_output_dir = files.hydra_output_dir  # None outside a hydra app (dobnet_trl.config.compose)
 
 
 def _hydra_run_dir_given() -> bool:
@@ -923,8 +918,7 @@ def _hydra_run_dir_given() -> bool:
     return any(str(o).lstrip("+").split("=", 1)[0] == "hydra.run.dir" for o in hc.overrides.hydra)
 
 
-def _same_dir(a: Path, b: Path) -> bool:
-    return os.path.abspath(a) == os.path.abspath(b)
+_same_dir = files.same_path
 
 
 def _run_dir(cfg: DictConfig, home: Path | None = None) -> Path:
@@ -967,7 +961,7 @@ def _checkpoint_folders(cfg: DictConfig, run_dir: Path, population: bool) -> lis
 def _is_run_checkpoint(path: Path) -> bool:
     """A checkpoint this writer names (final.pt, checkpoint_<frames>.pt): its folder is a run folder. Any other
     .pt (e.g. pretrained/NAME.pt) is not continued in place."""
-    return path.name == FINAL_NAME or _CHECKPOINT_RE.fullmatch(path.name) is not None
+    return is_run_checkpoint_name(path.name)
 
 
 def _checkpoints(run_dir: Path) -> list[Path]:
@@ -1065,8 +1059,7 @@ def _move_hydra_log(hydra_dir: Path, run_dir: Path) -> None:
             root.addHandler(moved)
 
 
-def _discard_if_empty(folder: Path | None) -> None:
-    files.discard_if_empty(folder)
+_discard_if_empty = files.discard_if_empty
 
 
 def _load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:
@@ -1351,7 +1344,7 @@ def check_overrides(overrides: list[str]) -> None:
         key = ov.key_or_group
         if key in ("hydra.run.dir", "hydra.sweep.dir") and not ov.is_sweep_override():
             folder = Path(str(ov.value()))
-            blocker = next((p for p in [folder, *folder.parents] if p.exists() and not p.is_dir()), None)
+            blocker = files.file_in_the_way(folder)
             if blocker is not None:  # hydra would fail creating it, with a traceback (FileExistsError)
                 raise TrainingError(f"{key}={folder}: {blocker} is a file, not a folder; choose another {key}")
             continue
