@@ -48,8 +48,19 @@ hydra:
         example_episode=K    the episode drawn in the 3-D and observer figures (default 0)
         boxplot_log=true     a log distance axis in the box plot (useful on small)
         extra_overrides=[..] passed to every evaluate call
+        perturb.KEY=V        every method on a perturbed vehicle (docs/robustness.md; evaluate --help)
     footer: |-
       One method: python -m dobnet_trl.evaluate --help
+    # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's
+    # default template would dump every key (150+ lines)
+    template: |-
+      ${hydra.help.header}
+
+      == Configuration groups (group=option) ==
+      $APP_CONFIG_GROUPS
+
+      Every key with its value: python -m ${hydra.help.app_name} --cfg job  (any key=value overrides it)
+      ${hydra.help.footer}
   run:
     dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

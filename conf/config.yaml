@@ -123,11 +123,34 @@ hydra:
     app_name: dobnet_trl.train
     header: |-
       == ${hydra.help.app_name} ==
-      Reinforcement-learning training (the paper's A2C by default, train.algorithm=ppo: PPO) of the learned methods
-      of DOB-Net (Wang et al.) on the batched AUV environment; preset=distill: DAgger from the predictive MPC.
-      Usage: python -m dobnet_trl.train +method=NAME [disturbance=small|large|...] [env.num_envs=N]
-             [train.total_frames=F] [train.resume=PATH] [seed=S] [hydra.run.dir=DIR]
-      Methods (+method=): rise dobc a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 trajopt predictive_mpc
-      (rise, dobc, trajopt and predictive_mpc have nothing to train: train runs their evaluation.)
+      Train a learned method of DOB-Net (Wang et al.) on the batched AUV environment. The default recipe is the
+      paper's method: A2C by reinforcement learning, model-free (preset=paper_stable, docs/training-recipe.md);
+      preset=distill: DAgger from the model-based predictive MPC instead (docs/warm-start.md).
+      Usage: python -m dobnet_trl.train +method=NAME [key=value ...]
+      Options that matter:
+        +method=NAME             required: a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 (learned);
+                                 rise dobc predictive_mpc trajopt have nothing to train: train runs their evaluation
+        disturbance=NAME         large (default) | small | collected | recorded (+ disturbance.path=FILE.csv) | ...
+        preset=NAME              paper | paper_stable | ppo | a2c | distill | warm_mpc (conf/preset/)
+        seed=S                   fixes every random draw (default 0)
+        env.num_envs=N           vehicles per learner (default 16, the paper's agents)
+        train.total_frames=F     RL frames (default 50,000,000, the paper's)
+        train.algorithm=a2c|ppo  the update (default a2c, the paper's Algorithm 1)
+        train.lr=LR              learning rate (default 7e-4; the actor's: x train.actor_lr_scale, 0.05)
+        train.learners=K         K seeds in one process (train.learners_seeds=[...]; docs/population.md)
+        train.warm_start=NAME    DAgger from a teacher before RL: predictive_mpc | dobc | rise (default none)
+        train.resume=PATH        continue a run: its folder or a checkpoint (docs/runs.md)
+        logger=NAME              wandb (offline, the default) | csv | tensorboard | none
+        hydra.run.dir=DIR        the run folder (default outputs/DATE/TIME)
     footer: |-
       Sweeps: python -m dobnet_trl.train --config-dir sweeps --config-name NAME -m  (see sweeps/README.md)
+    # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's
+    # default template would dump every key (150+ lines)
+    template: |-
+      ${hydra.help.header}
+
+      == Configuration groups (group=option) ==
+      $APP_CONFIG_GROUPS
+
+      Every key with its value: python -m ${hydra.help.app_name} +method=NAME --cfg job  (any key=value overrides it)
+      ${hydra.help.footer}

@@ -45,9 +45,22 @@ hydra:
         overwrite=true       replace an existing out= and its .npz (refused otherwise, before the run)
         oracle=FILE.json     the trajopt JSON of the same realisations -> median_ratio_to_oracle
         threads=N            torch threads (default 1)
-      Everything below can be overridden too (key=value), e.g. env.u_max or method.* gains.
+        perturb.KEY=V        the simulated vehicle differs from the controller's model: mass_scale, drag_scale,
+                             thrust_scale, amplitude_scale, position_noise, velocity_noise, delay_steps
+                             (docs/robustness.md)
+      Any other key can be overridden too (key=value), e.g. env.u_max or method.* gains.
     footer: |-
       All eleven methods and the figures: python -m dobnet_trl.compare --help
+    # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's
+    # default template would dump every key (150+ lines)
+    template: |-
+      ${hydra.help.header}
+
+      == Configuration groups (group=option) ==
+      $APP_CONFIG_GROUPS
+
+      Every key with its value: python -m ${hydra.help.app_name} +method=NAME --cfg job  (any key=value overrides it)
+      ${hydra.help.footer}
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

@@ -37,6 +37,16 @@ hydra:
         env.max_steps=T      a shorter episode (e.g. a quick look)
     footer: |-
       Scores over many episodes: python -m dobnet_trl.evaluate --help
+    # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's
+    # default template would dump every key (150+ lines)
+    template: |-
+      ${hydra.help.header}
+
+      == Configuration groups (group=option) ==
+      $APP_CONFIG_GROUPS
+
+      Every key with its value: python -m ${hydra.help.app_name} +method=NAME --cfg job  (any key=value overrides it)
+      ${hydra.help.footer}
   run:
     dir: outputs/replay/${now:%Y-%m-%d_%H-%M-%S}
   output_subdir: null

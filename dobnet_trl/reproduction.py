@@ -46,6 +46,11 @@ def d_early(r: Mapping) -> float:
     return r["distance"]["steps_1_100"]["median"]
 
 
+def episode_return(r: Mapping) -> float:
+    """The paper's return (the sum of -||q - q_target||^2 rewards over the episode), mean over episodes."""
+    return r["return_mean"]
+
+
 def radius(r: Mapping) -> float:
     return r["converged_radius"]["median"]
 
@@ -69,11 +74,15 @@ def spread(values: Iterable[float | None]) -> tuple[float, float, float] | None:
 
 
 def format_spread(stat: tuple[float, float, float] | None, digits: int, seeds: int) -> str:
-    """'0.170 [0.169-0.201]' (median [min-max] over seeds); one seed: the value alone; '-' if not measured."""
+    """'0.170 [0.169-0.201]' (median [min-max] over seeds), '-49.5 [-50.3 to -48.7]' where a bound is negative
+    (a dash would read as a minus sign); one seed: the value alone; '-' if not measured."""
     if stat is None:
         return "-"
     med, lo, hi = stat
-    return f"{med:.{digits}f}" if seeds == 1 else f"{med:.{digits}f} [{lo:.{digits}f}-{hi:.{digits}f}]"
+    if seeds == 1:
+        return f"{med:.{digits}f}"
+    between = " to " if lo < 0 else "-"
+    return f"{med:.{digits}f} [{lo:.{digits}f}{between}{hi:.{digits}f}]"
 
 
 def seed_table(per_method: Mapping[str, Sequence[Mapping]]) -> str:

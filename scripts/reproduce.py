@@ -65,10 +65,13 @@ RUNS = REPO / "runs" / "reproduce"
 RESULTS = REPO / "results" / "reproduce"
 PRETRAINED = REPO / "pretrained"
 CLAIMS_DOC = REPO / "docs" / "reproduction.md"
+SHIPPED_CLAIMS_MARK = "from the shipped models"  # in the claims page's first paragraph when it judges those
 README = REPO / "README.md"
-# The README's results table lies between these two lines; the full reproduction's report rewrites it
-README_BEGIN = "<!-- results table: written by `python scripts/reproduce.py` (results/reproduce/), do not edit -->"
-README_END = "<!-- end of the results table -->"
+# A reproduction's README table lies between these two lines (its tag: recipe-frames-envs); every report of that
+# reproduction rewrites it, a partial one with the methods that are done (its seeds column says how many)
+README_BEGIN = ("<!-- results table {tag}: written by `python scripts/reproduce.py` (results/reproduce/{tag}/), "
+                "do not edit -->")
+README_END = "<!-- end of the results table {tag} -->"
 BENCH = REPO / "results" / "bench" / "train_cpu_1thread.json"
 CLONE_BENCH = REPO / "results" / "bench" / "clone_cpu_1thread.json"  # python -m benchmarks.bench clone --json ...
 CONTROL_COST = REPO / "results" / "bench" / "control_cost.json"
@@ -933,7 +936,7 @@ def readme_table(view: dict, out_root: Path) -> str:
     101-200 on each evaluation scenario, the converged radius and the ratio to the oracle on `large`, and the steady
     error under the constant push of the model trained on `large`. One row per method, the paper's order."""
     from dobnet_trl.plotting import LABELS
-    from dobnet_trl.reproduction import d_late, format_spread, oracle_percent, radius, spread
+    from dobnet_trl.reproduction import d_late, episode_return, format_spread, oracle_percent, radius, spread
 
     def cell(scenario: str, method: str, get: Callable[[dict], float | None], digits: int) -> str:
         runs = view["metrics"].get(scenario, {}).get(method) or []
@@ -948,22 +951,31 @@ def readme_table(view: dict, out_root: Path) -> str:
         seeds = max(len(per.get(m, [])) for per in view["metrics"].values())
         rows.append(" | ".join([f"| {LABELS[m]}", str(seeds), cell("small", m, d_late, 3),
                                 cell("large", m, d_late, 3), cell("collected", m, d_late, 3),
-                                cell("large", m, radius, 3), cell("large", m, oracle_percent, 0), push(m)]) + " |")
+                                cell("large", m, radius, 3), cell("large", m, episode_return, 1),
+                                cell("large", m, oracle_percent, 0), push(m)]) + " |")
     return "\n".join([
         "| method | seeds | small: d 101-200 [m] | large: d 101-200 [m] | collected: d 101-200 [m] | large: converged R "
-        "[m] | large: % of the oracle | push error [cm] |", "|---|---|---|---|---|---|---|---|", *rows])
+        "[m] | large: return | large: % of the oracle | push error [cm] |", "|---|---|---|---|---|---|---|---|---|",
+        *rows])
 
 
-def update_readme(view: dict, out_root: Path, path: Path = README) -> bool:
-    """Rewrite the README's results table (between README_BEGIN and README_END) from this reproduction; False, and
-    the README untouched, where the markers are missing."""
+def readme_markers(tag: str) -> tuple[str, str]:
+    """The two lines around reproduction `tag`'s table in the README."""
+    return README_BEGIN.format(tag=tag), README_END.format(tag=tag)
+
+
+def update_readme(view: dict, out_root: Path, path: Path | None = None) -> bool:
+    """Rewrite the README's table of this reproduction (between its tag's markers); False, and the README
+    untouched, where the README has no markers for this tag."""
     from dobnet_trl import files
 
+    path = path or README
     text = path.read_text()
-    head, begin, rest = text.partition(README_BEGIN + "\n")
-    _old, end, tail = rest.partition(README_END)
+    first, last = readme_markers(out_root.name)
+    head, begin, rest = text.partition(first + "\n")
+    _old, end, tail = rest.partition(last)
     if not begin or not end:
-        print(f"[reproduce] {_rel(path)} has no results-table markers: its table was not rewritten")
+        print(f"[reproduce] {_rel(path)} has no results-table markers for {out_root.name}: no table rewritten")
         return False
     new = head + begin + readme_table(view, out_root) + "\n" + end + tail
     if new != text:
@@ -1065,14 +1077,23 @@ def report(args: argparse.Namespace, groups: list[Group]) -> None:
                 and {(m, s) for m in METHODS for s in SCENARIOS} <= covered)
         write_claims_doc(view, "python scripts/reproduce.py " + " ".join(sys.argv[1:]),
                          CLAIMS_DOC if full else out_root / "claims.md")
-        if full:
-            update_readme(view, out_root)
-        else:
-            write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
+        update_readme(view, out_root)
+        if not full:
+            claims_from_shipped_models()
     else:
-        print(f"[reproduce] no reproduction results in {_rel(out_root)} yet: the claims from the "
-              "shipped models")
-        write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only")
+        print(f"[reproduce] no reproduction results in {_rel(out_root)} yet")
+        claims_from_shipped_models()
+
+
+def claims_from_shipped_models(path: Path | None = None) -> bool:
+    """Judge the claims on the shipped models, unless the page already holds a full reproduction's verdicts
+    (a partial or empty reproduction of another recipe must not replace them). True where it was written."""
+    path = path or CLAIMS_DOC
+    if path.is_file() and SHIPPED_CLAIMS_MARK not in path.read_text().split("\n\n", 2)[1]:
+        print(f"[reproduce] {_rel(path)} keeps the full reproduction's verdicts it holds")
+        return False
+    write_claims_doc(shipped_view(), "python scripts/reproduce.py --report-only", path)
+    return True
 
 
 # ----------------------------------------------------------------------------------------------------- main

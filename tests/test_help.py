@@ -40,13 +40,30 @@ def test_train_help_is_unchanged():
     assert _help_header("config").startswith("dobnet_trl.train")
 
 
+@pytest.mark.parametrize("config_name", ["config", "evaluate", "compare", "replay"])
+def test_help_is_short_and_says_where_the_full_config_is(config_name):
+    # CleanRL/tyro style: the options that matter, not hydra's dump of every key ($CONFIG)
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from dobnet_trl.config import CONF_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(config_name=config_name, return_hydra_config=True)
+    template = cfg.hydra.help.template
+    assert "$CONFIG" not in template and "--cfg job" in template and "$APP_CONFIG_GROUPS" in template
+    assert len(cfg.hydra.help.header.splitlines()) < 35
+
+
 @pytest.mark.heavy
 def test_evaluate_help_on_the_command_line():
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.evaluate", "--help"], cwd=REPO, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0
     assert proc.stdout.startswith("== dobnet_trl.evaluate ==")
-    assert proc.stdout.index("checkpoint=PATH") < proc.stdout.index("== Configuration groups ==")
+    assert proc.stdout.index("checkpoint=PATH") < proc.stdout.index("== Configuration groups")
+    assert len(proc.stdout.splitlines()) < 60 and "--cfg job" in proc.stdout  # short: no config dump
 
 
 def test_plotting_help_and_table(capsys):
