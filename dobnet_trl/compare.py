@@ -218,11 +218,14 @@ def run_comparison(cfg: DictConfig) -> dict[str, Any]:
             print(f"compare: {method}: evaluated -> {out}")
         if method == "trajopt":
             oracle_json = out
-    figures = make_figures(cfg, results, out_dir)
+    observer: dict[str, Any] = {}
+    figures = make_figures(cfg, results, out_dir, observer)
     table = plotting.results_table({m: results[m] for m in methods if m in results})
     summary = {"scenario": scenario, "episodes": int(cfg.episodes), "seed": int(cfg.seed), "methods": methods,
                "realisation_sha256": sha, "skipped": skipped, "reused": reused,
                "figures": [str(f) for f in figures], "table_markdown": table}
+    if observer:
+        summary["observer_probe"] = observer
     files.write_atomic(out_dir / "table.md", files.text_writer(
         table + "\n" + "".join(f"\n- {m}: {why}" for m, why in skipped.items()) + "\n"))
     files.write_atomic(out_dir / "summary.json", files.text_writer(json.dumps(summary, indent=2)))
@@ -239,7 +242,11 @@ def _metric_drift(stored: dict[str, Any], fresh: dict[str, Any]) -> str:
     return f"warning: today's median distance 101-200 is {b:.6f} m, the stored JSON says {a:.6f} m"
 
 
-def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> list[Path]:
+def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path,
+                 observer: dict[str, Any] | None = None) -> list[Path]:
+    """The figures of section V from out_dir's arrays; `observer` (a dict) receives the observer probe's method
+    and R^2 where the observer figure is drawn."""
+    observer = {} if observer is None else observer
     methods = [m for m in cfg.methods if (out_dir / f"{m}.npz").is_file() and m in results]
     arrays = {m: dict(np.load(out_dir / f"{m}.npz")) for m in methods}
     scenario = str(cfg.disturbance.name)
@@ -248,7 +255,7 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
         figures.append(plotting.distance_boxplot(arrays, f"Distance to target, disturbance={scenario}",
                                                  out_dir / "distance_boxplot.png",
                                                  log_scale=bool(cfg.get("boxplot_log", False))))
-        figures.append(plotting.trajectories_3d(arrays, int(cfg.example_episode), f"3-D trajectories, {scenario}",
+        figures.append(plotting.trajectories_3d(arrays, int(cfg.example_episode), f"Trajectories, {scenario}",
                                                 out_dir / "trajectories_3d.png"))
         any_arr = next(iter(arrays.values()))
         figures.append(plotting.example_disturbances(
@@ -262,14 +269,14 @@ def make_figures(cfg: DictConfig, results: dict[str, Any], out_dir: Path) -> lis
     dob = next((m for m in ("dobnet_n64", "dobnet_n3") if m in arrays and "dhat_embedding" in arrays[m]), None)
     if dob is not None or "dobc" in arrays:
         true_d = (arrays.get(dob) or arrays["dobc"])["disturbance"]
-        estimate, r2 = (None, None)
-        if dob is not None:
-            estimate, r2 = plotting.linear_probe(arrays[dob]["dhat_embedding"], arrays[dob]["disturbance"])
         dhat = arrays["dobc"].get("dhat") if "dobc" in arrays else None
-        figures.append(plotting.observer_comparison(true_d, estimate, dhat, float(cfg.env.dt), int(cfg.example_episode),
-                                                    r2, out_dir / "observer_estimate.png",
-                                                    f"Disturbance and its estimates, {scenario}, episode "
-                                                    f"{int(cfg.example_episode)}"))
+        path, r2 = plotting.observer_comparison(
+            true_d, arrays[dob]["dhat_embedding"] if dob is not None else None, dhat, float(cfg.env.dt),
+            int(cfg.example_episode), out_dir / "observer_estimate.png",
+            f"Disturbance and its estimates, {scenario}, episode {int(cfg.example_episode)}", dobnet_method=dob or "")
+        figures.append(path)
+        if r2 is not None:  # the probe's R^2 the figure shows, for summary.json (docs/results.md quotes it)
+            observer["method"], observer["r2"] = dob, round(r2, 4)
     return figures
 
 

@@ -1034,7 +1034,7 @@ def figures(view: dict, out_root: Path) -> list[Path]:
             made.append(plotting.distance_boxplot(pooled, f"Distance to target, {ev}, learned methods pooled over "
                                                   "seeds", out_root / f"{ev}_distance_boxplot.png",
                                                   log_scale=ev != "large"))
-            made.append(plotting.trajectories_3d(shipped, episode, f"3-D trajectories, {ev} (the shipped seed)",
+            made.append(plotting.trajectories_3d(shipped, episode, f"Trajectories, {ev}, the shipped seed",
                                                  out_root / f"{ev}_trajectories_3d.png"))
     return made
 

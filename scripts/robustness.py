@@ -111,25 +111,26 @@ def figures(results: dict, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dobnet_trl import plotting
+
     paths = []
     for key, values in PERTURBATIONS.items():
         xs = [NOMINAL[key]] + list(values)
         order = sorted(range(len(xs)), key=lambda i: xs[i])
-        fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-        colours = plt.get_cmap("tab20").colors
-        for index, (row, cells) in enumerate(_ordered(results)):
+        fig, ax = plt.subplots(figsize=(8.0, 4.2), dpi=120, layout="constrained")
+        methods = {row: method for row, method, _ in ROWS}
+        for row, cells in _ordered(results):
             ys = [cells["nominal"]["d_101_200"]] + [cells[f"{key}={v:g}"]["d_101_200"] for v in values]
             main = row.startswith(("rise", "dobc", "dobnet_n64", "predictive", "trajopt"))
-            ax.plot([xs[i] for i in order], [ys[i] for i in order], "-" if main else ":", marker="o", ms=3,
-                    lw=1.8 if main else 1.0, color=colours[(2 * index) % 20 if index < 10 else 2 * (index - 10) + 1],
-                    label=row)
+            style = "--" if "pure RL" in row else "-" if main else ":"  # one colour per method (plotting's)
+            ax.plot([xs[i] for i in order], [ys[i] for i in order], style, marker="o", ms=3,
+                    lw=1.8 if main else 1.2, color=plotting.method_color(methods.get(row, "")), label=row)
         ax.set_xlabel(f"perturb.{key}")
         ax.set_ylabel("median distance, steps 101-200 [m]")
         ax.set_yscale("log")
         ax.set_title(f"large, one perturbation: {key}")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, ncol=2)
-        fig.tight_layout()
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # beside, hiding nothing
         path = out / f"{key}.png"
         fig.savefig(path)
         plt.close(fig)

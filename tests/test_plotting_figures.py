@@ -1,6 +1,8 @@
 """The figures' labels: axes with units, titles naming the scenario, the legends and notes the issue asked for
-(3-D: same limits in every panel, the sphere and the target in the legend; box plot: log option, whisker note;
-disturbances: the +-u_max lines; training curves: seeds' band, stochastic-policy note)."""
+(trajectories: top view, same limits in every panel, one colour bar for depth, the converged region and the target
+in the legend; box plot: horizontal, log option, whisker note, a page-width size; disturbances: the +-u_max lines,
+the legend outside the panels; training curves: seeds' band, stochastic-policy note; observer: the R^2 computed
+from the data drawn; one colour per method)."""
 
 from __future__ import annotations
 
@@ -31,15 +33,28 @@ def _texts(fig) -> str:
 
 def test_trajectories_share_limits_and_label_axes(figures, tmp_path):
     rng = np.random.default_rng(0)
-    plotting.trajectories_3d({"dobc": _arrays(0.1, rng), "a2c": _arrays(1.5, rng)}, 0, "3-D trajectories, large",
+    plotting.trajectories_3d({"dobc": _arrays(0.1, rng), "a2c": _arrays(1.5, rng)}, 0, "Trajectories, large",
                              tmp_path / "t.png")
     fig = figures[0]
-    axes = [ax for ax in fig.axes if ax.name == "3d"]
-    assert len(axes) == 2 and axes[0].get_xlim() == axes[1].get_xlim() == axes[0].get_zlim()
-    assert axes[0].get_xlabel() == "x - x* [m]" and axes[1].get_zlabel() == "z - z* [m]"
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["DOBC", "A2C"]
+    assert panels[0].get_xlim() == panels[1].get_xlim() == panels[0].get_ylim()  # one scale, the target centred
+    assert fig.get_supxlabel() == "x - x* [m]" and fig.get_supylabel() == "y - y* [m]"
+    assert all(len(ax.get_xticks()) <= 5 for ax in panels)  # few ticks
+    assert any("depth z - z* [m]" in ax.get_ylabel() for ax in fig.axes)  # the one shared colour bar
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert "target" in labels and any(label.startswith("converged region: radius R") for label in labels)
-    assert fig._suptitle.get_text() == "3-D trajectories, large"
+    assert "target" in labels and any(label.startswith("converged region:") for label in labels)
+    assert fig._suptitle.get_text() == "Trajectories, large (top view)"
+
+
+def test_trajectories_of_eleven_methods_fit_a_page(tmp_path):
+    """Eleven methods: three rows of four, the legend in the free slot, a sensible aspect."""
+    import matplotlib.image as mpimg
+
+    rng = np.random.default_rng(3)
+    path = plotting.trajectories_3d({m: _arrays(0.2, rng) for m in plotting.LABELS}, 0, "t", tmp_path / "t.png")
+    height, width = mpimg.imread(path).shape[:2]
+    assert 1000 <= width <= 1500 and 0.6 <= height / width <= 1.0
 
 
 @pytest.mark.parametrize("log_scale", [False, True])
@@ -48,8 +63,22 @@ def test_boxplot_log_option_and_whisker_note(figures, tmp_path, log_scale):
     plotting.distance_boxplot({"rise": _arrays(0.01, rng), "a2c": _arrays(0.3, rng)}, "Distance, disturbance=small",
                               tmp_path / "b.png", log_scale=log_scale)
     ax = figures[0].axes[0]
-    assert ax.get_yscale() == ("log" if log_scale else "linear") and ax.get_ylabel().startswith("distance to target [m]")
+    assert ax.get_xscale() == ("log" if log_scale else "linear")
+    assert ax.get_xlabel().startswith("distance to target [m]")
+    names = {float(tick): label.get_text() for tick, label in zip(ax.get_yticks(), ax.get_yticklabels())}
+    assert [names[y] for y in sorted(names, reverse=True)] == ["RISE", "A2C"]  # the first method on top
     assert "whiskers: 5th and 95th percentiles" in _texts(figures[0])
+
+
+def test_boxplot_of_eleven_methods_is_readable_at_page_width(tmp_path):
+    """Horizontal boxes, the names on the y axis: about 900 x 600 px (it was 2904 x 504), so at ~700 px wide the
+    10 pt labels stay ~12 px high."""
+    import matplotlib.image as mpimg
+
+    rng = np.random.default_rng(2)
+    path = plotting.distance_boxplot({m: _arrays(0.1, rng) for m in plotting.LABELS}, "Distance", tmp_path / "b.png")
+    height, width = mpimg.imread(path).shape[:2]
+    assert 800 <= width <= 1000 and 0.5 <= height / width <= 0.9
 
 
 def test_disturbance_figure_labels_the_thrust_limit(figures, tmp_path):
@@ -57,7 +86,8 @@ def test_disturbance_figure_labels_the_thrust_limit(figures, tmp_path):
     plotting.example_disturbances({"large, episode 0": d}, 0.05, 120.0, tmp_path / "d.png")
     ax = figures[0].axes[0]
     assert ax.get_title() == "large, episode 0" and ax.get_ylabel() == "force [N]"
-    assert "\u00b1u_max = \u00b1120 N (thrust limit)" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ax.get_legend() is None  # the legend is the figure's, above the panels, where it hides no peak
+    assert "\u00b1u_max = \u00b1120 N (thrust limit)" in [t.get_text() for t in figures[0].legends[0].get_texts()]
     assert figures[0].axes[-1].get_xlabel() == "time [s]"
 
 
@@ -81,6 +111,38 @@ def test_training_curves_band_over_seeds(figures, tmp_path):
 def test_each_method_keeps_one_distinct_colour():
     colors = [plotting.method_color(m) for m in plotting.LABELS]
     assert len(set(colors)) == len(colors) and plotting.method_color("not_a_method") is None
+    assert set(plotting.METHOD_COLORS) == set(plotting.LABELS)
+
+
+def test_observer_legend_shows_the_r2_of_the_probe_it_draws(figures, tmp_path):
+    """The R^2 in the legend is linear_probe's on the arrays given, never a number passed in."""
+    rng = np.random.default_rng(4)
+    true_d = rng.standard_normal((10, 200, 3))
+    embedding = np.concatenate([true_d @ rng.standard_normal((3, 8)), rng.standard_normal((10, 200, 8))], -1)
+    embedding += 0.5 * rng.standard_normal(embedding.shape)
+    path, r2 = plotting.observer_comparison(true_d, embedding, true_d + 1.0, 0.05, 0, tmp_path / "o.png")
+    assert r2 == pytest.approx(plotting.linear_probe(embedding, true_d)[1]) and 0.3 < r2 < 0.99
+    legend = figures[0].axes[0].get_legend()
+    assert legend.get_bbox_to_anchor().y0 >= figures[0].axes[0].get_window_extent().y1 - 1  # above the panel
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert labels == ["true d", "DOBC dhat", plotting.observer_label(r2)] and f"{r2:.2f}" in labels[-1]
+    lines = {line.get_label(): line.get_color() for line in figures[0].axes[0].get_lines()}
+    assert lines["DOBC dhat"] == plotting.method_color("dobc")
+    assert lines[labels[-1]] == plotting.method_color("dobnet_n64")
+    assert plotting.observer_comparison(true_d, None, true_d, 0.05, 0, tmp_path / "p.png")[1] is None
+
+
+def test_the_observer_r2_in_the_docs_is_the_figures():
+    """docs/results.md quotes the R^2 of results/large/observer_estimate.png as compare recorded it when it drew
+    the figure (summary.json's observer_probe), not a typed-in number."""
+    import json
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    probe = json.loads((root / "results" / "large" / "summary.json").read_text())["observer_probe"]
+    quoted = re.findall(r"R\^2 = (\d\.\d\d) of the true d\(t\)", (root / "docs" / "results.md").read_text())
+    assert quoted == [f"{probe['r2']:.2f}"] and probe["method"] == "dobnet_n64"
 
 
 def test_run_curves_draw_every_method_of_a_panel_in_the_papers_order(figures, tmp_path):
