@@ -156,6 +156,19 @@ def scores(ckpt: Path, state: dict, sha: str, results: dict[Path, dict], root: P
     return [(s, v, str(p.relative_to(root)), how) for s, v, p, how in out]
 
 
+def recipe_label(cfg: dict, state: dict) -> str:
+    """How a checkpoint learned, in words (the method is the network; this is the recipe)."""
+    algorithm = cfg["train"].get("algorithm")
+    rl = "A2C*" if algorithm is None else algorithm.upper()  # None: trained before PPO existed, A2C only
+    teacher = cfg["train"].get("warm_start")
+    if state.get("warm_start") or teacher:
+        clone = f"DAgger from {teacher}" if teacher else "DAgger"
+        return f"{clone}, no RL" if int(state["frames"]) == 0 else f"{clone} + {rl}"
+    if cfg["train"].get("warm_start_from"):
+        return f"{rl} fine-tuned"
+    return rl
+
+
 def build(root: Path = REPO) -> str:
     from dobnet_trl.checkpoints import load_checkpoint  # the one checkpoint helper this script uses
 
@@ -166,15 +179,13 @@ def build(root: Path = REPO) -> str:
         cfg = state["cfg"]
         sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
         command, _, _ = derive_command(as_one_run(cfg, state.get("warm_start")))
-        algorithm = cfg["train"].get("algorithm")
-        if algorithm is None:  # trained before PPO existed: A2C was the only algorithm
-            algorithm = "a2c*"
+        recipe = recipe_label(cfg, state)
         trained_on = cfg["disturbance"]["name"]
         found = sorted(scores(ckpt, state, sha, results, root), key=lambda f: (f[0] != trained_on, f[2]))
         score = "; ".join(f"{s} {v:.3f} m ([{p}](../{p}), {how})" for s, v, p, how in found) or "-"
         rows.append("| " + " | ".join([
             f"`{ckpt.relative_to(root).as_posix()}`", cfg["method"]["name"], cfg["disturbance"]["name"],
-            f"{int(state['frames']):,}", str(cfg["env"]["num_envs"]), str(cfg.get("seed", 0)), algorithm, score,
+            f"{int(state['frames']):,}", str(cfg["env"]["num_envs"]), str(cfg.get("seed", 0)), recipe, score,
             f"`{command}`"]) + " |")
     head = [
         "# Model zoo",
@@ -197,11 +208,14 @@ def build(root: Path = REPO) -> str:
         "(`train.warm_start_from`) shows the one run that makes the clone and fine-tunes it (`preset=warm_mpc`; "
         "it was trained in two stages by `scripts/study.py`, see [warm-start.md](warm-start.md)); its frames are "
         "the RL frames, after the warm start's 384 k.",
-        "- **algorithm** `a2c*`: trained before `train.algorithm` existed (A2C was the only algorithm).",
+        "- **method** is the network (`+method=`); **recipe** is how it learned: `DAgger, no RL` (a clone of the "
+        "teacher named, no RL frames: the frames column is 0), `DAgger + PPO` (RL after the clone), `A2C` / `PPO` "
+        "(RL from scratch, model-free), `... fine-tuned` (RL from another checkpoint, `train.warm_start_from`); "
+        "`A2C*`: trained before `train.algorithm` existed (A2C was the only algorithm).",
         "- Watch one: `python -m dobnet_trl.replay +method=M checkpoint=FILE disturbance=S out=x.gif`; load one in "
         "Python: [python-api.md](python-api.md).",
         "",
-        "| checkpoint | method | scenario | frames | envs | seed | algorithm | score: median d 101-200 | command |",
+        "| checkpoint | method | scenario | frames | envs | seed | recipe | score: median d 101-200 | command |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     # No list of the keys checkpoints predate: every new config key would change this page (it is in the

@@ -35,12 +35,12 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     assert listed == shipped
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/dobnet_n64-large.pt`"))
     # the distillation recipe's clone, trained with one critic-only update after it (train.total_frames=1)
-    assert "| 1,280 | 64 | 0 | ppo |" in row and "large 0.118 m" in row and "sha256" in row
+    assert "| 1,280 | 64 | 0 | DAgger from predictive_mpc + PPO |" in row and "large 0.118 m" in row and "sha256" in row
     assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=distill "
                         "train.total_frames=1 seed=0` |")
     # the pure-RL default's seeds: the main command, seed for seed
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/rl/dobnet_n64-large-s1.pt`"))
-    assert "| 50,000,000 | 16 | 1 | a2c |" in row and "large 0.211 m" in row
+    assert "| 50,000,000 | 16 | 1 | A2C |" in row and "large 0.211 m" in row
     assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large seed=1` |")
     row = next(line for line in text.splitlines() if line.startswith("| `pretrained/seeds/dobnet_n64-large-s2-warm_mpc"))
     # fine-tuned from a clone (train.warm_start_from, a local path): shown as the one run that does both stages
