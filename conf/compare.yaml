@@ -16,6 +16,7 @@ overwrite: false        # reuse existing per-method JSONs unless true
 example_episode: 0      # the episode drawn in the 3-D and observer figures
 boxplot_log: false      # a log distance axis in distance_boxplot.png (on small the distances span decades)
 extra_overrides: []     # passed to every evaluate call
+progress_bar: true      # a bar over the methods with an ETA (stderr); the oracle runs first and is the slowest
 # Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/robustness.md): the simulated vehicle, sensors and
 # sea differ from what the controllers were built or trained for; the controllers keep their nominal model.
 perturb:

@@ -189,9 +189,15 @@ def run_comparison(cfg: DictConfig) -> dict[str, Any]:
         print(f"compare: skipping {method}: {why}")
     oracle_json: Path | None = None
     reused: list[str] = []
+    from tqdm import tqdm
+
+    bar = tqdm(total=len([m for m in order if m not in skipped]), desc="compare", unit="method", dynamic_ncols=True,
+               disable=not bool(cfg.get("progress_bar", True)))
+    say = bar.write if not bar.disable else print  # lines above the bar, not through it
     for method in order:
         if method in skipped:
             continue
+        bar.set_postfix_str(method)
         out = out_dir / f"{method}.json"
         action = plan["actions"][method]
         if action in ("reuse", "arrays"):
@@ -208,16 +214,18 @@ def run_comparison(cfg: DictConfig) -> dict[str, Any]:
                 note = f"; its arrays recomputed -> {out.with_suffix('.npz').name}" + (f" ({drift})" if drift else "")
             else:
                 note = ""
-            print(f"compare: {method}: reusing {out} (same disturbance, episodes, seed and realisation"
-                  f"{', checkpoint' if 'checkpoint_sha256' in results[method] else ''}){note}")
+            say(f"compare: {method}: reusing {out} (same disturbance, episodes, seed and realisation"
+                f"{', checkpoint' if 'checkpoint_sha256' in results[method] else ''}){note}")
         else:
             mcfg = _method_cfg(cfg, method, out, None if method == "trajopt" else oracle_json,
                                plan["checkpoints"].get(method))
             torch.manual_seed(int(cfg.seed))
             results[method] = run_evaluation(mcfg, quiet=True)
-            print(f"compare: {method}: evaluated -> {out}")
+            say(f"compare: {method}: evaluated -> {out}")
         if method == "trajopt":
             oracle_json = out
+        bar.update()
+    bar.close()
     observer: dict[str, Any] = {}
     figures = make_figures(cfg, results, out_dir, observer)
     table = plotting.results_table({m: results[m] for m in methods if m in results})

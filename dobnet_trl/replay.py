@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from dobnet_trl.envs.perturb import TRUE_OBSERVATION, changed_perturbation, is_nominal
 from dobnet_trl import files
 from dobnet_trl.config import CONF_DIR, METHODS, method_kind, resolve_threads
 
@@ -84,7 +85,9 @@ def run_episode(cfg: DictConfig) -> dict[str, Any]:
     rollout, info = rollout_method(cfg, episodes, int(cfg.seed), str(checkpoint) if checkpoint else None)
     k = episode
     start = info["realisation"]["init_position"][k].reshape(1, 3)
-    positions = torch.cat([start, rollout["next", "observation"][k, :, :3]], 0)
+    # the true path: under perturb's noise or delay, "observation" is what the controller read
+    truth = TRUE_OBSERVATION if TRUE_OBSERVATION in rollout["next"].keys() else "observation"
+    positions = torch.cat([start, rollout["next", truth][k, :, :3]], 0)
     if not torch.isfinite(positions).all():
         raise FloatingPointError(f"method {cfg.method.name}: the episode produced non-finite states")
     return {
@@ -100,6 +103,7 @@ def run_episode(cfg: DictConfig) -> dict[str, Any]:
         "episode": episode,
         "episodes": episodes,
         "checkpoint": str(checkpoint) if checkpoint else None,
+        "perturb": {} if is_nominal(cfg.get("perturb")) else changed_perturbation(cfg.get("perturb")),
     }
 
 
@@ -119,7 +123,9 @@ def _title(ep: dict[str, Any]) -> str:
     what = LABELS.get(ep["method"], ep["method"])
     source = f", {Path(ep['checkpoint']).name}" if ep["checkpoint"] else ""
     batch = f", episode {ep['episode']} of {ep['episodes']}" if ep["episodes"] > 1 else ""
-    return (f"{what}{source} on '{ep['disturbance_name']}' (seed {ep['seed']}{batch}): return {ep['return']:.1f}, "
+    perturbed = "".join(f", {k} {v:g}" for k, v in ep.get("perturb", {}).items())
+    return (f"{what}{source} on '{ep['disturbance_name']}' (seed {ep['seed']}{batch}{perturbed}): "
+            f"return {ep['return']:.1f}, "
             f"final distance {np.linalg.norm(ep['positions'][-1]):.3f} m")
 
 
@@ -139,11 +145,16 @@ def _gif_sink(path: Path, fps: float) -> tuple[Callable[[np.ndarray], None], Cal
     return add, write
 
 
-def write_animation(ep: dict[str, Any], out: Path, fps: float | None = None, stride: int = 1, dpi: int = 80) -> int:
-    """Draw the episode into out (.gif or .mp4) through a staging file; returns the number of frames."""
+def write_animation(ep: dict[str, Any], out: Path, fps: float | None = None, stride: int = 1, dpi: int = 80,
+                    progress_bar: bool = False) -> int:
+    """Draw the episode into out (.gif or .mp4) through a staging file; returns the number of frames. Drawing
+    is the slow part (about 0.3 s a frame): progress_bar shows it with an ETA."""
+    from tqdm import tqdm
+
     from dobnet_trl.render import EpisodeArtist
 
-    idx = frame_indices(len(ep["positions"]), int(stride))
+    frames = frame_indices(len(ep["positions"]), int(stride))
+    idx = tqdm(frames, desc=f"replay: drawing {out.name}", unit="frame", dynamic_ncols=True, disable=not progress_bar)
     fps = float(fps) if fps else 1.0 / (ep["dt"] * int(stride))
     if fps <= 0:
         raise ReplayError(f"fps must be > 0, got {fps}")
@@ -173,8 +184,9 @@ def write_animation(ep: dict[str, Any], out: Path, fps: float | None = None, str
 
             files.write_atomic(out, write)
     finally:
+        idx.close()
         artist.close()
-    return len(idx)
+    return len(frames)
 
 
 def run_replay(cfg: DictConfig, quiet: bool = False) -> Path:
@@ -185,7 +197,8 @@ def run_replay(cfg: DictConfig, quiet: bool = False) -> Path:
     files.remove_stale_temporaries(out.parent, names=[out.name])  # a killed earlier write of this out=
     start = time.perf_counter()
     ep = run_episode(cfg)
-    n = write_animation(ep, out, cfg.get("fps"), int(cfg.get("stride", 1)), int(cfg.get("dpi", 80)))
+    n = write_animation(ep, out, cfg.get("fps"), int(cfg.get("stride", 1)), int(cfg.get("dpi", 80)),
+                        progress_bar=bool(cfg.get("progress_bar", True)) and not quiet)
     if not quiet:
         print(f"replay: {_title(ep)}; {n} frames -> {out} ({time.perf_counter() - start:.1f} s)")
     return out

@@ -64,6 +64,15 @@ def test_learned_method_runs_the_shipped_model_and_an_episode_of_a_batch(tmp_pat
     assert replay.write_animation(ep, tmp_path / "x.gif", stride=4) == 3
 
 
+def test_drawing_shows_a_progress_bar_with_an_eta(tmp_path, capsys):
+    ep = replay.run_episode(_cfg("+method=dobc"))
+    assert replay.write_animation(ep, tmp_path / "x.gif", stride=4, progress_bar=True) == 3
+    err = capsys.readouterr().err
+    assert "replay: drawing x.gif" in err and "3/3" in err and "<" in err  # tqdm: elapsed<remaining
+    replay.write_animation(ep, tmp_path / "y.gif", stride=4)
+    assert capsys.readouterr().err == ""  # off by default for callers (the command turns it on)
+
+
 @pytest.mark.parametrize("overrides, error, match", [
     (("+method=dobc", "out=x.png"), replay.ReplayError, "must be a .gif or an .mp4"),
     (("+method=dobc",), replay.ReplayError, "out= is required"),
@@ -106,7 +115,7 @@ def test_command_line_help_and_errors(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.replay", "--help"], cwd=REPO, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0 and proc.stdout.startswith("== dobnet_trl.replay ==")
-    assert proc.stdout.index("out=FILE.gif") < proc.stdout.index("== Configuration groups ==")
+    assert proc.stdout.index("out=FILE.gif") < proc.stdout.index("== Configuration groups")
     proc = subprocess.run([sys.executable, "-m", "dobnet_trl.replay", "+method=dobc", f"out={tmp_path / 'x.avi'}",
                            f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=REPO, capture_output=True, text=True,
                           timeout=600)
@@ -115,3 +124,17 @@ def test_command_line_help_and_errors(tmp_path):
                            f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=REPO, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 1 and "method/nosuch" in proc.stderr and "dobnet_n64" in proc.stderr
+
+
+def test_perturb_reaches_the_replay_and_the_drawn_path_is_the_true_one():
+    nominal = replay.run_episode(_cfg("+method=dobc"))
+    noisy = replay.run_episode(_cfg("+method=dobc", "perturb.position_noise=0.05"))
+    heavy = replay.run_episode(_cfg("+method=dobc", "perturb.mass_scale=2.0"))
+    assert nominal["perturb"] == {} and noisy["perturb"] == {"position_noise": 0.05}
+    assert "position_noise 0.05" in replay._title(noisy) and "mass_scale 2" in replay._title(heavy)
+    # the same start; the noisy reading changes the controller's thrust, and the path drawn is the true state's
+    np.testing.assert_array_equal(noisy["positions"][0], nominal["positions"][0])
+    assert not np.allclose(noisy["thrust"], nominal["thrust"]) and not np.allclose(heavy["positions"], nominal["positions"])
+    steps = np.diff(noisy["positions"], axis=0)  # a noisy observation would jump by ~5 cm per step
+    assert np.abs(steps).max() < 0.05
+

@@ -52,6 +52,11 @@ def check_perturbation(perturb: Mapping[str, Any] | None) -> dict[str, float]:
     return out
 
 
+def changed_perturbation(perturb: Mapping[str, Any] | None) -> dict[str, float]:
+    """The perturb.* keys that differ from the nominal vehicle, checked (for titles and records)."""
+    return {k: v for k, v in check_perturbation(perturb).items() if v != NOMINAL[k]}
+
+
 def is_nominal(perturb: Mapping[str, Any] | None) -> bool:
     return check_perturbation(perturb) == {k: (int(v) if k == "delay_steps" else float(v)) for k, v in NOMINAL.items()}
 
