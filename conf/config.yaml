@@ -77,6 +77,17 @@ train:
   # U(-b, b) x u_max (disturbance.bias, set for the training env only; evaluations keep their scenario). A policy
   # that never met a steady push keeps a steady offset under one (the paper's sinusoids average to zero).
   disturbance_bias: 0.0
+  # Training-only domain randomisation (docs/robustness.md): every training episode, each vehicle draws its own
+  # mass, drag and thrust-limit factors U(lo, hi) and sensors: a position- and a velocity-noise std U(0, max) and
+  # a delay of 0..max control periods. The controllers' model and every evaluation keep the nominal vehicle
+  # (evaluate's perturb.* tests them off it). Off: all ranges [1, 1], no noise, no delay.
+  domain_randomization:
+    mass_scale: [1.0, 1.0]      # e.g. [0.7, 1.3]
+    drag_scale: [1.0, 1.0]
+    thrust_scale: [1.0, 1.0]    # e.g. [0.6, 1.0]: a weakened thruster
+    position_noise: 0.0         # the largest std [m]
+    velocity_noise: 0.0         # the largest std [m/s]
+    delay_steps: 0              # the largest delay [control periods]
   # DOB-Net only: an auxiliary loss that makes the observer's embedding ("dhat_embedding") a disturbance
   # estimate, the paper's premise: coeff x MSE(linear(embedding_t), d_t / u_max), d_t the true disturbance of the
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no

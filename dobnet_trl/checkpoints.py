@@ -25,6 +25,7 @@ from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
+from dobnet_trl.envs.perturb import apply_domain_randomization
 from dobnet_trl.files import write_atomic
 from dobnet_trl.models import make_actor_critic, needs_history
 
@@ -111,9 +112,11 @@ class ResetRNGRecorder(Transform):
 
 
 def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,
-                    actor=None) -> TransformedEnv:
+                    actor=None, randomize: bool = True) -> TransformedEnv:
     """The batched training env of the method (CatFrames only where it reads histories) plus the policy's primers.
-    train.disturbance_bias: its disturbances carry that constant push (disturbance.bias), evaluations do not."""
+    train.disturbance_bias: its disturbances carry that constant push (disturbance.bias), evaluations do not.
+    train.domain_randomization (randomize=False: not, e.g. an env to load a policy into): every episode draws its
+    own vehicle and sensors (dobnet_trl/envs/perturb.py)."""
     push = float(cfg.train.get("disturbance_bias", 0.0) or 0.0)
     if push and not float(cfg.disturbance.get("bias", 0.0) or 0.0):
         cfg = copy.deepcopy(cfg)
@@ -121,6 +124,8 @@ def make_method_env(cfg: DictConfig, num_envs: int | None = None, seed: int | No
             cfg.disturbance.bias = push
     env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=needs_history(cfg.method),
                                preview_steps=critic_preview_steps(cfg))
+    if randomize:
+        apply_domain_randomization(env, cfg.train.get("domain_randomization"), int(cfg.seed if seed is None else seed))
     if actor is None:
         actor, _ = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale)
     primers = get_primers_from_module(actor, warn=False) if _has_recurrent(actor) else None
@@ -194,7 +199,7 @@ def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
     OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
     cfg = OmegaConf.merge(defaults, stored)
     if env is None:
-        env = make_method_env(cfg)
+        env = make_method_env(cfg, randomize=False)  # the nominal vehicle: the env to run the policy in
     actor, _ = make_models(cfg, env)
     actor.load_state_dict(state["actor"])
     return actor, env

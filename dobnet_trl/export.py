@@ -131,7 +131,7 @@ def controller_from_checkpoint(checkpoint: str | Path | dict) -> tuple[Controlle
     kind = method_kind(str(cfg.method.name))
     if kind != "learned":
         raise ValueError(f"method {cfg.method.name!r} is {kind}: only learned methods export")
-    env = make_method_env(cfg, num_envs=1)
+    env = make_method_env(cfg, num_envs=1, randomize=False)
     actor, env = actor_from_checkpoint(state, env=env)
     actor.eval()
     step = controller_from_actor(actor, env)

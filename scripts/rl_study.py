@@ -104,6 +104,15 @@ ARMS["ftc_prec"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "1.0", "train.d
 # and a 3x precision term, at the fresh-critic arms' rate
 ARMS["ftc_push"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "3.0", "train.disturbance_bias": "0.5",
                     "train.lr": "3.5e-4"}
+# issue 32: ftc_push with domain randomisation over the robustness sweep's perturbations (mass x1.3, drag x0.7,
+# thrust x0.6, 5 cm position noise, a 2-step delay each lie inside the ranges), to measure what it buys off the
+# nominal vehicle and costs on it
+ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scale": "[0.7,1.4]",
+                       "train.domain_randomization.drag_scale": "[0.6,1.4]",
+                       "train.domain_randomization.thrust_scale": "[0.5,1.0]",
+                       "train.domain_randomization.position_noise": "0.07",
+                       "train.domain_randomization.velocity_noise": "0.05",
+                       "train.domain_randomization.delay_steps": "3"}
 
 
 def run_dir(arm: str, seed: int) -> Path:

@@ -120,6 +120,10 @@ class AUVEnv(EnvBase):
         self._set_seed(0 if seed is None else seed)
         self.disturbance_scale = 1.0
         self.simulated_params = self.params  # the vehicle integrated; set_simulated_vehicle makes it differ
+        # Training-time domain randomisation (set_vehicle_randomization): per-vehicle factor ranges [3, 2] on the
+        # mass, the drag and the thrust limit, redrawn for every vehicle that starts an episode
+        self._vehicle_ranges: torch.Tensor | None = None
+        self.vehicle_factors: torch.Tensor | None = None  # [N, 3]: this episode's (mass, drag, thrust) factors
 
     def set_simulated_vehicle(self, params: VehicleParams) -> None:
         """Integrate (and clip the thrust to) `params` from now on, while `self.params` (what the controllers
@@ -129,6 +133,38 @@ class AUVEnv(EnvBase):
         self._integrate = Integrator(self.simulated_params, self.dt, self.substeps)
         self._u_max = self.simulated_params.u_max
         self._u_min = -self.simulated_params.u_max
+
+    def set_vehicle_randomization(self, mass_scale: Sequence[float], drag_scale: Sequence[float],
+                                  thrust_scale: Sequence[float], seed: int) -> None:
+        """Domain randomisation (training only, `train.domain_randomization`): every episode each vehicle draws
+        its own factors U(lo, hi) on the mass (and added mass), the drag (linear and quadratic) and the thrust
+        limit it clips at, from a generator of its own (the initial states and disturbances stay the draws of an
+        env without it). `self.params`, the model the controllers read, stays nominal. Takes effect at the next
+        reset."""
+        ranges = torch.tensor([list(mass_scale), list(drag_scale), list(thrust_scale)], dtype=self.sim_dtype,
+                              device=self.device)
+        if ranges.shape != (3, 2) or not bool((ranges > 0).all()) or not bool((ranges[:, 0] <= ranges[:, 1]).all()):
+            raise ValueError(f"vehicle randomisation ranges must be [lo, hi] with 0 < lo <= hi, got {ranges.tolist()}")
+        self._vehicle_ranges = ranges
+        self._vehicle_rng = torch.Generator(device=self.device).manual_seed(int(seed))
+        self.vehicle_factors = torch.ones(self.num_envs, 3, dtype=self.sim_dtype, device=self.device)
+
+    def _redraw_vehicles(self, rows: torch.Tensor | None) -> None:
+        """New factors for the vehicles starting an episode (rows; None: all), then the batch's per-vehicle
+        parameters [N, 3] (physics is element-wise, so they broadcast like the [3] nominal ones)."""
+        k = self.num_envs if rows is None else rows.numel()
+        lo, hi = self._vehicle_ranges[:, 0], self._vehicle_ranges[:, 1]
+        drawn = lo + (hi - lo) * torch.rand(k, 3, generator=self._vehicle_rng, device=self.device, dtype=self.sim_dtype)
+        self.vehicle_factors = drawn if rows is None else self.vehicle_factors.index_copy(0, rows, drawn)
+        mass, drag, thrust = self.vehicle_factors.unbind(-1)
+        p, n = self.params, self.num_envs
+        params = VehicleParams(inertia=p.inertia * mass[:, None], linear_drag=p.linear_drag * drag[:, None],
+                               quadratic_drag=p.quadratic_drag * drag[:, None], restoring=p.restoring.expand(n, 3),
+                               u_max=p.u_max * thrust[:, None], displaced_mass=p.displaced_mass,
+                               added_mass=p.added_mass * mass[:, None])
+        self.simulated_params = params
+        self._integrate = Integrator(params, self.dt, self.substeps)
+        self._u_max, self._u_min = params.u_max, -params.u_max
 
     # ----------------------------------------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -232,6 +268,8 @@ class AUVEnv(EnvBase):
             self._table.index_copy_(1, rows, table.transpose(0, 1))
             self.step_count = self.step_count.index_fill(0, rows, 0)
             self._cursor = self._cursor.index_copy(1, rows, self._first_cursor.index_select(1, rows))
+        if self._vehicle_ranges is not None and (rows is None or rows.numel() > 0):
+            self._redraw_vehicles(rows)
         self._state = torch.cat([self.position, self.velocity], -1)
         self._state_cost = (self._state * self._state) @ self._q_col
         false = torch.zeros(n, 1, dtype=torch.bool, device=dev)

@@ -10,6 +10,10 @@ from what the controllers were built or trained for, while every controller keep
   policy reads as "observation". The true state stays in "true_observation", which the metrics use.
 
 The defaults (all scales 1, no noise, no delay) leave the evaluation bit-identical to one without `perturb`.
+
+Domain randomisation (`train.domain_randomization`, training only) draws the same quantities per vehicle and
+episode instead: a factor U(lo, hi) on the mass, the drag and the thrust limit (`AUVEnv.set_vehicle_randomization`),
+a noise std U(0, max) for the position and one for the velocity, and a delay of 0..max steps (`RandomizedSensors`).
 """
 
 from __future__ import annotations
@@ -125,3 +129,110 @@ def apply_perturbation(env, perturb: Mapping[str, Any] | None, env_cfg: Mapping[
         # corrupted observation
         env.insert_transform(0, CorruptObservation(p["position_noise"], p["velocity_noise"], p["delay_steps"],
                                                    seed=int(seed) + 7919))
+
+
+# ---------------------------------------------------------------------------------------- domain randomisation
+RANDOMIZATION_OFF = {"mass_scale": [1.0, 1.0], "drag_scale": [1.0, 1.0], "thrust_scale": [1.0, 1.0],
+                     "position_noise": 0.0, "velocity_noise": 0.0, "delay_steps": 0}
+
+
+def check_randomization(randomization: Mapping[str, Any] | None) -> dict[str, Any]:
+    """train.domain_randomization as numbers: every key known, scales [lo, hi] with 0 < lo <= hi, noise maxima
+    >= 0 (m, m/s), the largest delay an integer >= 0 (ValueError naming the key otherwise)."""
+    given = dict(randomization or {})
+    unknown = sorted(set(given) - set(RANDOMIZATION_OFF))
+    if unknown:
+        raise ValueError(f"unknown train.domain_randomization key(s) {unknown}; valid: {', '.join(RANDOMIZATION_OFF)}")
+    out: dict[str, Any] = {}
+    for key, default in RANDOMIZATION_OFF.items():
+        value, name = given.get(key, default), f"train.domain_randomization.{key}"
+        if key.endswith("_scale"):
+            try:
+                lo, hi = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be [lo, hi] (factors on the nominal value), got {value!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ValueError(f"{name} must be [lo, hi] with 0 < lo <= hi, got {value!r}")
+            out[key] = [lo, hi]
+            continue
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a number, got {value!r}") from None
+        if not math.isfinite(number) or number < 0:
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if key == "delay_steps" and number != int(number):
+            raise ValueError(f"{name} must be an integer >= 0 (the largest delay drawn), got {value!r}")
+        out[key] = int(number) if key == "delay_steps" else number
+    return out
+
+
+def is_randomized(randomization: Mapping[str, Any] | None) -> bool:
+    return check_randomization(randomization) != RANDOMIZATION_OFF
+
+
+class RandomizedSensors(Transform):
+    """Training-time sensor randomisation: at each episode start every vehicle draws a position-noise std
+    U(0, max_position_noise), a velocity-noise std U(0, max_velocity_noise) and a delay of 0..max_delay control
+    periods; the observation it reads is its state that many periods old plus that Gaussian noise. The true
+    observation is kept as "true_observation". Rows reset alone (partial resets) redraw alone."""
+
+    def __init__(self, max_position_noise: float, max_velocity_noise: float, max_delay: int, seed: int):
+        super().__init__(in_keys=["observation"], out_keys=["observation"])
+        self.max_delay = int(max_delay)
+        self.max_std = torch.tensor([float(max_position_noise), float(max_velocity_noise)])
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._history: torch.Tensor | None = None  # [max_delay + 1, N, 6], newest last
+        self.std: torch.Tensor | None = None  # [N, 6]
+        self.delay: torch.Tensor | None = None  # [N]
+
+    def _draw(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        std = (torch.rand(k, 2, generator=self.generator) * self.max_std).repeat_interleave(3, dim=-1)
+        delay = torch.randint(0, self.max_delay + 1, (k,), generator=self.generator)
+        return std, delay
+
+    def _emit(self, td: TensorDictBase, true: torch.Tensor) -> TensorDictBase:
+        n = true.shape[0]
+        seen = self._history[self.max_delay - self.delay.to(true.device), torch.arange(n, device=true.device)]
+        noise = torch.randn(n, 6, generator=self.generator) * self.std
+        td.set(TRUE_OBSERVATION, true.clone())
+        td.set("observation", seen + noise.to(device=true.device, dtype=true.dtype))
+        return td
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        true = next_tensordict.get("observation")
+        self._history = torch.cat([self._history[1:], true.unsqueeze(0)], 0)
+        return self._emit(next_tensordict, true)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        true = tensordict_reset.get("observation")
+        n = true.shape[0]
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        rows = None if mask is None else mask.reshape(n).nonzero().squeeze(-1)
+        if self._history is None or rows is None or rows.numel() == n:
+            self._history = true.unsqueeze(0).repeat(self.max_delay + 1, 1, 1)
+            self.std, self.delay = self._draw(n)
+        elif rows.numel() > 0:  # the vehicles starting an episode: a fresh history at their first state
+            self._history = self._history.index_copy(1, rows, true[rows].unsqueeze(0).expand(self.max_delay + 1, -1, -1))
+            std, delay = self._draw(rows.numel())
+            self.std = self.std.index_copy(0, rows.cpu(), std)
+            self.delay = self.delay.index_copy(0, rows.cpu(), delay)
+        return self._emit(tensordict_reset, true)
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec[TRUE_OBSERVATION] = observation_spec["observation"].clone()
+        return observation_spec
+
+
+def apply_domain_randomization(env, randomization: Mapping[str, Any] | None, seed: int) -> None:
+    """Randomise a built training TransformedEnv in place (before its first reset); a no-op when off."""
+    r = check_randomization(randomization)
+    if r == RANDOMIZATION_OFF:
+        return
+    if (r["mass_scale"], r["drag_scale"], r["thrust_scale"]) != ([1.0, 1.0],) * 3:
+        env.base_env.set_vehicle_randomization(r["mass_scale"], r["drag_scale"], r["thrust_scale"],
+                                               seed=int(seed) + 104_729)
+    if r["position_noise"] or r["velocity_noise"] or r["delay_steps"]:
+        # first in the chain, as perturb's: the previous action, the history frames and the policy see what it reads
+        env.insert_transform(0, RandomizedSensors(r["position_noise"], r["velocity_noise"], r["delay_steps"],
+                                                  seed=int(seed) + 130_363))

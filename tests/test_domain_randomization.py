@@ -1,0 +1,133 @@
+"""Training-time domain randomisation (train.domain_randomization, dobnet_trl/envs/perturb.py): each vehicle draws its
+own mass, drag, thrust limit, noise and delay per episode, as physics says; off, the training env is bit-identical."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dobnet_trl.checkpoints import make_method_env
+from dobnet_trl.config import compose
+from dobnet_trl.envs import AUVEnv
+from dobnet_trl.envs.perturb import (TRUE_OBSERVATION, RandomizedSensors, apply_domain_randomization,
+                                     check_randomization)
+
+
+def _bare_env(num_envs: int, drag: bool = False) -> AUVEnv:
+    no_drag = [] if drag else ["env.linear_drag=0", "env.drag_coefficient=0"]
+    cfg = compose(["+method=a2c", "disturbance=none", "env.sim_dtype=float64", "env.init_position_range=0",
+                   "env.init_velocity_range=0", *no_drag])
+    return AUVEnv(cfg.env, cfg.disturbance, num_envs=num_envs, seed=0)
+
+
+def _first_velocity(env: AUVEnv, force: float) -> torch.Tensor:
+    td = env.reset()
+    td["action"] = torch.full((env.num_envs, 3), force, dtype=torch.float32)
+    return env.step(td)["next", "observation"][:, 3:]
+
+
+def test_each_vehicle_gets_its_own_mass_and_thrust_limit_as_physics_says():
+    env = _bare_env(64)
+    nominal = _first_velocity(env, 60.0)
+    env.set_vehicle_randomization([0.5, 2.0], [1.0, 1.0], [1.0, 1.0], seed=1)
+    heavy = _first_velocity(env, 60.0)
+    mass = env.vehicle_factors[:, 0]
+    assert mass.min() >= 0.5 and mass.max() <= 2.0 and mass.std() > 0.1  # drawn per vehicle
+    # from rest without drag under a constant thrust: v = F dt / (s M), so the speed scales as 1 / s
+    torch.testing.assert_close(heavy, nominal / mass[:, None].float(), atol=1e-7, rtol=1e-6)
+    assert torch.equal(env.params.inertia, _bare_env(1).params.inertia)  # the controllers' model stays nominal
+    env.set_vehicle_randomization([1.0, 1.0], [1.0, 1.0], [0.25, 0.5], seed=2)
+    weak = _first_velocity(env, 120.0)  # asks 120 N: each vehicle clips at its own fraction of u_max (120 N)
+    limit = 120.0 * env.vehicle_factors[:, 2]
+    torch.testing.assert_close(weak, nominal * (limit / 60.0)[:, None].float(), atol=1e-7, rtol=1e-6)
+
+
+def test_factors_are_redrawn_per_episode_and_only_for_the_vehicles_that_reset():
+    env = _bare_env(8, drag=True)
+    env.set_vehicle_randomization([0.7, 1.3], [0.5, 1.5], [0.6, 1.0], seed=3)
+    env.reset()
+    first = env.vehicle_factors.clone()
+    mask = torch.zeros(8, 1, dtype=torch.bool)
+    mask[[1, 5]] = True
+    from tensordict import TensorDict
+
+    env.reset(TensorDict({"_reset": mask}, batch_size=[8]))
+    after = env.vehicle_factors
+    keep = [0, 2, 3, 4, 6, 7]
+    assert torch.equal(after[keep], first[keep]) and not torch.equal(after[[1, 5]], first[[1, 5]])
+    assert env.simulated_params.inertia.shape == (8, 3)
+
+
+def test_off_is_bit_identical_and_the_draws_leave_the_disturbances_unchanged():
+    cfg = compose(["+method=dobnet_n64", "env.num_envs=4"])
+    plain = make_method_env(cfg, seed=7)
+    randomized_cfg = compose(["+method=dobnet_n64", "env.num_envs=4", "train.domain_randomization.mass_scale=[0.7,1.3]"])
+    randomized = make_method_env(randomized_cfg, seed=7)
+    untouched = make_method_env(cfg, seed=7)
+    push = lambda td: td.set("action", torch.full((4, 3), 40.0))  # noqa: E731 (the same actions in every env)
+    a, b, c = (e.rollout(30, push, break_when_any_done=False) for e in (plain, randomized, untouched))
+    assert (a == c).all()  # off: the same env as before the option
+    # the vehicle's own generator: the same initial states and disturbances, another vehicle
+    assert torch.equal(a["next", "disturbance"], b["next", "disturbance"])
+    assert torch.equal(a["observation"][:, 0], b["observation"][:, 0])
+    assert not torch.equal(a["next", "observation"], b["next", "observation"])
+    # the env a policy is loaded into (actor_from_checkpoint, export) stays nominal
+    loaded = make_method_env(randomized_cfg, seed=7, randomize=False)
+    assert (loaded.rollout(30, push, break_when_any_done=False) == a).all()
+
+
+def test_each_vehicle_reads_its_state_its_own_delay_old():
+    env = _bare_env(6, drag=True)
+    from torchrl.envs import TransformedEnv
+
+    env = TransformedEnv(env)
+    sensors = RandomizedSensors(0.0, 0.0, max_delay=3, seed=0)
+    env.append_transform(sensors)
+    td = env.reset()
+    assert torch.equal(td["observation"], td[TRUE_OBSERVATION])  # at the start: its first state
+    truth, seen = [td[TRUE_OBSERVATION]], [td["observation"]]
+    for _ in range(6):
+        td["action"] = torch.full((6, 3), 30.0)
+        td = env.step(td)["next"]
+        truth.append(td[TRUE_OBSERVATION])
+        seen.append(td["observation"])
+    delay = sensors.delay
+    assert set(delay.tolist()) <= {0, 1, 2, 3} and len(set(delay.tolist())) > 1
+    for t in range(4, 7):
+        for n in range(6):
+            assert torch.equal(seen[t][n], truth[t - int(delay[n])][n])
+
+
+def test_noise_has_its_drawn_std_per_vehicle():
+    env = _bare_env(2000)
+    from torchrl.envs import TransformedEnv
+
+    env = TransformedEnv(env)
+    sensors = RandomizedSensors(0.05, 0.2, max_delay=0, seed=1)
+    env.append_transform(sensors)
+    td = env.reset()
+    error = td["observation"] - td[TRUE_OBSERVATION]
+    # the error over vehicles is a scale mixture: std U(0, max) per vehicle -> E[err^2] = max^2 / 3
+    assert sensors.std[:, :3].max() <= 0.05 and sensors.std[:, 3:].max() <= 0.2
+    torch.testing.assert_close(error[:, :3].pow(2).mean().sqrt(), torch.tensor(0.05 / 3 ** 0.5), rtol=0.08, atol=0)
+    torch.testing.assert_close(error[:, 3:].pow(2).mean().sqrt(), torch.tensor(0.2 / 3 ** 0.5), rtol=0.08, atol=0)
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("mass_scale", [1.3, 0.7], "0 < lo <= hi"),
+    ("thrust_scale", 0.6, r"\[lo, hi\]"),
+    ("position_noise", -0.1, ">= 0"),
+    ("delay_steps", 1.5, "integer"),
+    ("inertia", 1.0, "unknown"),
+])
+def test_bad_ranges_are_refused_naming_the_key(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        check_randomization({key: value})
+
+
+def test_apply_is_a_no_op_when_off():
+    cfg = compose(["+method=a2c", "env.num_envs=2"])
+    env = make_method_env(cfg, seed=0, randomize=False)
+    transforms = len(env.transform)
+    apply_domain_randomization(env, cfg.train.domain_randomization, 0)
+    assert len(env.transform) == transforms and env.base_env.vehicle_factors is None
