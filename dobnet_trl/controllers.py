@@ -25,7 +25,7 @@ __all__ = ["ClassicalController", "RISEController", "DOBCController", "OBSERVER_
            "controller_from_method_cfg"]
 
 
-def _params_and_dt(cfg: DictConfig, env: Any) -> tuple[VehicleParams, float, torch.device]:
+def params_and_dt(cfg: DictConfig, env: Any) -> tuple[VehicleParams, float, torch.device]:
     """Vehicle model and dt from the env the policy will act on (falls back to cfg.env)."""
     base = getattr(env, "base_env", env)
     if base is not None and hasattr(base, "params"):
@@ -60,5 +60,5 @@ def make_controller(cfg: DictConfig, env: Any) -> TensorDictModuleBase:
         return make_oracle_policy(cfg, env)
     if kind != "classical":
         raise ValueError(f"make_controller builds kind classical/oracle methods, got {method.get('name')!r} ({kind})")
-    params, dt, device = _params_and_dt(cfg, env)
+    params, dt, device = params_and_dt(cfg, env)
     return controller_from_method_cfg(method, params, dt, cfg.env).to(device)

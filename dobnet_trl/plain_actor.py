@@ -24,7 +24,7 @@ from torchrl.modules import GRUModule, IndependentNormal, TanhNormal
 __all__ = ["PlainActor", "GRUStep", "FastPolicy", "split_actor"]
 
 
-def _flat_key(key) -> str:
+def flat_key(key) -> str:
     if isinstance(key, tuple):
         return "/".join(key)
     return str(key)
@@ -110,9 +110,9 @@ class PlainActor(nn.Module):
                 gru = m.gru
                 if not isinstance(gru, nn.GRU) or gru.bidirectional or not gru.batch_first:
                     raise NotImplementedError("only unidirectional batch-first nn.GRU GRUModules are supported")
-                value_key, hidden_key = _flat_key(m.in_keys[0]), _flat_key(m.in_keys[1])
-                out_key = _flat_key(m.out_keys[0])
-                if m.out_keys[1] != ("next", hidden_key) and _flat_key(m.out_keys[1]) != f"next/{hidden_key}":
+                value_key, hidden_key = flat_key(m.in_keys[0]), flat_key(m.in_keys[1])
+                out_key = flat_key(m.out_keys[0])
+                if m.out_keys[1] != ("next", hidden_key) and flat_key(m.out_keys[1]) != f"next/{hidden_key}":
                     raise NotImplementedError(f"GRUModule must write ('next', {hidden_key!r}), got {m.out_keys[1]}")
                 self.kinds.append("gru")
                 self.block_in.append([value_key, hidden_key])
@@ -123,8 +123,8 @@ class PlainActor(nn.Module):
                 used = [value_key]
                 produced = [out_key]
             elif isinstance(m, TensorDictModule):
-                in_keys = [_flat_key(k) for k in m.in_keys]
-                out_keys = [_flat_key(k) for k in m.out_keys]
+                in_keys = [flat_key(k) for k in m.in_keys]
+                out_keys = [flat_key(k) for k in m.out_keys]
                 self.kinds.append("fn")
                 self.block_in.append(in_keys)
                 self.block_out.append(out_keys)
@@ -146,7 +146,7 @@ class PlainActor(nn.Module):
     def _init_head(self, head, written: set[str]) -> None:
         """The distribution: TanhNormal(low, high[, tanh_loc, upscale]) or IndependentNormal, read from the
         ProbabilisticTensorDictModule's dist_keys -> tensordict keys."""
-        keys = dict(zip(head.dist_keys, [_flat_key(k) for k in head.in_keys]))
+        keys = dict(zip(head.dist_keys, [flat_key(k) for k in head.in_keys]))
         if set(keys) != {"loc", "scale"} or not set(keys.values()) <= written:
             raise NotImplementedError(f"the action head must read loc and scale written by the network, got {keys}")
         self.loc_key, self.scale_key = keys["loc"], keys["scale"]

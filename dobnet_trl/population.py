@@ -38,7 +38,7 @@ from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
 
 from dobnet_trl.config import population_unsupported
-from dobnet_trl.plain_actor import PlainActor, _flat_key, split_actor
+from dobnet_trl.plain_actor import PlainActor, flat_key, split_actor
 # Every helper of the ordinary training loop this module reuses, in one place (train.py is being split up: when a
 # helper moves, only this import changes).
 from dobnet_trl.train import (FINAL_NAME, RESUME_MAY_CHANGE, WARM_START_PROGRESS, CheckpointError, CheckpointWriteError,
@@ -322,8 +322,8 @@ def _critic_net(critics: Sequence) -> PopulationNet:
     blocks, ins, outs = [], [], []
     for i, m in enumerate(first):
         blocks.append(stack_module([list(c.module)[i].module for c in critics]))
-        ins.append([_flat_key(key) for key in m.in_keys])
-        outs.append([_flat_key(key) for key in m.out_keys])
+        ins.append([flat_key(key) for key in m.in_keys])
+        outs.append([flat_key(key) for key in m.out_keys])
     return PopulationNet(len(critics), blocks, ["fn"] * len(blocks), ins, outs, [outs[-1][0]])
 
 

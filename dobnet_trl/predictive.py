@@ -27,7 +27,7 @@ import torch
 
 from dobnet_trl.classical import ClassicalController, DOBCController
 from dobnet_trl.envs.physics import VehicleParams
-from dobnet_trl.trajopt import Problem, _ilqr
+from dobnet_trl.trajopt import Problem, ilqr
 
 __all__ = ["PREDICTOR_FORMS", "ar_fit", "ar_forecast", "deconvolve_observer", "predict_step_means",
            "PredictiveMPCController"]
@@ -208,7 +208,7 @@ class PredictiveMPCController(ClassicalController):
         problem = Problem(position=x[:, :3], velocity=x[:, 3:], windows=_stage_windows(means, self.substeps),
                           params=self._params64, dt=self.dt, substeps=self.substeps, state_cost=self.state_cost,
                           action_cost=self.action_cost, terminal_cost=self.state_cost * self.terminal_weight)
-        return _ilqr(problem, guess.to(torch.float64), self.max_iter, ftol=self.ftol).controls
+        return ilqr(problem, guess.to(torch.float64), self.max_iter, ftol=self.ftol).controls
 
     def control(self, obs, prev_action, is_init, state):
         _, obs_state, extras = self.observer.control(obs, prev_action, is_init,

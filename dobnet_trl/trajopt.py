@@ -277,7 +277,7 @@ class _IlqrOutput:
     predicted_decrease: torch.Tensor  # [B, 3] GN-model decrease still available at the returned controls
 
 
-def _ilqr(problem: Problem, controls: torch.Tensor, max_iter: int, ftol: float = 1e-12,
+def ilqr(problem: Problem, controls: torch.Tensor, max_iter: int, ftol: float = 1e-12,
           alphas: Sequence[float] = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01), mu_init: float = 1e-7,
           mu_max: float = 1e3, callback: Callable[[int, torch.Tensor], None] | None = None) -> _IlqrOutput:
     """Batched box-constrained iLQR; every block keeps its own regularisation and accepts only decreases."""
@@ -465,7 +465,7 @@ def solve_trajopt(realisation: Mapping[str, torch.Tensor], env_cfg: Mapping[str,
     info: dict[str, Any] = {"warm_start": "given" if init_controls is not None else warm_start}
     predicted = None
     if solver == "ilqr":
-        out = _ilqr(problem, u0, max_iter, ftol=ftol)
+        out = ilqr(problem, u0, max_iter, ftol=ftol)
         controls, history, iterations, predicted = out.controls, out.history, out.iterations, out.predicted_decrease
         if polish_iter > 0:
             controls, _, hist2, it2, msg = _lbfgsb(problem, controls, polish_iter)
@@ -512,7 +512,7 @@ def solve_mpc(realisation: Mapping[str, torch.Tensor], env_cfg: Mapping[str, Any
         # The last plan ends at the episode end: the true terminal cost; otherwise Q at the horizon.
         if t + h < T:
             sub.terminal_cost = full.state_cost * float(terminal_weight)
-        out = _ilqr(sub, plan_u[:, :h], max_iter, ftol=ftol)
+        out = ilqr(sub, plan_u[:, :h], max_iter, ftol=ftol)
         inner_iters.append(out.iterations)
         n = min(replan_every, T - t)
         for j in range(n):

@@ -43,7 +43,7 @@ from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoint
 from dobnet_trl.config import flatten, method_config
-from dobnet_trl.controllers import _params_and_dt, controller_from_method_cfg
+from dobnet_trl.controllers import params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_errors",
@@ -84,7 +84,7 @@ def make_teacher(name: str, cfg: DictConfig, env) -> TensorDictModuleBase:
     if name not in TEACHERS:
         raise ValueError(f"train.warm_start must be null or one of {', '.join(TEACHERS)}, got {name!r}")
     method = method_config(name)
-    params, dt, device = _params_and_dt(cfg, env)
+    params, dt, device = params_and_dt(cfg, env)
     return controller_from_method_cfg(method, params, dt, cfg.env).to(device)
 
 

@@ -26,7 +26,7 @@ MAX_RESAMPLED_SAMPLES = 20_000_000
 GAP_INTERVALS = 10.0
 
 
-def _read_text(path: Path, what: str) -> str:
+def read_text(path: Path, what: str) -> str:
     try:
         return files.read_text(path)
     except ValueError as err:

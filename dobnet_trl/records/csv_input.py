@@ -10,7 +10,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from dobnet_trl.records.common import ConvertError, MAX_RESAMPLED_SAMPLES, _read_text
+from dobnet_trl.records.common import ConvertError, MAX_RESAMPLED_SAMPLES, read_text
 
 
 def read_columns(path: str | Path, columns: Sequence[str], delimiter: str = ",", what: str = "record") -> dict[str, np.ndarray]:
@@ -19,7 +19,7 @@ def read_columns(path: str | Path, columns: Sequence[str], delimiter: str = ",",
     path = Path(path)
     if not path.is_file():
         raise ConvertError(f"{what} {path}: file not found")
-    text = _read_text(path, what)
+    text = read_text(path, what)
     if delimiter in ("whitespace", "ws"):
         reader: Iterable[list[str]] = (line.split() for line in text.splitlines())
     else:

@@ -11,7 +11,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dobnet_trl.records.common import ConvertError, _read_text
+from dobnet_trl.records.common import ConvertError, read_text
 from dobnet_trl.records.output import check_output, record_stats, window_peaks, write_force_csv
 from dobnet_trl.records.vehicle import Vehicle, load_vehicle, morison_force
 from dobnet_trl.records.wave_theory import (WaveComponents, band_edges, depth_transfer, group_velocity,
@@ -49,7 +49,7 @@ def read_ndbc_spectra(path: str | Path) -> tuple[list[SpectrumHour], int]:
     path = Path(path)
     if not path.is_file():
         raise ConvertError(f"spectrum file {path}: file not found")
-    lines = _read_text(path, "spectrum file").splitlines()
+    lines = read_text(path, "spectrum file").splitlines()
     header_index = next((i for i, line in enumerate(lines) if line.strip()), None)
     if header_index is None:
         raise ConvertError(f"spectrum file {path}: the file is empty")
