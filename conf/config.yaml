@@ -112,8 +112,8 @@ train:
   # (preset=distill, warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)
   actor_lr_scale: 0.05
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
-  # Population (dobnet_trl/population.py): K independent learners of the method in one process, each an ordinary
-  # run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage
+  # Population (dobnet_trl/training/population.py): K independent learners of the method in one process, each an
+  # ordinary run's equal (its own weights, optimizer state, seed, env.num_envs vehicles, total_frames, advantage
   # normalisation and gradient clipping), evaluated in one call: one env of K x env.num_envs vehicles. Checkpoints
   # in <run dir>/learner_k/ (ordinary checkpoints: evaluate and export read them). benchmarks/population.py.
   learners: 1
@@ -128,7 +128,7 @@ hydra:
   job:
     name: train             # as under python -m dobnet_trl.train, also for the dobnet-train command
   # train writes .hydra/ itself, once the run folder checks passed (a refused run must not rewrite the record of
-  # the run beside its checkpoints; a resumed run records the checkpoint's config): dobnet_trl.train._write_hydra_files
+  # the run beside its checkpoints; a resumed run records the checkpoint's config): dobnet_trl.training.run_folder.write_hydra_files
   output_subdir: null
   help:
     app_name: dobnet_trl.train

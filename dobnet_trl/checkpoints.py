@@ -40,6 +40,11 @@ FINAL_NAME = "final.pt"
 CHECKPOINT_RE = re.compile(r"checkpoint_(\d{12})\.pt")  # a periodic checkpoint; group 1: its frames
 
 
+# The DAgger state of an unfinished warm start in the run folder (warm_start.dagger): the same command continues it
+WARM_START_PROGRESS = "warm_start_progress.pt"
+LEARNER_DIR = "learner_{}"  # learner k's checkpoints in a population's run folder (train.learners=K)
+
+
 def is_run_checkpoint_name(name: str) -> bool:
     """A name train writes a checkpoint under (final.pt, checkpoint_<frames>.pt)."""
     return name == FINAL_NAME or CHECKPOINT_RE.fullmatch(name) is not None
@@ -60,7 +65,7 @@ class TrainingError(RuntimeError):
 class TrainingInterrupted(TrainingError):
     """SIGINT / SIGTERM: a checkpoint was written (or a warm start's progress saved) and the way on printed; exit
     with `exit_code`. Defined here, not in train.py: under `python -m dobnet_trl.train` that module is __main__,
-    and a class of it would not be the one population.py raises."""
+    and a class of it would not be the one dobnet_trl.training raises."""
 
     def __init__(self, message: str, exit_code: int, checkpoint: Path | None):
         super().__init__(message)
@@ -214,6 +219,12 @@ def latest_checkpoint(run_dir: Path) -> Path:
     if not found:
         raise FileNotFoundError(f"no checkpoint (final.pt or {CHECKPOINT_GLOB}) in {run_dir}")
     return found[-1]
+
+
+def run_checkpoints(run_dir: Path) -> list[Path]:
+    """The checkpoints train wrote in run_dir, in frame order, final.pt last."""
+    periodic = sorted(p for p in Path(run_dir).glob(CHECKPOINT_GLOB) if CHECKPOINT_RE.fullmatch(p.name))
+    return periodic + [p for p in [Path(run_dir) / FINAL_NAME] if p.is_file()]
 
 
 def checkpoint_interval(cfg: DictConfig, num_envs: int) -> int:

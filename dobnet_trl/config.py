@@ -12,8 +12,8 @@ from omegaconf import DictConfig, OmegaConf
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 # ------------------------------------------------------------------------------------------------- method registry
-# Every method is a file conf/method/<name>.yaml whose `kind` says what it is: learned (trained by train.py, loaded
-# from a checkpoint), classical (a controller built from its gains) or oracle (plans with the whole episode's
+# Every method is a file conf/method/<name>.yaml whose `kind` says what it is: learned (trained by dobnet_trl.train,
+# loaded from a checkpoint), classical (a controller built from its gains) or oracle (plans with the whole episode's
 # disturbance). The registry below reads them; nothing else lists the methods or decides their kind.
 METHOD_KINDS = ("learned", "classical", "oracle")
 # Only the order in which messages, help and tables list the methods (the paper's); a method file not named here
@@ -91,12 +91,12 @@ def compose(overrides: Iterable[str] = (), config_name: str = "config") -> DictC
 
 
 def population_unsupported(cfg: DictConfig) -> list[str]:
-    """The options of `cfg` that `train.learners` > 1 refuses (dobnet_trl/population.py), by name. Here, free of
+    """The options of `cfg` that `train.learners` > 1 refuses (dobnet_trl/training/population.py), by name. Here, free of
     torch, so that a planner (scripts/reproduce.py) can tell before it starts whether K seeds fit one process."""
     unsupported = {
         "collector=multi": cfg.collector.name != "single",
         "method.distribution=tanh_normal": cfg.method.get("distribution", "normal") != "normal",
-        # the options below exist in the one-learner loop only (dobnet_trl/train.py) until the loops merge
+        # the options below are the one learner's only (training.learner: its aids, its critic warm start)
         "train.aux_disturbance_coeff > 0": (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0
                                             and cfg.method.get("arch") == "dobnet"),
         "train.desired_kl": cfg.train.get("desired_kl") is not None,

@@ -16,7 +16,7 @@ student's mean action is fitted to the label by mean squared error in thrust-lim
 
 The actor's log std is set to `log_std` before the first round: RL then starts from a near-deterministic clone
 instead of the initial std of 1 u_max, which would hide the clone under noise. The critic is untouched here; the
-first `critic_updates` RL updates then train only the critic (train.py), so that the first policy updates do not
+first `critic_updates` RL updates then train only the critic (dobnet_trl.training.loop), so that the first policy updates do not
 follow a random critic's advantages.
 
 After the last round, `polish_epochs` more passes over all rounds' data with the learning rate annealed linearly
@@ -202,7 +202,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
            say: Callable[[str], None] = print, progress: Path | None = None,
            progress_every_s: float = PROGRESS_EVERY_S) -> list[WarmStartResult]:
     """The DAgger rounds and the polish for K = len(seeds) learners at once (K = 1: `warm_start`; K > 1: a
-    population, dobnet_trl/population.py, whose env rows k*N .. (k+1)*N - 1 and batch rows are learner k's).
+    population, dobnet_trl/training/population.py, whose env rows k*N .. (k+1)*N - 1 and batch rows are learner k's).
 
     `student` acts in the rollouts (FastPolicy, or the population's policy); `step(batch, u_max, stage)` takes one
     gradient step of `optimizer` on a [K * minibatch, T] batch (learner k's episodes in its k-th block) and returns

@@ -39,7 +39,7 @@ _NAME = re.compile(r"(?P<method>[a-z0-9_]+)-(?P<scenario>small|large)(?:-s(?P<se
 
 def _flatten(tree: dict) -> dict[str, Any]:
     """Dotted keys -> values, as the resume check compares configs (one flattening for both)."""
-    from dobnet_trl.train import _flatten as flatten_config
+    from dobnet_trl.config import flatten as flatten_config
 
     return flatten_config(tree)
 
@@ -85,11 +85,11 @@ def as_one_run(stored: dict, warm_start: dict | None) -> dict:
 
 def derive_command(stored: dict) -> tuple[str, str | None, list[str]]:
     """(command, preset, keys the checkpoint predates): the closest of today's bases plus the differing keys."""
-    from dobnet_trl.train import ABSENT_MEANS
+    from dobnet_trl.training.resume import ABSENT_MEANS
 
     method, scenario = stored["method"]["name"], stored["disturbance"]["name"]
     flat = {k: v for k, v in _flatten(stored).items() if _training(k)}
-    # an option newer than the checkpoint whose default is on: the run trained without it (train.resume_config)
+    # an option newer than the checkpoint whose default is on: the run trained without it (training.resume.resume_config)
     flat.update({k: v for k, v in ABSENT_MEANS.items() if k not in flat})
     best = None
     for preset in PRESETS:

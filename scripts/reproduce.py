@@ -570,7 +570,7 @@ def adoption_mismatches(state: dict, expected: dict, frames: int) -> list[str]:
     train.warm_start_critic_updates critic-only updates after the clone (the study's clones ran one), which leave the
     actor, i.e. the policy that is evaluated and shipped, the clone's; an RL recipe's checkpoint must hold exactly
     `frames` frames."""
-    from dobnet_trl.train import ABSENT_MEANS  # a key newer than the checkpoint: what its run did without it
+    from dobnet_trl.training.resume import ABSENT_MEANS  # a key newer than the checkpoint: what its run did without it
 
     got, want = {**ABSENT_MEANS, **_flat(state["cfg"])}, _flat(expected)
     skip = NON_BEHAVIOURAL | {"train.total_frames"}

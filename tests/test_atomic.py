@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from dobnet_trl.files import remove_stale_temporaries, temp_path, write_atomic
-from dobnet_trl.train import CHECKPOINT_NAMES
+from dobnet_trl.checkpoints import CHECKPOINT_NAMES
 
 
 def _dead_pid() -> int:

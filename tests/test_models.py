@@ -11,7 +11,7 @@ from torchrl.modules import set_recurrent_mode
 from dobnet_trl.config import compose, methods_of_kind
 from dobnet_trl.models import critic_hidden_keys, hidden_keys, make_actor_critic
 from dobnet_trl.checkpoints import make_method_env
-from dobnet_trl.train import make_collector, make_loss
+from dobnet_trl.training.builders import make_collector, make_loss
 
 LEARNED = methods_of_kind("learned")
 RECURRENT = ("ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
@@ -122,7 +122,7 @@ def test_hidden_state_never_leaks_across_episode_boundary(method):
 def test_training_batches_get_zero_hidden_at_episode_starts():
     """TorchRL's recurrent mode starts each trajectory window from the *stored* hidden input: the training loop
     zeroes it at is_init (defensive: the primers already do) so a stale state can never enter the loss pass."""
-    from dobnet_trl.train import zero_hidden_at_episode_starts
+    from dobnet_trl.training.update import zero_hidden_at_episode_starts
 
     is_init = torch.zeros(2, 5, 1, dtype=torch.bool)
     is_init[0, 3] = is_init[1, 0] = True
@@ -136,7 +136,7 @@ def test_training_batches_get_zero_hidden_at_episode_starts():
 def test_advantages_are_algorithm_1s_k_step_returns_and_the_loss_backpropagates():
     """lambda = 1: value_target = the k-step return of Algorithm 1, bootstrapped with V(next) at the rollout end
     and at each truncation (max_steps=7 puts truncations inside the 20-step rollout), summed by hand here."""
-    from dobnet_trl.train import compute_advantages
+    from dobnet_trl.training.update import compute_advantages
 
     cfg, _, actor, critic = _setup("dobnet_n3", num_envs=2, max_steps=7, extra=("preset=a2c",))  # the A2CLoss
     env = make_method_env(cfg, actor=actor)

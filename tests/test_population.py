@@ -1,5 +1,5 @@
-"""The population (dobnet_trl/population.py): K learners stacked into one network equal the K ordinary networks
-they were built from, step by step, over sequences with episode starts inside them, and in their gradients."""
+"""The population (dobnet_trl/training/population.py, stacked.py): K learners stacked into one network equal the K
+ordinary networks they were built from, step by step, over sequences with episode starts inside them, and in their gradients."""
 
 from __future__ import annotations
 
@@ -13,9 +13,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
-from dobnet_trl.models import make_actor_critic
-from dobnet_trl.population import (Population, PopulationPolicy, learner_rows, learner_slice, make_population,
-                                   parameter_pairs, population_net, unstack)
+from dobnet_trl.checkpoints import FINAL_NAME, TrainingError, actor_from_checkpoint, critic_preview_steps, make_models
+from dobnet_trl.models import hidden_keys, make_actor_critic
+from dobnet_trl.training.builders import make_loss, make_optimizer
+from dobnet_trl.training.checks import learner_learning_rates
+from dobnet_trl.training.learner import Learner
+from dobnet_trl.training.population import Population
+from dobnet_trl.training.stacked import (PopulationPolicy, learner_rows, learner_slice, make_population,
+                                         parameter_pairs, population_net, unstack)
+from dobnet_trl.training.update import rl_update, zero_hidden_at_episode_starts
 
 K, N = 3, 2
 ATOL = 1e-5
@@ -51,7 +57,7 @@ def _setup(make_cfg, method: str = "dobnet_n64", max_steps: int = 200):
     singles = []
     for k in range(K):
         torch.manual_seed(100 + k)
-        singles.append(T.make_models(cfg, env))
+        singles.append(make_models(cfg, env))
     actor, critic = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)
     return cfg, env, singles, actor, critic
 
@@ -76,7 +82,7 @@ def test_population_step_equals_each_learner(make_cfg, method):
             for k, (a, c) in enumerate(singles):
                 rows = learner_rows(k, N)
                 ref = a(step[rows].clone())
-                for key in ["force_loc", "force_scale", "action"] + [("next", h) for h in T.hidden_keys(cfg.method)]:
+                for key in ["force_loc", "force_scale", "action"] + [("next", h) for h in hidden_keys(cfg.method)]:
                     torch.testing.assert_close(out[key][rows], ref[key], atol=ATOL, rtol=1e-5)
                 # the critic, as compute_advantages calls it
                 v = critic(step.select(*critic.in_keys).clone())["state_value"][rows]
@@ -91,8 +97,8 @@ def test_population_sequence_and_gradients_equal_each_learner(make_cfg, method):
     model's gradients of the same loss."""
     cfg, env, singles, actor, critic = _setup(make_cfg, method, max_steps=5)
     td = _rollout(env, actor, 12)
-    h_keys = T.hidden_keys(cfg.method)
-    T.zero_hidden_at_episode_starts(td, h_keys)
+    h_keys = hidden_keys(cfg.method)
+    zero_hidden_at_episode_starts(td, h_keys)
     assert td["is_init"][:, 5].all() and td["is_init"][:, 10].all()
     with set_recurrent_mode(True):
         pop_dist = actor.get_dist(td.select(*actor.in_keys).clone())
@@ -122,7 +128,7 @@ def test_unstack_gives_back_each_learner(make_cfg):
     for k in range(K):
         a, c = make_actor_critic(cfg.method, env, obs_scale=cfg.train.obs_scale,
                                  value_scale=float(cfg.train.value_scale),
-                                 critic_preview_steps=T.critic_preview_steps(cfg))
+                                 critic_preview_steps=critic_preview_steps(cfg))
         unstack(actor, critic, k, a, c)
         td = _rollout(env, actor, 3)[:, -1].exclude("next")
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -148,7 +154,7 @@ LRS = [1e-3, 3e-3, 5e-4]  # per-learner rates (train.lr=[...]): learner 0's is t
     (("train.distance_reward=1.0", "train.disturbance_bias=0.25"), None),  # the pure-RL default's two aids it takes
 ])
 def test_population_update_equals_each_learners_own_update(make_cfg, overrides, lrs):
-    """Learner k's update (weights after it, losses, gradient norm) is train.a2c_update's on its rows of the
+    """Learner k's update (weights after it, losses, gradient norm) is training.update.rl_update's (one Learner) on its rows of the
     batch from the same weights and seed, also with a learning rate per learner (the ordinary run's train.lr =
     lrs[k]). Tolerance: RMSprop's first step moves each weight by ~10 x lr whatever its gradient, so
     float-rounding differences of tiny gradients show up at ~1e-6 in the weights."""
@@ -161,16 +167,16 @@ def test_population_update_equals_each_learners_own_update(make_cfg, overrides, 
     assert data["is_init"][:, 4].all()
     pop.generators = [torch.Generator().manual_seed(1000 + k) for k in range(K)]
     _, means, norms = pop.update(data.clone())
-    h_keys = T.hidden_keys(cfg.method)
+    h_keys = hidden_keys(cfg.method)
     for k, (a, c) in enumerate(singles):
         if lrs is not None:
             cfg.train.lr = lrs[k]
-        single_loss = T.make_loss(cfg, a, c)
-        single_opt = T.make_optimizer(cfg, single_loss)
+        single_loss = make_loss(cfg, a, c)
+        single_opt = make_optimizer(cfg, single_loss)
         before = {name: p.detach().clone() for name, p in a.named_parameters()}
         torch.manual_seed(1000 + k)  # the ordinary run draws its minibatches from the global RNG
-        _, loss_td, norm = T.a2c_update(cfg, data[learner_rows(k, n)].clone(), single_loss, single_opt, a, c,
-                                        h_keys, n)
+        _, loss_td, norm = rl_update(cfg, data[learner_rows(k, n)].clone(),
+                                     Learner(cfg, a, c, single_loss, single_opt, n, h_keys))
         for key, value in means.items():
             torch.testing.assert_close(value[k], loss_td[key], atol=1e-5, rtol=1e-4)
         torch.testing.assert_close(norms[k], norm, atol=1e-3, rtol=1e-4)
@@ -195,7 +201,7 @@ def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
     for k, seed in enumerate([5, 9]):
         torch.manual_seed(seed)
         env = T.make_env(cfg)
-        actor, critic = T.make_models(cfg, env)
+        actor, critic = make_models(cfg, env)
         a, c = pop.learner(k)
         for ref, got in ((actor, a), (critic, c)):
             for (name, p), (_, q) in zip(ref.state_dict().items(), got.state_dict().items()):
@@ -205,7 +211,7 @@ def test_learner_starts_from_the_ordinary_runs_weights(make_cfg):
 def test_gru_recurrence_backward_matches_autograd_with_partial_restarts():
     """The written-out BPTT of _GRURecurrence against autograd through the plain step loop, in float64, with
     episode starts in some envs only (the training batches' resets are all at once; a resumed run's are not)."""
-    from dobnet_trl.population import StackedGRU
+    from dobnet_trl.training.stacked import StackedGRU
 
     torch.manual_seed(0)
     k, b, t_len, h = 3, 5, 7, 4
@@ -235,7 +241,7 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
     """`train.learners=2` end to end: one update per learner (total_frames = one batch), checkpoints in
     learner_k/ that load as ordinary ones; learner k's weights after it are an ordinary learner's (seed
     seeds[k], and train.lr=lrs[k] for `train.lr=[...]`: the reference builds its optimizer from the config the
-    checkpoint records) after train.a2c_update on learner k's rows of the same first batch."""
+    checkpoint records) after rl_update on learner k's rows of the same first batch."""
     seeds = [3, 11]
     n, steps = 4, 20
     overrides = ["+method=dobnet_n64", f"env.num_envs={n}", "env.max_steps=20", f"train.total_frames={n * steps}",
@@ -258,11 +264,11 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         assert state["cfg"]["train"]["learners"] == 1 and state["population"]["learner"] == k
         assert state["cfg"]["train"]["lr"] == (lrs[k] if lrs else cfg.train.lr)
         ordinary_cfg = OmegaConf.create(state["cfg"])  # the ordinary run learner k is the equal of
-        loss = T.make_loss(ordinary_cfg, actor, critic)
-        optimizer = T.make_optimizer(ordinary_cfg, loss)
+        loss = make_loss(ordinary_cfg, actor, critic)
+        optimizer = make_optimizer(ordinary_cfg, loss)
         torch.manual_seed(seeds[k])  # the ordinary run's minibatch permutations
-        T.a2c_update(cfg, data[learner_rows(k, n)].clone(), loss, optimizer, actor, critic,
-                     T.hidden_keys(cfg.method), n)
+        rl_update(cfg, data[learner_rows(k, n)].clone(),
+                  Learner(cfg, actor, critic, loss, optimizer, n, hidden_keys(cfg.method)))
         for name, value in actor.state_dict().items():
             torch.testing.assert_close(state["actor"][name], value, atol=WEIGHT_ATOL, rtol=1e-5)
         for name, value in critic.state_dict().items():
@@ -273,11 +279,11 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
         for i, entry in ordinary.items():
             for key in ("exp_avg", "exp_avg_sq"):
                 torch.testing.assert_close(state["optimizer"]["state"][i][key], entry[key], atol=1e-6, rtol=1e-4)
-        loaded, _ = T.actor_from_checkpoint(state)  # what evaluate and export do with it
+        loaded, _ = actor_from_checkpoint(state)  # what evaluate and export do with it
         assert all(torch.equal(loaded.state_dict()[name], v) for name, v in state["actor"].items())
     assert any((tmp_path).rglob("learner_1/train/episode_reward.csv"))
     if lrs:  # learner 1 resumes as an ordinary run at its own rate (its checkpoint's config and optimizer state)
-        T.train(make_cfg("+method=dobnet_n64", f"train.resume={tmp_path / 'learner_1' / T.FINAL_NAME}",
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume={tmp_path / 'learner_1' / FINAL_NAME}",
                          f"train.total_frames={2 * n * steps}", f"train.run_dir={tmp_path / 'resumed'}"))
         state = T.load_checkpoint(tmp_path / "resumed")
         assert state["frames"] == 2 * n * steps and state["cfg"]["train"]["learners"] == 1
@@ -288,9 +294,9 @@ def test_train_learners_first_update_equals_ordinary_update_and_writes_learner_c
 
 def test_train_learners_refuses_what_it_does_not_support(make_cfg, tmp_path):
     base = ["+method=dobnet_n64", "env.num_envs=2", "train.learners=2", "logger=none", f"train.run_dir={tmp_path}"]
-    with pytest.raises(T.TrainingError, match="collector=multi"):
+    with pytest.raises(TrainingError, match="collector=multi"):
         T.train(make_cfg(*base, "collector=multi"))
-    with pytest.raises(T.TrainingError, match="learners_seeds"):
+    with pytest.raises(TrainingError, match="learners_seeds"):
         T.train(make_cfg(*base, "train.learners_seeds=[1,1]"))
 
 
@@ -299,7 +305,7 @@ RESUMABLE = ["+method=dobnet_n64", "env.num_envs=4", "env.max_steps=20", "train.
              "train.progress_bar=false", "logger=none", "train.learners=2", "train.learners_seeds=[3,11]"]
 
 
-def _learner_states(run_dir: Path, name: str = T.FINAL_NAME) -> list[dict]:
+def _learner_states(run_dir: Path, name: str = FINAL_NAME) -> list[dict]:
     return [T.load_checkpoint(run_dir / f"learner_{k}" / name) for k in range(2)]
 
 
@@ -371,17 +377,17 @@ def test_population_resume_refuses_checkpoints_that_are_not_one_runs_learners(ma
         folder = tmp_path / f"s{seed}"
         T.train(make_cfg(*RESUMABLE[:-2], f"seed={seed}", f"train.total_frames={frames}",
                          f"train.run_dir={folder}"))
-        ordinary.append(folder / T.FINAL_NAME)
+        ordinary.append(folder / FINAL_NAME)
     out = tmp_path / "out"
-    with pytest.raises(T.TrainingError, match=r"different points .*s2/final.pt \(80 frames"):
+    with pytest.raises(TrainingError, match=r"different points .*s2/final.pt \(80 frames"):
         T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{ordinary[2]}]",
                          f"train.run_dir={out}"))
     T.train(make_cfg(*RESUMABLE[:-2], "env.num_envs=2", "seed=5", "train.total_frames=160",
                      f"train.run_dir={tmp_path / 'other'}"))
-    with pytest.raises(T.TrainingError, match=r"not a learner of the same run .*env.num_envs: 2"):
-        T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{tmp_path / 'other' / T.FINAL_NAME}]",
+    with pytest.raises(TrainingError, match=r"not a learner of the same run .*env.num_envs: 2"):
+        T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{tmp_path / 'other' / FINAL_NAME}]",
                          f"train.run_dir={out}"))
-    with pytest.raises(T.TrainingError, match="names one checkpoint"):
+    with pytest.raises(TrainingError, match="names one checkpoint"):
         T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]}]", f"train.run_dir={out}"))
     assert not out.exists()
     T.train(make_cfg("+method=dobnet_n64", f"train.resume=[{ordinary[0]},{ordinary[1]}]", "train.total_frames=240",
@@ -397,7 +403,7 @@ def test_population_resume_refuses_checkpoints_that_are_not_one_runs_learners(ma
     (["train.learners=2", "train.lr=[7e-4,2.0]"], r"train.lr=2 is above"),  # each rate is checked
 ])
 def test_list_learning_rates_are_refused_before_anything_is_written(make_cfg, tmp_path, overrides, pattern):
-    with pytest.raises(T.TrainingError, match=pattern):
+    with pytest.raises(TrainingError, match=pattern):
         T.train(make_cfg("+method=dobnet_n64", "env.num_envs=2", "logger=none", f"train.run_dir={tmp_path / 'run'}",
                          *overrides))
     assert not list(tmp_path.iterdir())
@@ -420,7 +426,7 @@ def test_cli_refuses_a_list_rate_for_one_learner_without_leaving_a_folder(tmp_pa
 
 def test_one_listed_rate_is_every_learners(make_cfg, tmp_path):
     """train.lr=[x]: x for every learner, and with train.learners=1 an ordinary run at x."""
-    assert T.learner_learning_rates(make_cfg("train.learners=3", "train.lr=[2e-3]").train) == [2e-3] * 3
+    assert learner_learning_rates(make_cfg("train.learners=3", "train.lr=[2e-3]").train) == [2e-3] * 3
     T.train(make_cfg("+method=a2c", "env.num_envs=2", "env.max_steps=20", "train.total_frames=40", "logger=none",
                      "train.progress_bar=false", "train.lr=[2e-3]", f"train.run_dir={tmp_path}"))
     state = T.load_checkpoint(tmp_path)
@@ -432,7 +438,7 @@ def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
     critic-only first update (warm_start_critic_updates) its actor is still exactly that actor afterwards."""
     source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
     torch.manual_seed(42)
-    actor, critic = T.make_models(source_cfg, T.make_env(source_cfg))
+    actor, critic = make_models(source_cfg, T.make_env(source_cfg))
     source = tmp_path / "source.pt"
     torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
                 "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
@@ -491,8 +497,8 @@ def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_
         return evaluate(cfg)[0]
 
     reference = metrics(source)
-    population = [metrics(tmp_path / "pop" / f"learner_{k}" / T.FINAL_NAME) for k in range(3)]
-    separate = [metrics(tmp_path / f"run{s}" / T.FINAL_NAME) for s in seeds]
+    population = [metrics(tmp_path / "pop" / f"learner_{k}" / FINAL_NAME) for k in range(3)]
+    separate = [metrics(tmp_path / f"run{s}" / FINAL_NAME) for s in seeds]
     assert len({m["realisation_sha256"] for m in [reference, *population, *separate]}) == 1  # the same episodes
     for name, read in [("return_mean", lambda m: m["return_mean"]),
                        ("distance 101-200", lambda m: m["distance"]["steps_101_200"]["median"]),

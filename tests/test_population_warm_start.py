@@ -8,9 +8,11 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import train as T
+from dobnet_trl.checkpoints import make_models
 from dobnet_trl.config import compose
 from dobnet_trl.plain_actor import FastPolicy
-from dobnet_trl.population import Population, make_population, population_cloning_step
+from dobnet_trl.training.population import Population, population_cloning_step
+from dobnet_trl.training.stacked import make_population
 from dobnet_trl.warm_start import cloning_step, warm_start
 
 # the population refuses the pure-RL default's auxiliary loss (train.learners > 1 runs without it)
@@ -35,7 +37,7 @@ def test_population_cloning_step_is_each_learners_own_step(method):
     singles = []
     for k in range(k_count):
         torch.manual_seed(10 + k)
-        singles.append(T.make_models(cfg, env))
+        singles.append(make_models(cfg, env))
     pop_actor, _ = make_population([a for a, _ in singles], [c for _, c in singles], env.action_spec)  # copies
     torch.manual_seed(0)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
@@ -60,7 +62,7 @@ def test_one_learner_population_warm_start_is_the_ordinary_warm_start():
     cfg = compose(["+method=dobnet_n64", *TINY, *WARM, "seed=3"])
     torch.manual_seed(3)
     env = T.make_env(cfg)
-    actor, _ = T.make_models(cfg, env)
+    actor, _ = make_models(cfg, env)
     start = {key: value.clone() for key, value in actor.state_dict().items()}
     torch.manual_seed(99)
     single = warm_start(cfg, actor, lambda **kw: T.make_env(cfg, **kw), say=lambda _: None)

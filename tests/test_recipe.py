@@ -10,7 +10,10 @@ from torchrl.envs.utils import check_env_specs
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
-from dobnet_trl.train import a2c_update, make_loss, make_optimizer, train
+from dobnet_trl.train import train
+from dobnet_trl.training.builders import make_loss, make_optimizer
+from dobnet_trl.training.learner import Learner
+from dobnet_trl.training.update import rl_update
 
 TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=240", "train.checkpoint_every_frames=160",
         "train.progress_bar=false", "logger=none"]
@@ -81,7 +84,7 @@ def _first_update_grads(cfg):
     params = {k: p.detach().clone() for k, p in loss.named_parameters()}
     from dobnet_trl.models import hidden_keys
 
-    a2c_update(cfg, data.reshape(-1), loss, opt, actor, critic, hidden_keys(cfg.method), 4)
+    rl_update(cfg, data.reshape(-1), Learner(cfg, actor, critic, loss, opt, 4, hidden_keys(cfg.method)))
     return {k: p.detach() - params[k] for k, p in loss.named_parameters()}
 
 
@@ -117,8 +120,6 @@ def test_ppo_trains_and_resumes_like_a2c(tmp_path):
 
 def test_ppo_minibatches_cover_every_environment_once_per_epoch(monkeypatch):
     """6 envs in 4 minibatches: near-equal parts (2, 2, 1, 1), each env in exactly one per epoch."""
-    from dobnet_trl import train as train_module
-
     seen = []
     cfg = compose(["+method=a2c", *TINY, "env.num_envs=6", "train.algorithm=ppo", "train.ppo_minibatches=4",
                    "train.ppo_epochs=2"])
@@ -129,7 +130,7 @@ def test_ppo_minibatches_cover_every_environment_once_per_epoch(monkeypatch):
     monkeypatch.setattr(type(loss), "forward", lambda self, td: (seen.append(td.batch_size[0]), original(self, td))[1])
     with torch.no_grad():
         data = env.rollout(20, actor, break_when_any_done=False)
-    train_module.a2c_update(cfg, data.reshape(-1), loss, make_optimizer(cfg, loss), actor, critic, [], 6)
+    rl_update(cfg, data.reshape(-1), Learner(cfg, actor, critic, loss, make_optimizer(cfg, loss), 6, []))
     assert seen == [2, 2, 1, 1] * 2
 
 

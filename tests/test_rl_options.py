@@ -10,7 +10,10 @@ import torch
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, make_method_env, make_models
 from dobnet_trl.config import compose
-from dobnet_trl.train import ReturnNormalizer, adapt_learning_rate, make_loss, make_optimizer, shape_rewards, train
+from dobnet_trl.train import train
+from dobnet_trl.training.aids import ReturnNormalizer
+from dobnet_trl.training.builders import make_loss, make_optimizer
+from dobnet_trl.training.update import adapt_learning_rate, shape_rewards
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=20", "train.total_frames=480",
@@ -189,16 +192,17 @@ def test_the_shipped_rl_seeds_were_trained_by_the_main_commands_recipe():
     default's, and the keys they predate mean what their run did (train.ABSENT_MEANS, all off by default)."""
     from omegaconf import OmegaConf
 
-    from dobnet_trl.train import ABSENT_MEANS, _flatten
+    from dobnet_trl.config import flatten
+    from dobnet_trl.training.resume import ABSENT_MEANS
 
-    default = _flatten(OmegaConf.to_container(compose(["+method=dobnet_n64"]), resolve=True))
-    assert default == _flatten(OmegaConf.to_container(compose(["+method=dobnet_n64", "preset=paper_stable"]),
+    default = flatten(OmegaConf.to_container(compose(["+method=dobnet_n64"]), resolve=True))
+    assert default == flatten(OmegaConf.to_container(compose(["+method=dobnet_n64", "preset=paper_stable"]),
                                                       resolve=True))
     bookkeeping = ("train.resume", "train.run_dir", "train.overwrite", "train.progress_bar", "train.log_every_updates",
                    "train.checkpoint_every_frames", "train.learners", "logger", "threads", "seed", "hydra")
     for seed in (0, 1, 2):
         state = load_checkpoint(REPO / "pretrained" / "rl" / f"dobnet_n64-large-s{seed}.pt")
-        stored = {**ABSENT_MEANS, **_flatten(state["cfg"])}
+        stored = {**ABSENT_MEANS, **flatten(state["cfg"])}
         differ = {k: (v, default.get(k)) for k, v in stored.items()
                   if not k.startswith(bookkeeping) and v != default.get(k)}
         assert differ == {}, seed

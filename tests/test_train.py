@@ -75,9 +75,9 @@ def test_refuses_to_overwrite_checkpoints_of_an_existing_run(tmp_path):
 
 
 def test_nan_loss_stops_with_clear_error_and_keeps_last_checkpoint(tmp_path, monkeypatch):
-    import dobnet_trl.train as T
+    import dobnet_trl.training.learner as L  # where the loop's learner builds its loss
 
-    real = T.make_loss
+    real = L.make_loss
     calls = {"n": 0}
 
     def poisoned(cfg, actor, critic):
@@ -94,7 +94,7 @@ def test_nan_loss_stops_with_clear_error_and_keeps_last_checkpoint(tmp_path, mon
         loss.forward = forward_nan
         return loss
 
-    monkeypatch.setattr(T, "make_loss", poisoned)
+    monkeypatch.setattr(L, "make_loss", poisoned)
     with pytest.raises(TrainingError, match="non-finite loss.*checkpoint_000000000160.pt"):
         # preset=a2c: one loss call per update (PPO makes 16)
         train(compose(["+method=a2c", "preset=a2c", *TINY, "train.total_frames=400", "logger=none",
@@ -170,7 +170,7 @@ def test_non_learned_method_says_nothing_to_train(tmp_path, capsys, monkeypatch)
 
     with open_dict(cfg):
         cfg.method.name, cfg.method.kind = "rise", "classical"
-    import dobnet_trl.train as T
+    import dobnet_trl.training.loop as T
 
     calls = []
     monkeypatch.setattr(T, "run_evaluation", lambda c: calls.append(c.method.name) or {"return_mean": -5.0})
@@ -181,7 +181,8 @@ def test_non_learned_method_says_nothing_to_train(tmp_path, capsys, monkeypatch)
 
 def test_gradient_clipping_joint_and_separate():
     from dobnet_trl.checkpoints import make_method_env, make_models
-    from dobnet_trl.train import clip_gradients, make_loss
+    from dobnet_trl.training.builders import make_loss
+    from dobnet_trl.training.update import clip_gradients
 
     for mode in ("joint", "separate"):
         cfg = compose(["+method=a2c", "env.num_envs=2", f"train.clip_grad={mode}", "train.max_grad_norm=0.5"])

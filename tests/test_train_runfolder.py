@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import torch
 
-import dobnet_trl.train as T
 from dobnet_trl import checkpoints
+from dobnet_trl.training import console, learner
 from dobnet_trl.config import compose
 from dobnet_trl.train import CheckpointError, TrainingError, TrainingInterrupted, load_checkpoint, train
 
@@ -101,7 +101,7 @@ def test_overwrite_sets_the_old_run_aside(finished, monkeypatch):
     def crash(*args, **kwargs):
         raise RuntimeError("crashed early")
 
-    monkeypatch.setattr(T, "make_collector", crash)
+    monkeypatch.setattr(learner, "make_collector", crash)
     with pytest.raises(RuntimeError, match="crashed early"):
         train(compose(TINY + [f"train.run_dir={finished}", "seed=1", "train.overwrite=true"]))
     assert not list(finished.glob("*.pt"))  # resume / evaluate can no longer pick the old seed's final.pt
@@ -131,7 +131,7 @@ def test_train_log_holds_the_runs_log(tmp_path):
     log = (tmp_path / "train.log").read_text()
     assert "a2c on disturbance=large: 4 envs x 20 steps per update" in log and "done: 240 frames" in log
     # detached after the run (pytest adds handlers of its own)
-    assert not [h for h in T._RUN_LOG.handlers if getattr(h, "baseFilename", "").startswith(str(tmp_path))]
+    assert not [h for h in console.RUN_LOG.handlers if getattr(h, "baseFilename", "").startswith(str(tmp_path))]
 
 
 def test_wandb_records_the_interruption_and_prints_the_sync_command(tmp_path, monkeypatch, capsys):

@@ -14,8 +14,11 @@ from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
 from dobnet_trl.plain_actor import FastPolicy
-from dobnet_trl.train import TrainingError, a2c_update, load_checkpoint, make_env, make_loss, make_models, \
-    make_optimizer, train
+from dobnet_trl.checkpoints import make_models
+from dobnet_trl.train import TrainingError, load_checkpoint, make_env, train
+from dobnet_trl.training.builders import make_loss, make_optimizer
+from dobnet_trl.training.learner import Learner
+from dobnet_trl.training.update import rl_update
 from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
 
 # total_frames 0 (the clone alone) unless a test gives its RL frames: these tests were written when that was the
@@ -130,8 +133,8 @@ def test_critic_only_update_leaves_the_actor_unchanged():
         data = env.rollout(int(cfg.train.frames_per_env), FastPolicy(actor), break_when_any_done=False)
     actor_before = [p.detach().clone() for p in actor.parameters()]
     critic_before = [p.detach().clone() for p in critic.parameters()]
-    a2c_update(cfg, data.reshape(-1), loss, optimizer, actor, critic, ["observer_hidden", "dynamics_hidden"], 4,
-               critic_only=True)
+    rl_update(cfg, data.reshape(-1), Learner(cfg, actor, critic, loss, optimizer, 4, ["observer_hidden", "dynamics_hidden"]),
+              critic_only=True)
     assert all(torch.equal(a, b) for a, b in zip(actor_before, actor.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(critic_before, critic.parameters()))
 
@@ -249,7 +252,7 @@ def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_p
     import signal
 
     import dobnet_trl.warm_start as ws
-    from dobnet_trl.train import TrainingInterrupted
+    from dobnet_trl.checkpoints import TrainingInterrupted
 
     real, sent = ws.cloning_loss, []
 
@@ -419,7 +422,7 @@ def test_an_interrupted_warm_start_continues_from_its_progress_file_to_the_same_
 
 
 def test_a_population_warm_start_stopped_in_its_polish_continues_to_the_same_clones(tmp_path):
-    from dobnet_trl.population import Population
+    from dobnet_trl.training.population import Population
 
     cfg = compose(["+method=ra2c_xu", *TINY, *WARM, "train.warm_start_polish_epochs=2"])
     pop = Population(cfg, 2, [0, 1])

@@ -1,0 +1,260 @@
+"""The config checks that refuse a run before any folder or file exists (validate_config, check_overrides: with the
+valid choices and a did-you-mean), and the population's (learner seeds, rates and options)."""
+
+from __future__ import annotations
+
+import difflib
+import math
+import warnings
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from dobnet_trl import files
+from dobnet_trl.checkpoints import TrainingError
+from dobnet_trl.config import (METHODS, compose, group_choices, method_kind, population_unsupported, resolve_threads,
+                               unknown_method_message)
+from dobnet_trl.envs.physics import check_vehicle_config
+from dobnet_trl.warm_start import TEACHERS
+
+MAX_FRAMES = 1e13  # frames budgets above this are typos (1e30 once overflowed deep in the collector)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    if "method" not in cfg or cfg.method is None:
+        raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
+    if cfg.method.get("name") not in METHODS:
+        raise TrainingError(unknown_method_message(cfg.method.get("name")))
+    try:  # before any folder or file: a vehicle that cannot be simulated, named by its key
+        check_vehicle_config(cfg.env)
+    except ValueError as err:
+        raise TrainingError(str(err)) from None
+    for key in ("total_frames", "frames_per_env", "checkpoint_every_frames"):
+        value = cfg.train.get(key)
+        if value is None and key == "checkpoint_every_frames":
+            continue
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise TrainingError(f"train.{key} must be a whole number of frames, got {value!r}") from None
+        if not math.isfinite(number) or number != int(number) or number > MAX_FRAMES:
+            raise TrainingError(f"train.{key} must be a whole number of frames up to {MAX_FRAMES:.0e} (about 50 "
+                                f"years at 6,000 frames/s), got {value!r}")
+    source = cfg.train.get("warm_start_from")
+    if source and not Path(str(source)).exists():
+        raise TrainingError(f"train.warm_start_from={source}: no such file or folder (name a checkpoint .pt or a "
+                            "run folder)")
+    if int(cfg.train.frames_per_env) < 1:
+        raise TrainingError(f"train.frames_per_env must be >= 1, got {cfg.train.frames_per_env}")
+    # 0 RL frames is a run of the warm start alone: its clone is the final.pt (resume it with more frames for RL)
+    if int(cfg.train.total_frames) < (0 if cfg.train.get("warm_start") else 1):
+        raise TrainingError(f"train.total_frames must be >= 1 without a warm start (0 RL frames is the default "
+                            f"recipe's DAgger clone alone), got {cfg.train.total_frames}: pass train.total_frames=N "
+                            "or a preset that trains from scratch (preset=ppo, a2c or paper)")
+    if method_kind(cfg.method.name) == "learned":  # the others run an evaluation and log nothing
+        check_logger(cfg)
+    try:
+        resolve_threads(cfg)
+    except ValueError as err:
+        raise TrainingError(str(err)) from None
+    _check_rates(cfg.train)
+    teacher = cfg.train.get("warm_start")
+    # train.warm_start_from replaces the DAgger warm start (the default recipe has one): no teacher is run then
+    if float(cfg.train.get("disturbance_bias", 0.0) or 0.0) and float(cfg.disturbance.get("bias", 0.0) or 0.0):
+        raise TrainingError(f"train.disturbance_bias ({cfg.train.disturbance_bias}) and disturbance.bias "
+                            f"({cfg.disturbance.bias}) both set the training push: pass one of them")
+    if float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet":
+        raise TrainingError(f"train.aux_disturbance_coeff fits DOB-Net's disturbance embedding; {cfg.method.name} "
+                            "has none (dobnet_n3, dobnet_n64 have): pass train.aux_disturbance_coeff=0")
+    if teacher is not None and not cfg.train.get("warm_start_from"):
+        if str(teacher) not in TEACHERS:
+            raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
+                                f"controller to clone), got {teacher!r}")
+
+
+# The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the
+# gradient's size, so lr >= 1 moves each weight by more than its whole initial scale at every step (train.lr=1e8
+# took the weights to 1e9): an error. Up to 1 a rate is only unusual: a warning outside [1e-6, 1e-2], where a run
+# either learns nothing in its budget (1e-6 x ~10 k updates) or is 14x the paper's rate (a shipped model used 2.1e-3).
+LR_ERROR_ABOVE = 1.0
+LR_WARN_RANGE = (1e-6, 1e-2)
+
+
+def learner_learning_rates(t: DictConfig) -> list:
+    """train.lr as one value per learner (train.learners=K, issue 15): a number is every learner's rate; a list
+    spreads sweep arms over the learners of one process (train.lr=[7e-4,2.1e-3]) and has K rates, or one for all.
+    The values are returned unchecked (_check_rates checks each)."""
+    lr, k = t.get("lr"), int(t.get("learners", 1))
+    if not OmegaConf.is_list(lr):
+        return [lr] * k
+    rates = list(lr)
+    if len(rates) == 1:
+        return rates * k
+    if k == 1:
+        raise TrainingError(f"train.lr={rates} lists one rate per learner, but train.learners=1: give one number, "
+                            f"train.learners={len(rates)} (one process), or a hydra sweep "
+                            f"(-m train.lr={','.join(str(r) for r in rates)})")
+    if len(rates) != k:
+        raise TrainingError(f"train.lr has {len(rates)} rates for train.learners={k}: give {k} rates (one per "
+                            "learner) or one")
+    return rates
+
+
+def _check_rates(t: DictConfig) -> None:
+    """train.gamma in (0, 1] (a discount), train.gae_lambda in [0, 1], train.lr > 0 and at most LR_ERROR_ABOVE
+    (each learner's rate, for a list: learner_learning_rates)."""
+    def number(key: str, raw=None) -> float:
+        raw = t.get(key) if raw is None else raw
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise TrainingError(f"train.{key} must be a number, got {raw!r}") from None
+        if not math.isfinite(value):
+            raise TrainingError(f"train.{key} must be finite, got {value}")
+        return value
+
+    gamma, lmbda = number("gamma"), number("gae_lambda")
+    if not 0 < gamma <= 1:
+        raise TrainingError(f"train.gamma must be in (0, 1] (a discount factor; the paper: 0.99), got {gamma}")
+    if not 0 <= lmbda <= 1:
+        raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
+    for lr in dict.fromkeys(number("lr", raw) for raw in learner_learning_rates(t)):
+        _check_lr(lr)
+    for key in ("distance_reward", "aux_disturbance_coeff", "disturbance_bias"):
+        if number(key, t.get(key, 0.0) or 0.0) < 0:
+            raise TrainingError(f"train.{key} must be >= 0 (0: off), got {t.get(key)}")
+    if not number("disturbance_bias", t.get("disturbance_bias", 0.0) or 0.0) <= 1:
+        raise TrainingError(f"train.disturbance_bias must be in [0, 1] (a fraction of u_max), got {t.disturbance_bias}")
+    if t.get("desired_kl") is not None:
+        if not number("desired_kl") > 0:
+            raise TrainingError(f"train.desired_kl must be null (off) or > 0 (e.g. 0.01), got {t.desired_kl}")
+        if str(t.algorithm) != "ppo":
+            raise TrainingError("train.desired_kl adapts the rate between PPO minibatches: it needs "
+                                f"train.algorithm=ppo, got {t.algorithm!r}")
+        if str(t.get("lr_schedule", "constant")) != "constant":
+            raise TrainingError("train.desired_kl replaces the learning-rate schedule: pass "
+                                f"train.lr_schedule=constant (got {t.lr_schedule!r})")
+
+
+def _check_lr(lr: float) -> None:
+    if lr <= 0:
+        raise TrainingError(f"train.lr must be > 0 (the paper: 7e-4), got {lr}")
+    if lr > LR_ERROR_ABOVE:
+        raise TrainingError(f"train.lr={lr:g} is above {LR_ERROR_ABOVE:g}: RMSprop/Adam move every weight by about lr "
+                            "per update, so the weights blow up (the paper: 7e-4)")
+    if not LR_WARN_RANGE[0] <= lr <= LR_WARN_RANGE[1]:
+        warnings.warn(f"train.lr={lr:g} is outside [{LR_WARN_RANGE[0]:g}, {LR_WARN_RANGE[1]:g}] (the paper: 7e-4): "
+                      f"{'expect no learning within the budget' if lr < LR_WARN_RANGE[0] else 'expect instability'}",
+                      stacklevel=4)  # the caller of validate_config
+
+
+def check_overrides(overrides: list[str]) -> None:
+    """Fail early, with the valid choices, on an unknown method or a misspelled key (hydra's own messages for a
+    key say only 'not in struct')."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return  # hydra reports syntax errors itself
+    base = None
+    # Two passes: every method and group choice first (the key check composes the tree with them, which would fail
+    # on an unknown one with hydra's traceback instead of this message), then the keys.
+    key_overrides = []
+    for ov in parsed:
+        key = ov.key_or_group
+        if key in ("hydra.run.dir", "hydra.sweep.dir") and not ov.is_sweep_override():
+            folder = Path(str(ov.value()))
+            blocker = files.file_in_the_way(folder)
+            if blocker is not None:  # hydra would fail creating it, with a traceback (FileExistsError)
+                raise TrainingError(f"{key}={folder}: {blocker} is a file, not a folder; choose another {key}")
+            continue
+        if key.startswith("hydra") or ov.package:
+            continue
+        if key == "method":
+            values = [str(v) for v in _override_values(ov)]
+            bad = [v for v in values if v not in METHODS]
+            if bad:
+                raise TrainingError(unknown_method_message(bad[0]))
+            continue
+        if key in ("env", "disturbance", "collector", "logger", "preset"):
+            choices = group_choices(key)
+            bad = [str(v) for v in _override_values(ov) if str(v) not in choices]
+            if bad:
+                raise TrainingError(f"unknown {key} {bad[0]!r}; valid choices: {', '.join(choices)}")
+            continue
+        key_overrides.append(ov)
+    for ov in key_overrides:
+        key = ov.key_or_group
+        if ov.is_add() or ov.is_force_add() or ov.is_delete():
+            continue
+        if base is None:  # the tree these keys live in: defaults + the (non-sweep) group choices given
+            groups = ("method", "env", "disturbance", "collector", "logger", "preset")
+            base = compose([o.input_line for o in parsed
+                            if o.key_or_group in groups and not o.is_sweep_override() and o.input_line])
+        parent_key, _, leaf = key.rpartition(".")
+        parent = OmegaConf.select(base, parent_key) if parent_key else base
+        if parent is None or not isinstance(parent, DictConfig):
+            top = [k for k in base.keys()]
+            raise TrainingError(f"unknown config key {key!r}: {parent_key!r} is not a config section; "
+                                f"sections and keys: {', '.join(top)}")
+        if leaf not in parent.keys():  # keys(), not `in`: a required ??? value counts as absent for `in`
+            valid = [str(k) for k in parent.keys()]
+            hint = difflib.get_close_matches(leaf, valid, n=1)
+            where = f" of {parent_key}" if parent_key else ""
+            did_you_mean = f" (did you mean {'.'.join(filter(None, [parent_key, hint[0]]))!r}?)" if hint else ""
+            raise TrainingError(f"unknown config key {key!r}{did_you_mean}; valid keys{where}: {', '.join(valid)} "
+                                "(prefix with + to add a new key)")
+
+
+def _override_values(ov) -> list:
+    if ov.is_sweep_override():
+        try:
+            return list(ov.sweep_string_iterator())
+        except Exception:
+            return []
+    value = ov.value()
+    return value if isinstance(value, list) else [value]
+
+
+LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
+
+
+def check_logger(cfg: DictConfig) -> None:
+    """Before the run folder exists: a known backend, and its package installed (tensorboard is an extra)."""
+    backend = OmegaConf.select(cfg, "logger.backend")
+    if backend not in LOGGER_BACKENDS:
+        raise TrainingError(f"logger.backend must be one of {', '.join(LOGGER_BACKENDS)}; got {backend!r}")
+    if backend == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            raise TrainingError('logger=tensorboard needs the tensorboard package: pip install -e ".[tensorboard]" '
+                                "(or logger=csv / logger=wandb)")
+
+
+
+def learner_seeds(cfg) -> list[int]:
+    """train.learners_seeds, or seed, seed + 1, ... (K = train.learners)."""
+    k = int(cfg.train.get("learners", 1))
+    seeds = cfg.train.get("learners_seeds")
+    seeds = [int(cfg.seed) + i for i in range(k)] if seeds is None else [int(s) for s in seeds]
+    if len(seeds) != k:
+        raise TrainingError(f"train.learners_seeds has {len(seeds)} seeds for train.learners={k}")
+    if len(set(seeds)) != k:
+        raise TrainingError(f"train.learners_seeds must be distinct (the learners would be copies): {seeds}")
+    return seeds
+
+
+
+def check_population_config(cfg, options: bool = True) -> None:
+    """train.learners >= 1 and, with `options`, none of the options a population refuses (before a resume, the
+    config is today's defaults plus the command line: train_population checks the resumed config after)."""
+    t = cfg.train
+    if int(t.learners) < 1:
+        raise TrainingError(f"train.learners must be >= 1, got {t.learners}")
+    given = population_unsupported(cfg) if options else []
+    if given:
+        raise TrainingError(f"train.learners={t.learners} does not support {', '.join(given)} yet; train the "
+                            "learners as separate runs (train.learners=1)")
+
