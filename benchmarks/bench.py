@@ -24,8 +24,8 @@ elapsed time: steadier when other jobs share the machine.
     python -m benchmarks.bench env                          # num_envs 1 16 256 4096, 400 steps, best of 3
     python -m benchmarks.bench env --num-envs 256 --steps 1000 --repeats 5 --clock process env.substeps=2
 
-`train`: frames/s of one A2C update (collect + GAE + loss + optimizer step), the project's (train.py's builders and
-  its loop body `train.a2c_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (benchmarks/test_bench.py:
+`train`: frames/s of one A2C update (collect + GAE + loss + optimizer step), the project's (dobnet_trl.training's
+  builders and its loop body `training.update.rl_update`) against `PlainA2C`, the same arithmetic in plain PyTorch (benchmarks/test_bench.py:
   same returns, advantages, losses, gradients, and the same weights after whole updates), and the ratio; then the
   `latency` table for DOB-Net (skip it with --no-latency).
 `clone`: the DAgger warm start's two costs per method (one round's rollout with the teacher, one cloning step), the
@@ -51,13 +51,15 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from dobnet_trl import train as T  # the training loop's pieces: make_loss, make_optimizer, make_collector, a2c_update
 from dobnet_trl.checkpoints import make_method_env, make_models
 from dobnet_trl.config import compose
 from dobnet_trl.envs import AUVEnv, make_env_from_config
 from dobnet_trl.export import controller_from_actor, export_onnx, export_program, onnx_session
 from dobnet_trl.models import hidden_keys, needs_history
 from dobnet_trl.plain_actor import PlainActor
+
+from benchmarks.learners import PopulationBench, ProjectA2C  # noqa: F401  (bench.ProjectA2C: its old home)
+from benchmarks.timing import CLOCKS, interleaved_rounds
 
 # ------------------------------------------------------------------------------------------------ plain loop
 
@@ -151,7 +153,6 @@ class PlainAUV:
 # ------------------------------------------------------------------------------------------------ timing
 
 
-CLOCKS = {"wall": time.perf_counter, "process": time.process_time}
 
 
 def _time_loop(step_fn: Callable[[int], None], steps: int, clock: Callable[[], float] = time.perf_counter) -> float:
@@ -517,38 +518,6 @@ class PlainA2C:
         return out
 
 
-class ProjectA2C:
-    """The project's own update: train.py's builders (make_env, make_models, make_loss, make_optimizer,
-    make_collector), then per update one collected batch and train.a2c_update (the training loop's own body) and
-    the episode-reward read the loop does."""
-
-    def __init__(self, cfg: Any, num_envs: int, seed: int = 0):
-        self.T = T
-        self.cfg = cfg
-        torch.manual_seed(seed)
-        self.env = make_method_env(cfg, num_envs=num_envs, seed=seed)
-        self.actor, self.critic = make_models(cfg, self.env)
-        self.loss_module = T.make_loss(cfg, self.actor, self.critic)
-        self.optimizer = T.make_optimizer(cfg, self.loss_module)
-        self.num_envs = num_envs
-        self.h_keys = hidden_keys(cfg.method)
-        frames = num_envs * int(cfg.train.frames_per_env)
-        self.collector = T.make_collector(cfg, self.env, self.actor, total_frames=frames * 10**9)
-        self.iterator = iter(self.collector)
-        self.last_reward = float("nan")
-
-    def update(self):
-        data, loss_td, _ = self.T.a2c_update(self.cfg, next(self.iterator), self.loss_module, self.optimizer,
-                                             self.actor, self.critic, self.h_keys, self.num_envs)
-        done = data["next", "done"].squeeze(-1)
-        if done.any():  # as the training loop logs the finished episodes' return
-            self.last_reward = data["next", "episode_reward"][done].mean().item()
-        return loss_td
-
-    def close(self):
-        self.collector.shutdown()
-
-
 TRAIN_METHODS = ("dobnet_n64", "ra2c_xu", "a2c")
 
 
@@ -557,44 +526,16 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def interleaved_rounds(variants: dict, seconds: float, repeats: int, warmup: int, timer: Callable[[], float],
-                       min_updates: int = 1, max_updates: int = 10**9, sync: Callable[[], None] = lambda: None
-                       ) -> tuple[dict, dict]:
-    """Time `.update()` of each variant side by side: `warmup` untimed updates each, then `repeats` interleaved
-    rounds (so every variant meets the same load), each of a number of updates chosen from the variant's last
-    warm-up update so that its round lasts about seconds / repeats (within [min_updates, max_updates]).
-    Returns ({name: best seconds per update}, {name: updates per round})."""
-    per_round = {}
-    for name, v in variants.items():
-        for _ in range(max(1, warmup)):
-            start = timer()
-            v.update()
-            sync()
-        last = timer() - start
-        per_round[name] = int(min(max_updates, max(min_updates, round(seconds / max(repeats, 1) / max(last, 1e-6)))))
-    best = {name: float("inf") for name in variants}
-    for _ in range(repeats):
-        for name, v in variants.items():
-            start = timer()
-            for _ in range(per_round[name]):
-                v.update()
-            sync()
-            best[name] = min(best[name], (timer() - start) / per_round[name])
-    return best, per_round
-
-
 def bench_train(make_cfg: Callable[[str, int], Any], methods, num_envs_list, seconds: float = 2.0, warmup: int = 2,
                 repeats: int = 2, min_updates: int = 1, max_updates: int = 50, seed: int = 0, clock: str = "wall",
                 log: Callable[[str], None] = print, learners=(1,)) -> list[dict]:
     """Per (method, num_envs): frames/s of the project's update (collect + loss + step) for each K in `learners`
-    (K = 1: ProjectA2C, one ordinary learner; K > 1: benchmarks.population.PopulationBench, K learners of num_envs
+    (K = 1: ProjectA2C, one ordinary learner; K > 1: benchmarks.learners.PopulationBench, K learners of num_envs
     vehicles each in one process, frames/s counting all K) and of one PlainA2C learner, one row per K.
 
     Every variant runs `warmup` updates, then `repeats` interleaved rounds (all K and the plain loop side by side,
     so the ratios between them are measured under the same load), each of a number of updates chosen from the
     variant's last warm-up update so that its round lasts about seconds / repeats; the best round counts."""
-    from benchmarks.population import PopulationBench
-
     rows = []
     timer = CLOCKS[clock]
     ks = list(dict.fromkeys(int(k) for k in learners))
@@ -659,7 +600,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", nargs="+", default=list(TRAIN_METHODS))
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 256, 1024])
     p.add_argument("--learners", type=int, nargs="+", default=[1],
-                   help="K learners of num_envs each in one process (train.learners; dobnet_trl/population.py)")
+                   help="K learners of num_envs each in one process (train.learners; dobnet_trl/training/population.py)")
     p.add_argument("--seconds", type=float, default=2.0, help="timed seconds per variant and cell (about)")
     p.add_argument("--repeats", type=int, default=2, help="interleaved rounds; the best counts")
     p.add_argument("--warmup", type=int, default=2, help="untimed updates first")
@@ -682,7 +623,7 @@ clip) and (b) bench.PlainA2C, the same arithmetic in plain PyTorch (PlainAUV, th
 hand-written action sampling, log-probability and entropy, GAE, A2C loss; benchmarks/test_bench.py checks it gives the same
 returns, advantages, losses and gradients as (a) on the same batch). TorchRL/plain = (a)/(b) frames/s.
 With --learners K ...: (a) also as K learners of num_envs vehicles each in one process (train.learners=K,
-benchmarks.population.PopulationBench), its frames/s counting all K; every K and (b) run interleaved in each cell.
+benchmarks.learners.PopulationBench), its frames/s counting all K; every K and (b) run interleaved in each cell.
 
     python -m benchmarks.bench train                       # dobnet_n64 ra2c_xu a2c x 16 256 1024, ~2 s per cell,
                                                            # then the DOB-Net control-step latency (--no-latency)
@@ -878,7 +819,8 @@ def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, c
     from torchrl.modules.utils import get_primers_from_module
 
     from dobnet_trl.plain_actor import FastPolicy
-    from dobnet_trl.population import PopulationPolicy, make_population, population_cloning_step
+    from dobnet_trl.training.population import population_cloning_step
+    from dobnet_trl.training.stacked import PopulationPolicy, make_population
     from dobnet_trl.warm_start import TeacherMix, cloning_step, make_teacher, set_log_std
 
     timer = CLOCKS[clock]

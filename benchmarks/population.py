@@ -1,12 +1,13 @@
-"""Frames/s of K learners in one process (dobnet_trl/population.py) against one ordinary learner, side by side in
+"""Frames/s of K learners in one process (dobnet_trl/training/population.py) against one ordinary learner, side by side in
 one run (issue 15's targets): collection + update per batch, the default recipe (conf/config.yaml train:, PPO).
 
     python -m benchmarks.population                # from the repository root. dobnet_n64: 1 x 16 vs K x 16
                                                    # (K = 1, 4, 8, 16) and 1 x 256; then 1 x 1024 vs 4 x 256
     python -m benchmarks.population --ks 4 8 --large none --seconds 6
 
-Each group's variants run interleaved rounds of whole updates (`benchmarks.bench.ProjectA2C` for the ordinary
-learner: the training loop's own builders and `train.a2c_update`; `population.Population` for K learners), the
+Each group's variants run interleaved rounds of whole updates (`benchmarks.learners.ProjectA2C` for the ordinary
+learner: the training loop's own builders and `training.update.rl_update`; `training.population.Population` for K
+learners), the
 best round per variant counts; frames/s counts all K learners' frames. The clock is this process's CPU time by default (on
 shared cores, the time other processes hold the core does not count; --clock wall for elapsed time). On a shared
 machine only the ratios within one run mean anything: run the whole comparison in one go, one torch thread.
@@ -22,34 +23,13 @@ import time
 
 import torch
 
-
-class PopulationBench:
-    """The population's loop body: one collected batch of K x N vehicles, then population_update."""
-
-    def __init__(self, cfg, num_learners: int, num_envs: int, seed: int = 0):
-        from dobnet_trl.population import Population
-
-        torch.manual_seed(seed)
-        self.pop = Population(cfg, num_learners, [seed + k for k in range(num_learners)], num_envs=num_envs,
-                              env_seed=seed)
-        self.collector = self.pop.collector(total_frames=self.pop.frames_per_batch * 10**9)
-        self.iterator = iter(self.collector)
-
-    def update(self) -> None:
-        self.pop.update(next(self.iterator))
-
-    def close(self) -> None:
-        self.collector.shutdown()
-
-
-CLOCKS = {"process": time.process_time, "wall": time.perf_counter}
+from benchmarks.learners import PopulationBench, ProjectA2C
+from benchmarks.timing import CLOCKS, interleaved_rounds
 
 
 def run_group(cfg_for, variants: list[tuple[str, int, int]], seconds: float, repeats: int, warmup: int,
               clock=time.process_time, log=print) -> list[dict]:
     """variants: (name, K, envs per learner), K = 0 for the ordinary learner. Returns one row per variant."""
-    from benchmarks.bench import ProjectA2C, interleaved_rounds
-
     built = {}
     for name, k, n in variants:
         cfg = cfg_for(n)

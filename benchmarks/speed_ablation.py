@@ -8,7 +8,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import A2CLoss
 from dobnet_trl.config import compose
-from dobnet_trl import train as T, models as M
+from dobnet_trl import checkpoints, models as M
+from dobnet_trl.training.builders import make_optimizer
 from dobnet_trl.envs.transforms import LeanTransformedEnv
 from benchmarks.bench import ProjectA2C, PlainA2C
 
@@ -17,7 +18,7 @@ LEAN_STEP = LeanTransformedEnv.step
 
 def configure(p, lean_env=True, lean_step=True, no_from_any=True, functional=False):
     M.TDModule._write_to_tensordict = FAST_WRITE if no_from_any else TensorDictModule._write_to_tensordict
-    T.ResetRNGRecorder.lean_safe = lean_env
+    checkpoints.ResetRNGRecorder.lean_safe = lean_env
     p.env.__dict__.pop("_lean_cache", None)
     LeanTransformedEnv.step = LEAN_STEP if lean_step else TransformedEnv.step
     p.loss_module = p.losses[functional]
@@ -39,7 +40,7 @@ for n in [int(a) for a in sys.argv[1:]]:
         p.losses = {False: p.loss_module, True: A2CLoss(actor_network=p.actor, critic_network=p.critic,
                     entropy_coeff=float(t.entropy_coeff), critic_coeff=float(t.critic_coeff),
                     loss_critic_type=str(t.loss_critic_type), functional=True)}
-        p.optimizer = T.make_optimizer(cfg, p.losses[False])
+        p.optimizer = make_optimizer(cfg, p.losses[False])
         projects[name] = p
     plain = PlainA2C(cfg, n, 0)
     per = max(2, int(60000 / (n * 20)))  # updates per round
