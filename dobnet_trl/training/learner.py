@@ -5,14 +5,14 @@ population (training.population.Population) answers the same questions for K sta
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torch import nn
 
-from dobnet_trl.checkpoints import (TrainingError, ResetRNGRecorder, load_checkpoint, make_method_env, make_models)
+from dobnet_trl.checkpoints import ResetRNGRecorder, TrainingError, load_checkpoint, make_method_env, make_models
 from dobnet_trl.models import hidden_keys
 from dobnet_trl.training.aids import aid_states, restore_aid
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
@@ -115,7 +115,7 @@ class Learner:
             f"{int(warm.get('frames', 0)):,} warm-start frames{', with its critic' if t.get('warm_start_critic') else ''})")
         self.warms = [warm]
 
-    def dagger(self, stop, progress: Path) -> list[WarmStartResult]:
+    def dagger(self, stop: Callable[[], bool], progress: Path) -> list[WarmStartResult]:
         """The DAgger warm start from train.warm_start (dobnet_trl/warm_start.py), on its own env and seed."""
         t = self.cfg.train
         say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {self.num_envs} episodes)")
@@ -136,7 +136,7 @@ class Learner:
                 f"steps per update, {int(t.total_frames):,} frames, collector={cfg.collector.name}, run dir "
                 f"{run_dir}{start_note}")
 
-    def env_rng(self, at_boundary: bool, clone: bool = False):
+    def env_rng(self, at_boundary: bool, clone: bool = False) -> torch.Tensor | None:
         """The env's RNG state a checkpoint stores: the one that redraws the same next episodes. The collector
         resets the envs right after the last step of an episode: at a boundary, the state before that reset. A
         clone (frames 0) is taken before the first reset; worker processes (collector=multi) keep their own."""

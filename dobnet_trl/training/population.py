@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -112,7 +112,11 @@ class Population:
         self.return_normalizer = None  # the population refuses train.normalize_return (config.population_unsupported)
         self.recent: list[list[float]] = [[] for _ in range(self.num_learners)]  # each learner's last 20 returns
         self.warms: list[dict | None] = [None] * self.num_learners  # each learner's warm-start record
-        self.folders: list[Path] = []
+        self.folders: list[Path] = []  # learner_k/ of the run folder (build)
+        # what learner k's checkpoints record: the ordinary run it equals, and the population's own seed
+        self.configs = [learner_config(self.cfg, s, lr) for s, lr in zip(self.seeds, self.lrs)]
+        self.run_seed = int(cfg.seed)
+        self.recorder = next(tr for tr in self.env.transform if isinstance(tr, ResetRNGRecorder))
 
     @classmethod
     def build(cls, cfg: DictConfig, run_dir: Path, resume: dict | None = None) -> "Population":
@@ -129,9 +133,6 @@ class Population:
             folder.mkdir(parents=True, exist_ok=True)
         pop = cls(cfg, len(seeds), seeds, num_envs=int(cfg.env.num_envs), env_seed=env_seed, lrs=lrs)
         pop.folders = folders
-        pop.configs = [learner_config(cfg, s, lr) for s, lr in zip(seeds, lrs)]
-        pop.run_seed = int(cfg.seed)
-        pop.recorder = next(tr for tr in pop.env.transform if isinstance(tr, ResetRNGRecorder))
         return pop
 
     @property
@@ -304,7 +305,7 @@ class Population:
         self.warms = [warm] * self.num_learners  # the one actor every learner started from
         say(f"warm start of all {self.num_learners} learners from {source} ({warm['from_frames']:,} RL frames)")
 
-    def dagger(self, stop, progress: Path) -> list[WarmStartResult]:
+    def dagger(self, stop: Callable[[], bool], progress: Path) -> list[WarmStartResult]:
         """DAgger for all K learners in one process (warm_start): one env and one teacher for them all."""
         t = self.cfg.train
         say(f"warm start: DAgger from {t.warm_start} for {self.num_learners} learners ({t.warm_start_rounds} rounds "
@@ -321,7 +322,7 @@ class Population:
                 f"{self.seeds}; {rates}) x {self.num_envs} envs x {t.frames_per_env} steps per update, "
                 f"{int(t.total_frames):,} frames each, run dir {run_dir}{start_note}")
 
-    def env_rng(self, at_boundary: bool, clone: bool = False):
+    def env_rng(self, at_boundary: bool, clone: bool = False) -> torch.Tensor:
         """The shared env's RNG state: at an episode boundary the one before the collector's reset (which redraws
         the next episodes); before the first reset (a clone's checkpoint at 0 frames) the one that reset draws from."""
         before = self.recorder.state_before_reset
