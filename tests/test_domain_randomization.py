@@ -131,3 +131,13 @@ def test_apply_is_a_no_op_when_off():
     transforms = len(env.transform)
     apply_domain_randomization(env, cfg.train.domain_randomization, 0)
     assert len(env.transform) == transforms and env.base_env.vehicle_factors is None
+
+
+def test_train_refuses_a_bad_range_before_any_folder(tmp_path):
+    from dobnet_trl.checkpoints import TrainingError
+    from dobnet_trl.train import validate_config
+
+    cfg = compose(["+method=a2c", f"train.run_dir={tmp_path / 'run'}", "train.domain_randomization.mass_scale=[1.3,0.7]"])
+    with pytest.raises(TrainingError, match="train.domain_randomization.mass_scale"):
+        validate_config(cfg)
+    assert not (tmp_path / "run").exists()

@@ -14,6 +14,7 @@ from dobnet_trl import files
 from dobnet_trl.checkpoints import TrainingError
 from dobnet_trl.config import (METHODS, compose, group_choices, method_kind, population_unsupported, resolve_threads,
                                unknown_method_message)
+from dobnet_trl.envs.perturb import check_randomization
 from dobnet_trl.envs.physics import check_vehicle_config
 from dobnet_trl.warm_start import TEACHERS
 
@@ -25,8 +26,9 @@ def validate_config(cfg: DictConfig) -> None:
         raise TrainingError(f"no method selected: pass +method=NAME with NAME one of: {', '.join(METHODS)}")
     if cfg.method.get("name") not in METHODS:
         raise TrainingError(unknown_method_message(cfg.method.get("name")))
-    try:  # before any folder or file: a vehicle that cannot be simulated, named by its key
+    try:  # before any folder or file: a vehicle that cannot be simulated, or a bad randomisation, named by its key
         check_vehicle_config(cfg.env)
+        check_randomization(cfg.train.get("domain_randomization"))
     except ValueError as err:
         raise TrainingError(str(err)) from None
     for key in ("total_frames", "frames_per_env", "checkpoint_every_frames"):
