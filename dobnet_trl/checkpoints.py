@@ -26,7 +26,7 @@ from torchrl.modules.utils import get_primers_from_module
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.envs.perturb import apply_domain_randomization
-from dobnet_trl.files import write_atomic
+from dobnet_trl.files import signals_held, write_atomic
 from dobnet_trl.models import make_actor_critic, needs_history
 
 __all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError", "TrainingInterrupted", "CheckpointError",
@@ -163,8 +163,9 @@ def save_checkpoint(path: Path, state: dict) -> None:
     temporary behind; the next start or resume of the run removes it (remove_stale_checkpoint_temporaries)."""
     hook = checkpoint_write_hook
     try:
-        write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
-                     before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
+        with signals_held():  # a second Ctrl-C stops the run after this save, not in the middle of it
+            write_atomic(Path(path), lambda tmp: torch.save(state, tmp),
+                         before_rename=(lambda tmp: hook("written", tmp)) if hook is not None else None)
     except (OSError, RuntimeError) as err:  # torch.save on a full disk: "basic_ios::clear: iostream error"
         raise CheckpointWriteError(f"could not write checkpoint {path}: {write_failure_reason(Path(path), err)}"
                                    ) from err

@@ -7,13 +7,15 @@ into place only once everything is written.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import re
+import signal
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 
 def temp_path(path: Path) -> Path:
@@ -42,6 +44,21 @@ def commit(staged: Sequence[tuple[Path, Path]]) -> None:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
+
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """SIGINT / SIGTERM wait while the block runs (a checkpoint being written): a second Ctrl-C, which stops a
+    training at once, then arrives after the save instead of losing it. POSIX; elsewhere a no-op."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)  # a signal held back is delivered now
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[Path], None],

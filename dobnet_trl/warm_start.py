@@ -27,6 +27,7 @@ with the square of their number (every round re-trains on all data so far), whil
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -45,6 +46,8 @@ from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoi
 from dobnet_trl.config import flatten, method_config
 from dobnet_trl.controllers import params_and_dt, controller_from_method_cfg
 from dobnet_trl.plain_actor import FastPolicy
+
+ScalarLog = Callable[[int, str, float, int], None]  # log(learner k, name, value, step)
 
 __all__ = ["TEACHERS", "WarmStartResult", "make_teacher", "TeacherMix", "set_log_std", "cloning_errors",
            "cloning_loss", "cloning_step", "warm_start", "dagger", "warm_record", "warm_start_source"]
@@ -178,13 +181,13 @@ def _median_distance(data: TensorDictBase) -> float:
 
 def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
                stop: Callable[[], bool] = lambda: False, say: Callable[[str], None] = print,
-               progress: Path | None = None) -> WarmStartResult:
+               progress: Path | None = None, log: ScalarLog | None = None) -> WarmStartResult:
     """DAgger from the teacher `cfg.train.warm_start` into `actor` (in place): see the module docstring.
 
     `make_env(num_envs=..., seed=...)` builds the method's training env; the warm start uses its own env (seed
     cfg.seed + 1_000_003), so the RL phase after it draws the same episodes as a run without a warm start.
-    `stop()` is polled between rounds (a signal): the rounds done so far are kept. `progress`: the file the
-    DAgger state is saved to (see `dagger`), from which a second call continues."""
+    `stop()` is polled at every step (a signal): the rounds done so far are kept. `progress`: the file the
+    DAgger state is saved to (see `dagger`), from which a second call continues; `log`: see `dagger`."""
     # Adam on the actor only, its own state: the RL optimizer starts fresh after the warm start.
     optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.train.warm_start_lr))
     max_norm = float(cfg.train.warm_start_max_grad_norm)
@@ -193,14 +196,14 @@ def warm_start(cfg: DictConfig, actor, make_env: Callable[..., object],
         return [cloning_step(actor, optimizer, batch, u_max, max_norm, stage)]
 
     return dagger(cfg, actor, FastPolicy(actor), optimizer, step, [int(cfg.seed)], make_env, stop, say,
-                  progress)[0]
+                  progress, log=log)[0]
 
 
 def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: torch.optim.Optimizer,
            step: Callable[[TensorDictBase, torch.Tensor, str], list[float]], seeds: list[int],
            make_env: Callable[..., object], stop: Callable[[], bool] = lambda: False,
            say: Callable[[str], None] = print, progress: Path | None = None,
-           progress_every_s: float = PROGRESS_EVERY_S) -> list[WarmStartResult]:
+           progress_every_s: float = PROGRESS_EVERY_S, log: ScalarLog | None = None) -> list[WarmStartResult]:
     """The DAgger rounds and the polish for K = len(seeds) learners at once (K = 1: `warm_start`; K > 1: a
     population, dobnet_trl/training/population.py, whose env rows k*N .. (k+1)*N - 1 and batch rows are learner k's).
 
@@ -212,7 +215,13 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
     `progress`: every `progress_every_s` seconds and when `stop()` says so, at a round's or polish epoch's end,
     the whole DAgger state (weights, Adam, every round's episodes, the generators', env's and torch's RNG) is
     written there; if the file exists at the start, the warm start continues from it, and ends as the
-    uninterrupted one would (tests/test_warm_start.py). A file of another config is refused."""
+    uninterrupted one would (tests/test_warm_start.py). A file of another config is refused. `stop()` is polled
+    at every rollout step and gradient step: a stop inside a round (or polish epoch) saves the state at its start,
+    so the answer comes within a step, and the continuation redoes that round as the uninterrupted run did.
+
+    `log(k, name, value, step)`: learner k's per-round scalars (cloning_loss, student_distance_101_200,
+    teacher_distance_101_200, teacher_share) and per-epoch polish_loss, at step = its DAgger frames so far.
+    cfg.train.progress_bar: a bar over the rounds and polish epochs with an ETA."""
     t = cfg.train
     rounds = int(t.warm_start_rounds)
     epochs = int(t.warm_start_epochs)
@@ -255,6 +264,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
                      torch.cat([pool[k][chunks[k][i]] for k in range(k_count)], 0))
             for key, shape in hidden_shapes.items():
                 batch.set(key, torch.zeros(*batch.shape, *shape))
+            check_stop()
             losses.append(step(batch, u_max, stage))
         return [sum(loss[k] for loss in losses) / len(losses) for k in range(k_count)]
 
@@ -275,6 +285,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
                  "disturbance": OmegaConf.to_container(cfg.disturbance, resolve=True),
                  "disturbance_bias": float(t.get("disturbance_bias", 0.0) or 0.0),
                  "method_cfg": OmegaConf.to_container(cfg.method, resolve=True)}
+    run_config = OmegaConf.to_container(cfg, resolve=True)  # what `train.resume=<run dir>` continues with
     first_round, first_epoch, elapsed = 0, 0, 0.0
     if progress is not None and Path(progress).is_file():
         state = load_checkpoint(progress)
@@ -304,30 +315,58 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
     start = time.perf_counter() - elapsed
     saved_at = time.perf_counter()
 
-    def save_progress(rounds_done: int, polish_done: int, force: bool = False) -> None:
+    def check_stop(*_) -> None:  # also the rollout's per-step callback
+        if stop():
+            raise _Stopped
+
+    def snapshot(rounds_done: int, polish_done: int) -> dict:
+        """The whole DAgger state now, as copies (the weights and Adam's moments change in place)."""
+        return {"signature": signature, "cfg": run_config, "rounds_done": rounds_done, "polish_done": polish_done,
+                "actor": {k: v.clone() for k, v in actor.state_dict().items()},
+                "optimizer": copy.deepcopy(optimizer.state_dict()),
+                "generators": [g.get_state() for g in generators], "env_rng": env.base_env.get_rng_state().clone(),
+                "torch_rng": torch.get_rng_state(), "dataset": [d.to_dict() for d in dataset],
+                "hidden_shapes": {k: list(v) for k, v in hidden_shapes.items()},
+                "results": [asdict(r) for r in results], "elapsed": time.perf_counter() - start}
+
+    def save_progress(state: dict, force: bool = False) -> None:
         nonlocal saved_at
         if progress is None or not (force or time.perf_counter() - saved_at >= progress_every_s):
             return
-        save_checkpoint(Path(progress), {
-            "signature": signature, "rounds_done": rounds_done, "polish_done": polish_done,
-            "actor": actor.state_dict(), "optimizer": optimizer.state_dict(),
-            "generators": [g.get_state() for g in generators], "env_rng": env.base_env.get_rng_state(),
-            "torch_rng": torch.get_rng_state(), "dataset": [d.to_dict() for d in dataset],
-            "hidden_shapes": {k: list(v) for k, v in hidden_shapes.items()},
-            "results": [asdict(r) for r in results], "elapsed": time.perf_counter() - start})
+        save_checkpoint(Path(progress), state)
         saved_at = time.perf_counter()
-        say(f"warm start progress saved to {progress} ({rounds_done} rounds, {polish_done} polish epochs)")
+        say(f"warm start progress saved to {progress} ({state['rounds_done']} rounds, {state['polish_done']} "
+            "polish epochs)")
 
-    for r in range(first_round, rounds):
+    def stopped_at(state: dict) -> list[WarmStartResult]:
+        """A stop inside a round or epoch: save the state at its start and report the rounds done by then."""
+        save_progress(state, force=True)
+        for result, saved in zip(results, state["results"]):
+            result.frames, result.rounds, result.history = saved["frames"], saved["rounds"], saved["history"]
+        return finish()
+
+    def finish() -> list[WarmStartResult]:
+        bar.close()
+        for result in results:  # one process's wall-clock, shared by its K learners
+            result.seconds = time.perf_counter() - start
+        return results
+
+    def one_round(r: int) -> tuple[TensorDictBase, list[float]]:
+        """Round r: the episodes (teacher and student rows), then `epochs` passes over every round's data."""
+        nonlocal hidden_shapes
         share = fraction * decay ** r
         mix.teacher_rows = torch.cat([torch.rand(num_envs, generator=g) < share for g in generators])
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            data = env.rollout(steps, mix, break_when_any_done=False)
+            data = env.rollout(steps, mix, callback=check_stop, break_when_any_done=False)
         hidden_shapes = {k: data[k].shape[2:] for k in hidden}
         dataset.append(data.select(*keep, strict=False).clone())
         pool = pooled()
         for _ in range(epochs):
             losses = fit(pool, f"round {r + 1}")  # the last epoch's means are reported
+        return data, losses
+
+    def report_round(r: int, data: TensorDictBase, losses: list[float]) -> None:
+        share = fraction * decay ** r
         taught = []
         for k, result in enumerate(results):
             rows = slice(k * num_envs, (k + 1) * num_envs)  # learner k's envs
@@ -335,31 +374,66 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
             taught.append(int(teacher_rows.sum()))
             result.frames += own.numel()
             result.rounds = r + 1
-            result.history.append({
+            record = {
                 "round": r + 1, "frames": result.frames, "teacher_share": round(share, 4), "loss": losses[k],
                 "student_distance_101_200": (_median_distance(own[~teacher_rows]) if bool((~teacher_rows).any())
                                              else math.nan),
                 "teacher_distance_101_200": (_median_distance(own[teacher_rows]) if bool(teacher_rows.any())
-                                             else math.nan)})
+                                             else math.nan)}
+            result.history.append(record)
+            if log is not None:
+                log(k, "cloning_loss", losses[k], result.frames)
+                log(k, "teacher_share", share, result.frames)
+                for name in ("student_distance_101_200", "teacher_distance_101_200"):
+                    if not math.isnan(record[name]):  # no student (or no teacher) rows this round
+                        log(k, name, record[name], result.frames)
+        student = [res.history[-1]["student_distance_101_200"] for res in results]
+        # round 1 may have the teacher on every row: no student distance yet, said in words rather than "nan"
+        told = (f"student median distance 101-200 {listed(student, '.3f')} m" if not all(map(math.isnan, student))
+                else "no student rows yet")
         say(f"warm start round {r + 1}/{rounds}: teacher on {', '.join(map(str, taught))}/{num_envs} envs, "
-            f"cloning loss {listed(losses, '.4f')}, student median distance 101-200 "
-            f"{listed([res.history[-1]['student_distance_101_200'] for res in results], '.3f')} m "
+            f"cloning loss {listed(losses, '.4f')}, {told} "
             f"({results[0].frames:,} frames{' per learner' if k_count > 1 else ''}, "
             f"{time.perf_counter() - start:.0f} s)")
-        save_progress(r + 1, 0, force=stop())
+        bar.set_postfix_str(f"round {r + 1}/{rounds}, loss {listed(losses, '.4f')}", refresh=False)
+        bar.update()
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=rounds + polish, initial=first_round + first_epoch, desc="warm start", unit="stage",
+               dynamic_ncols=True, disable=not bool(t.get("progress_bar", False)), smoothing=0.3)
+    for r in range(first_round, rounds):
+        at_start = snapshot(r, 0)
+        try:
+            data, losses = one_round(r)
+        except _Stopped:
+            return stopped_at(at_start)
+        report_round(r, data, losses)
+        save_progress(snapshot(r + 1, 0), force=stop())
         if stop():
-            break
-    if polish > 0 and not stop():  # on the last round's pool: every round's data, no new episodes
+            return finish()
+    if polish > 0:  # on the last round's pool: every round's data, no new episodes
         lr0 = float(t.warm_start_lr)
+        pool = pooled()
         for e in range(first_epoch, polish):
-            losses = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
+            at_start = snapshot(rounds, e)
+            try:
+                losses = fit(pool, f"polish epoch {e + 1}", lambda progress: lr0 * (1.0 - (e + progress) / polish))
+            except _Stopped:
+                return stopped_at(at_start)
             for k, result in enumerate(results):
                 result.history.append({"polish_epoch": e + 1, "loss": losses[k]})
+                if log is not None:
+                    log(k, "polish_loss", losses[k], result.frames)
             say(f"warm start polish epoch {e + 1}/{polish}: cloning loss {listed(losses, '.4f')} over {pool.shape[1]} "
                 f"episodes{' per learner' if k_count > 1 else ''} ({time.perf_counter() - start:.0f} s)")
-            save_progress(rounds, e + 1, force=stop())
+            bar.set_postfix_str(f"polish loss {listed(losses, '.4f')}", refresh=False)
+            bar.update()
+            save_progress(snapshot(rounds, e + 1), force=stop())
             if stop():
-                break
-    for result in results:  # one process's wall-clock, shared by its K learners
-        result.seconds = time.perf_counter() - start
-    return results
+                return finish()
+    return finish()
+
+
+class _Stopped(Exception):
+    """A stop signal inside a DAgger round or polish epoch (dagger's check_stop)."""

@@ -247,7 +247,7 @@ def test_preset_distill_is_the_studys_default_clone():
 
 
 @pytest.mark.heavy
-def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_path, monkeypatch, capsys):
+def test_sigint_inside_a_warm_start_round_saves_it_and_train_resume_continues_it(tmp_path, monkeypatch, capsys):
     import os
     import signal
 
@@ -262,18 +262,25 @@ def test_sigint_during_the_warm_start_stops_after_the_round_with_a_message(tmp_p
             os.kill(os.getpid(), signal.SIGINT)
         return real(*args)
 
+    whole = tmp_path / "whole"
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={whole}"]))
+    run = tmp_path / "run"
     monkeypatch.setattr(ws, "cloning_loss", interrupting_loss)
     with pytest.raises(TrainingInterrupted) as err:
-        train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={tmp_path}"]))
+        train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={run}"]))
     assert err.value.exit_code == 128 + signal.SIGINT
     out = capsys.readouterr().out
-    assert "during the warm start (after round 1 of 3)" in out and "to continue it" in out
-    assert [p.name for p in tmp_path.glob("*.pt")] == ["warm_start_progress.pt"]  # no clone from part of the rounds
+    # the stop came inside round 1's fit: the state at the round's start is saved, at once
+    assert "during the warm start after round 0 of 3" in out
+    assert f"Resume with: python -m dobnet_trl.train +method=dobnet_n64 train.resume={run}" in out
+    assert [p.name for p in run.glob("*.pt")] == ["warm_start_progress.pt"]  # no clone from part of the rounds
     monkeypatch.setattr(ws, "cloning_loss", real)
-    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_rounds=3", f"train.run_dir={tmp_path}"]))
+    train(compose(["+method=dobnet_n64", f"train.resume={run}"]))  # the printed command: the run's own config
     assert "continuing from" in capsys.readouterr().out
-    clone = load_checkpoint(tmp_path / "final.pt")
-    assert clone["warm_start"]["rounds"] == 3 and not (tmp_path / "warm_start_progress.pt").exists()
+    clone, expected = load_checkpoint(run / "final.pt"), load_checkpoint(whole / "final.pt")
+    assert clone["warm_start"]["rounds"] == 3 and not (run / "warm_start_progress.pt").exists()
+    for key, value in expected["actor"].items():  # the uninterrupted run's clone, bit for bit
+        assert torch.equal(clone["actor"][key], value), key
 
 
 def test_polish_epochs_anneal_to_zero_and_lower_the_cloning_loss():
@@ -438,3 +445,44 @@ def test_a_population_warm_start_stopped_in_its_polish_continues_to_the_same_clo
     for key, value in expected.items():
         assert torch.equal(pop.actor.state_dict()[key], value), key
     assert [_same_history(a.history, b.history) for a, b in zip(rest, whole)] == [True, True]
+
+
+def test_a_stop_inside_a_rollout_answers_within_a_step_and_the_continuation_is_the_same_clone(tmp_path):
+    """A stop in the middle of round 2's episodes: the rollout stops at its next step, the state at the round's
+    start is saved, and the continuation redoes round 2, ending with the uninterrupted clone bit for bit."""
+    overrides = [*WARM, "train.warm_start_rounds=3", "train.warm_start_polish_epochs=1"]
+    cfg, _, actor, _ = _setup(overrides)
+    whole = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None)
+    expected = {k: v.clone() for k, v in actor.state_dict().items()}
+    seen: list[str] = []
+    polls: list[int] = []
+
+    def stop() -> bool:  # true from the 5th poll after round 1 ended: inside round 2's rollout (20 steps)
+        if any("round 1/3" in m for m in seen):
+            polls.append(1)
+        return len(polls) >= 5
+
+    progress = tmp_path / "warm_start_progress.pt"
+    cfg, _, actor, _ = _setup(overrides)
+    part = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), stop=stop, say=seen.append, progress=progress)
+    assert part.rounds == 1 and len(polls) == 5  # not one poll more: it stopped at once
+    assert load_checkpoint(progress)["rounds_done"] == 1
+    cfg, _, actor, _ = _setup(overrides)
+    rest = warm_start(cfg, actor, lambda **kw: make_env(cfg, **kw), say=lambda _: None, progress=progress)
+    for key, value in expected.items():
+        assert torch.equal(actor.state_dict()[key], value), key
+    assert rest.rounds == 3 and _same_history(rest.history, whole.history)
+
+
+def test_a_warm_start_logs_its_rounds_and_polish_and_rl_follows_on_the_same_axis(tmp_path):
+    run = tmp_path / "run"
+    train(compose(["+method=dobnet_n64", *TINY, *WARM, "train.warm_start_polish_epochs=1", "logger=csv",
+                   "train.total_frames=160", f"train.run_dir={run}"]))
+    scalars = {p.stem: p for p in run.rglob("*.csv")}
+    for name in ("cloning_loss", "student_distance_101_200", "teacher_share", "polish_loss"):
+        assert name in scalars, sorted(scalars)
+    loss = [line.split(",") for line in scalars["cloning_loss"].read_text().split()]
+    assert [int(float(step)) for step, _ in loss] == [80, 160]  # DAgger frames: 2 rounds x 4 envs x 20 steps
+    rewards = [line.split(",") for line in scalars["episode_reward"].read_text().split()]
+    assert min(int(float(step)) for step, _ in rewards) > 160  # RL's steps come after the warm start's
+

@@ -18,7 +18,7 @@ from dobnet_trl.training.aids import aid_states, restore_aid
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
 from dobnet_trl.training.console import say
 from dobnet_trl.training.update import NonFiniteError, clip_gradients
-from dobnet_trl.warm_start import WarmStartResult, warm_start, warm_start_source
+from dobnet_trl.warm_start import ScalarLog, WarmStartResult, warm_start, warm_start_source
 
 
 class Learner:
@@ -115,13 +115,14 @@ class Learner:
             f"{int(warm.get('frames', 0)):,} warm-start frames{', with its critic' if t.get('warm_start_critic') else ''})")
         self.warms = [warm]
 
-    def dagger(self, stop: Callable[[], bool], progress: Path) -> list[WarmStartResult]:
+    def dagger(self, stop: Callable[[], bool], progress: Path, log: ScalarLog | None = None
+               ) -> list[WarmStartResult]:
         """The DAgger warm start from train.warm_start (dobnet_trl/warm_start.py), on its own env and seed."""
         t = self.cfg.train
         say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {self.num_envs} episodes)")
         cfg = self.cfg
         return [warm_start(cfg, self.actor, lambda **kw: make_method_env(cfg, **kw), stop=stop, say=say,
-                           progress=progress)]
+                           progress=progress, log=log)]
 
     def seed_collection(self) -> None:
         """The collection goes on from the RNG state the construction (and a warm start) left."""

@@ -29,7 +29,7 @@ from dobnet_trl.training.checks import check_population_config, learner_learning
 from dobnet_trl.training.console import say
 from dobnet_trl.training.learner import Learner
 from dobnet_trl.training.population import Population
-from dobnet_trl.training.resume import population_resume_paths
+from dobnet_trl.training.resume import population_resume_paths, warm_start_continuation
 from dobnet_trl.training.run_folder import (checkpoint_write_failed, choose_run_dir, resume_command, start_run,
                                             write_hydra_files)
 from dobnet_trl.training.signals import StopOnSignal, warm_start_interrupted
@@ -48,6 +48,10 @@ def train(cfg: DictConfig) -> float:
         raise
     if method_kind(cfg.method.name) != "learned":
         return run_evaluation_instead(cfg)
+    continued = warm_start_continuation(cfg)  # train.resume=DIR of a run stopped inside its warm start
+    if continued is not None:
+        cfg = continued
+        validate_config(cfg)
     # K learners in one process (issue 15); train.resume naming a population's folder or K checkpoints resumes one
     population = (int(cfg.train.get("learners", 1)) != 1
                   or population_resume_paths(cfg.train.get("resume")) is not None)
@@ -78,6 +82,11 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
             f"({t.warm_start_rounds} rounds), then {int(t.total_frames):,} RL frames")
     learners = kind.build(cfg, run_dir, resume)
     frames, updates = learners.restore(resume) if resume is not None else (0, 0)
+    logger = make_logger(cfg, run_dir)  # before the warm start: its rounds are logged too
+
+    def log_warm(k: int, name: str, value: float, step: int) -> None:
+        logger.log_scalar(f"{learners.scalar_prefix(k)}warm_start/{name}", value, step=step)
+
     cloned = False  # this process ran the DAgger warm start
     if resume is None and t.warm_start_from:
         learners.start_from(t.warm_start_from)
@@ -86,10 +95,12 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
         progress = run_dir / WARM_START_PROGRESS
-        results = learners.dagger(lambda: stop.signum is not None, progress)
+        results = learners.dagger(lambda: stop.signum is not None, progress,
+                                  log=log_warm if logger is not None else None)
         learners.warms = [warm_record(cfg, r, learners=learners.count) for r in results]
         if stop.signum is not None:  # a clone from part of the rounds is not the run asked for: no checkpoint
-            message = warm_start_interrupted(stop.signum, results[0].rounds, int(t.warm_start_rounds), progress)
+            message = warm_start_interrupted(stop.signum, results[0].rounds, int(t.warm_start_rounds), progress,
+                                             resume_command(cfg, run_dir))
             say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
         cloned = True
@@ -119,7 +130,10 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
     collector = learners.collector(batches * learners.frames_per_batch, seed_offset=updates) if batches else None
     if resume is not None:
         torch.set_rng_state(_resumed_torch_rng(resume))  # after the collector's construction, as in the original run
-    logger = make_logger(cfg, run_dir)
+    # The logged step axis is the run's env frames: a DAgger warm start of this run (or of the clone it resumes)
+    # comes first, so its RL scalars follow the warm start's on one axis (wandb needs steps that only grow)
+    warm = learners.warms[0] if t.get("warm_start") and not t.get("warm_start_from") else None
+    step0 = int(warm["frames"]) if warm else 0
     every = checkpoint_interval(cfg, num_envs)
     say(learners.describe(run_dir, start_note))
 
@@ -154,15 +168,17 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
                 learners.recent[k] = (learners.recent[k] + [ep_reward])[-20:]
                 pbar.set_postfix(reward=f"{ep_reward:.1f}", dist=f"{distance:.3f}", refresh=False)
                 if logger is not None:
-                    logger.log_scalar(f"{learners.scalar_prefix(k)}train/episode_reward", ep_reward, step=frames)
-                    logger.log_scalar(f"{learners.scalar_prefix(k)}train/final_distance", distance, step=frames)
+                    logger.log_scalar(f"{learners.scalar_prefix(k)}train/episode_reward", ep_reward,
+                                      step=step0 + frames)
+                    logger.log_scalar(f"{learners.scalar_prefix(k)}train/final_distance", distance,
+                                      step=step0 + frames)
             if logger is not None and updates % log_every == 0:
                 now = time.perf_counter()
                 fps = learners.count * (frames - frames_last) / max(now - t_last, 1e-9)  # all learners' frames
                 t_last, frames_last = now, frames
                 for tag, value in learners.update_scalars(losses, grad_norm, data):
-                    logger.log_scalar(tag, value, step=frames)
-                logger.log_scalar("train/frames_per_s", fps, step=frames)
+                    logger.log_scalar(tag, value, step=step0 + frames)
+                logger.log_scalar("train/frames_per_s", fps, step=step0 + frames)
             pbar.update(per_batch)
             if frames % every == 0 and frames < total_frames:
                 last_ckpt = checkpoint(f"checkpoint_{frames:012d}.pt", at_boundary=True)

@@ -28,7 +28,7 @@ from dobnet_trl.training.stacked import (PopulationNet, PopulationPolicy, learne
                                          parameter_pairs, unstack)
 from dobnet_trl.training.update import (NonFiniteError, clip_learner_gradients, clip_per_learner, learner_means,
                                         rl_update, scaled_step)
-from dobnet_trl.warm_start import WarmStartResult, cloning_errors, dagger, warm_start_source
+from dobnet_trl.warm_start import ScalarLog, WarmStartResult, cloning_errors, dagger, warm_start_source
 
 
 def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):
@@ -194,7 +194,8 @@ class Population:
         scaled_step(self.optimizer, self.lr_factors)
 
     # ------------------------------------------------------------------------------------------------ warm start
-    def warm_start(self, stop=lambda: False, say=print, progress: Path | None = None) -> list[WarmStartResult]:
+    def warm_start(self, stop=lambda: False, say=print, progress: Path | None = None,
+                   log: ScalarLog | None = None) -> list[WarmStartResult]:
         """The DAgger warm start (train.warm_start) of all K learners at once (warm_start.dagger): one env of K x
         num_envs vehicles and one teacher for them all, each learner taught on its own rows with its own teacher
         rows, minibatches and clipping. Adam over the stacked actor equals K Adams (elementwise), as in RL."""
@@ -208,7 +209,7 @@ class Population:
         cfg = copy.deepcopy(self.cfg)
         cfg.env.num_envs = self.num_envs
         return dagger(cfg, self.actor, PopulationPolicy(self.actor), optimizer, step, self.seeds,
-                      lambda **kw: make_method_env(cfg, **kw), stop, say, progress)
+                      lambda **kw: make_method_env(cfg, **kw), stop, say, progress, log=log)
 
     def learner(self, k: int) -> tuple:
         """Learner k as an ordinary (actor, critic) pair (its template modules, overwritten with its weights)."""
@@ -305,12 +306,13 @@ class Population:
         self.warms = [warm] * self.num_learners  # the one actor every learner started from
         say(f"warm start of all {self.num_learners} learners from {source} ({warm['from_frames']:,} RL frames)")
 
-    def dagger(self, stop: Callable[[], bool], progress: Path) -> list[WarmStartResult]:
+    def dagger(self, stop: Callable[[], bool], progress: Path, log: ScalarLog | None = None
+               ) -> list[WarmStartResult]:
         """DAgger for all K learners in one process (warm_start): one env and one teacher for them all."""
         t = self.cfg.train
         say(f"warm start: DAgger from {t.warm_start} for {self.num_learners} learners ({t.warm_start_rounds} rounds "
             f"of {self.num_envs} episodes each)")
-        return self.warm_start(stop=stop, say=say, progress=progress)
+        return self.warm_start(stop=stop, say=say, progress=progress, log=log)
 
     def seed_collection(self) -> None:
         torch.manual_seed(self.run_seed)  # the collection's draws (one global RNG for the whole population env)

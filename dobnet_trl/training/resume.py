@@ -8,14 +8,44 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, LEARNER_DIR, CheckpointError, TrainingError, latest_checkpoint,
-                                    load_checkpoint, run_checkpoints)
+from dobnet_trl.checkpoints import (CHECKPOINT_GLOB, LEARNER_DIR, WARM_START_PROGRESS, CheckpointError,
+                                    TrainingError, latest_checkpoint, load_checkpoint, run_checkpoints)
 from dobnet_trl.config import compose, flatten
 
 # Keys a resumed run may change: they extend the run or change how it is logged, checkpointed or threaded, not
 # what it computes. Any other key given on the command line with a value unlike the checkpoint's is refused.
 RESUME_MAY_CHANGE = ("train.total_frames", "train.resume", "train.run_dir", "train.overwrite", "train.progress_bar",
                      "train.log_every_updates", "train.checkpoint_every_frames", "logger", "threads")
+
+
+def warm_start_continuation(cfg: DictConfig) -> DictConfig | None:
+    """train.resume=DIR where DIR is a run stopped inside its DAgger warm start: no checkpoint yet, its saved
+    DAgger state (WARM_START_PROGRESS) and its recorded config (DIR/.hydra/config.yaml). The run to continue is
+    that config in DIR, with the keys a resume may change (conflicting overrides refused, as for a checkpoint);
+    the warm start then goes on from its saved state. None for any other train.resume."""
+    resume = cfg.train.get("resume")
+    folder = Path(str(resume)) if resume else None
+    if folder is None or not folder.is_dir() or not (folder / WARM_START_PROGRESS).is_file():
+        return None
+    learner_dirs = sorted(folder.glob(LEARNER_DIR.format("*")))
+    if run_checkpoints(folder) or any(run_checkpoints(d) for d in learner_dirs):
+        return None  # a checkpoint to resume from: the ordinary resume
+    recorded = folder / ".hydra" / "config.yaml"  # the command line's record; the saved state holds it too
+    if recorded.is_file():
+        stored = OmegaConf.to_container(OmegaConf.load(recorded), resolve=True)
+    else:
+        recorded = folder / WARM_START_PROGRESS
+        stored = load_checkpoint(recorded).get("cfg")
+        if not isinstance(stored, dict):
+            raise TrainingError(f"train.resume={folder}: its warm start's saved state records no config (an older "
+                                f"file): continue it with its original command and hydra.run.dir={folder}")
+    if stored.get("method", {}).get("name") != cfg.method.name:
+        raise TrainingError(f"train.resume={folder} is a run of method {stored.get('method', {}).get('name')!r}, "
+                            f"not {cfg.method.name!r}")
+    resumed = resume_config(cfg, {"cfg": stored}, recorded)
+    resumed.train.resume = None  # not a checkpoint: the warm start continues from its saved state, in its folder
+    resumed.train.run_dir = str(folder)
+    return resumed
 
 
 def load_resume(cfg: DictConfig) -> tuple[dict | None, Path | None]:

@@ -9,13 +9,13 @@ from pathlib import Path
 from typing import Any
 
 
-def warm_start_interrupted(signum: int, rounds: int, total: int, progress: Path) -> str:
-    """The one line a stop during the warm start prints: where its state is and how to go on."""
-    saved = (f"its state is saved in {progress}: run the same command with the same run folder "
-             f"(hydra.run.dir={progress.parent}) to continue it" if progress.is_file()
-             else "no state was saved, so start the run again")
-    return (f"interrupted by {signal.Signals(signum).name} during the warm start (after round {rounds} of {total}); "
-            f"no checkpoint is written before the warm start ends; {saved}")
+def warm_start_interrupted(signum: int, rounds: int, total: int, progress: Path, resume: str) -> str:
+    """The one line a stop during the warm start prints: where its state is and the command that goes on."""
+    if not progress.is_file():
+        return (f"interrupted by {signal.Signals(signum).name} during the warm start (after round {rounds} of "
+                f"{total}); no state was saved, so start the run again")
+    return (f"interrupted by {signal.Signals(signum).name} during the warm start after round {rounds} of {total}; "
+            f"its state is saved in {progress}. Resume with: {resume}")
 
 
 class StopOnSignal:
@@ -40,8 +40,8 @@ class StopOnSignal:
         if self.signum is not None:
             raise KeyboardInterrupt  # the second one: the CLI prints one line and exits without a checkpoint
         self.signum = signum
-        print(f"\n[train] {signal.Signals(signum).name} received: finishing the update in flight, then writing a "
-              "checkpoint (send it again to stop at once, without one)", flush=True)
+        print(f"\n[train] {signal.Signals(signum).name} received: finishing the step in flight, then saving "
+              "(send it again to stop at once; a save in progress still completes)", flush=True)
 
     def __exit__(self, *exc) -> None:
         for sig, handler in self._previous.items():
