@@ -122,6 +122,7 @@ train:
   run_dir: null                 # null: hydra's run folder
   overwrite: false              # allow writing into a run folder that already holds checkpoints
   progress_bar: true
+  video: false                  # at the end: each final checkpoint's seeded episode -> <run dir>/videos/*.gif (~30 s)
   log_every_updates: 50
 
 hydra:

@@ -204,6 +204,21 @@ def run_replay(cfg: DictConfig, quiet: bool = False) -> Path:
     return out
 
 
+def record_checkpoint_video(checkpoint: Path, out: Path, stride: int = 2) -> Path:
+    """One seeded episode (evaluate's seed 1000, episode 0) of a checkpoint's deterministic policy on its own
+    training scenario, drawn to `out` (.gif; every `stride`-th step): train.video's end-of-run video."""
+    from dobnet_trl.checkpoints import load_checkpoint
+    from dobnet_trl.config import compose
+
+    run = load_checkpoint(checkpoint)["cfg"]
+    scenario = [f"disturbance={run['disturbance']['name']}"]
+    if run["disturbance"].get("path"):  # a recorded scenario: the same record
+        scenario.append(f"disturbance.path={run['disturbance']['path']}")
+    cfg = compose([f"+method={run['method']['name']}", f"checkpoint={checkpoint}", f"out={out}", *scenario,
+                   f"stride={int(stride)}", "progress_bar=false"], config_name="replay")
+    return run_replay(cfg, quiet=True)
+
+
 @hydra.main(config_path=str(CONF_DIR), config_name="replay", version_base=None)
 def main(cfg: DictConfig) -> None:
     if "method" not in cfg:

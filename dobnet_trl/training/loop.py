@@ -198,8 +198,12 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
             say(message)
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=paths[0])
         last_ckpt = checkpoint(FINAL_NAME, at_boundary=at_boundary)
+        if t.get("video"):
+            record_videos(last_ckpt, learners.folders, run_dir)
     finally:
         pbar.close()
+        for empty in run_dir.glob("*/videos"):  # TorchRL's csv logger makes one; without train.video it stays empty
+            discard_if_empty(empty)
         if collector is not None:
             collector.shutdown()
         if logger is not None and cfg.logger.backend == "wandb":
@@ -210,6 +214,20 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
     say(f"done: {learners.frames_text(frames)} ({fps:,.0f} frames/s{' in all' if learners.count > 1 else ''}), "
         f"mean episode reward {result:.2f}; {learners.checkpoint_note(last_ckpt)}")
     return result
+
+
+def record_videos(checkpoints: list[Path], folders: list[Path], run_dir: Path) -> None:
+    """train.video: each final checkpoint's seeded episode as <run dir>/videos/<learner folder>-final.gif. A
+    failure to draw it is reported, not raised: the training itself is done and saved."""
+    from dobnet_trl.replay import record_checkpoint_video
+
+    for path, folder in zip(checkpoints, folders):
+        name = "final.gif" if folder == run_dir else f"{folder.name}-final.gif"
+        out = run_dir / "videos" / name
+        try:
+            say(f"video of {path} -> {record_checkpoint_video(path, out)}")
+        except (ValueError, OSError, RuntimeError) as err:
+            say(f"no video of {path}: {err}")
 
 
 def _resumed_torch_rng(resume: dict) -> torch.Tensor:

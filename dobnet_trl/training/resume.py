@@ -15,7 +15,7 @@ from dobnet_trl.config import compose, flatten
 # Keys a resumed run may change: they extend the run or change how it is logged, checkpointed or threaded, not
 # what it computes. Any other key given on the command line with a value unlike the checkpoint's is refused.
 RESUME_MAY_CHANGE = ("train.total_frames", "train.resume", "train.run_dir", "train.overwrite", "train.progress_bar",
-                     "train.log_every_updates", "train.checkpoint_every_frames", "logger", "threads")
+                     "train.log_every_updates", "train.checkpoint_every_frames", "train.video", "logger", "threads")
 
 
 def warm_start_continuation(cfg: DictConfig) -> DictConfig | None:
