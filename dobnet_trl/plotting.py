@@ -320,15 +320,19 @@ def run_curves(runs: Sequence, path: Path, title: str = "", fmt: str | None = No
             rs = groups[(method, scenario)]
             sparse = all(r.curve_source == "checkpoints" for r in rs)
             marker, where = ("o", ", checkpoints") if sparse else (None, "")
+            # the method is the network, the recipe how it learned: "A2C" trained by PPO reads "A2C net, by PPO"
+            recipes = sorted({r.recipe for r in rs if r.recipe})
+            by = f", by {' / '.join(recipes)}" if recipes and recipes != [_label(method)] else ""
+            name = f"{_label(method)}{' net' if by and method == 'a2c' else ''}{by}"
             if len(rs) == 1:
                 frames, reward = rs[0].curve
                 v = smooth(reward)
                 ax.plot(frames[len(frames) - len(v):], v, marker=marker, color=method_color(method),
-                        label=f"{_label(method)} (seed {rs[0].seed}{where})")
+                        label=f"{name} (seed {rs[0].seed}{where})")
                 continue
             grid, med, low, high = seed_band([r.curve for r in rs])
             (line,) = ax.plot(grid, med, color=method_color(method),
-                              label=f"{_label(method)} (median of {len(rs)} seeds{where})")
+                              label=f"{name} (median of {len(rs)} seeds{where})")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_xlabel("frames (environment steps)")
         ax.set_ylabel(ylabel)

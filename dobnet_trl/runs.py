@@ -45,6 +45,7 @@ class RunRecord:
     curve_source: str = "none"               # "csv", "tensorboard", "checkpoints" or "none"
     wall_s: float | None = None             # first to last train.log line
     evaluation: dict[str, Any] | None = None  # evaluation.json (classical / oracle jobs)
+    recipe: str | None = None               # how it learned ("PPO", "A2C", "DAgger + PPO"): the method is the network
 
     @property
     def group(self) -> tuple[str, str]:
@@ -122,6 +123,17 @@ def _wall_seconds(run: Path) -> float | None:
     return (stamps[-1] - stamps[0]).total_seconds() if len(stamps) >= 2 else None
 
 
+def recipe_name(cfg) -> str | None:
+    """The algorithm a run's config trains with, a DAgger warm start named first; None for a classical method."""
+    from omegaconf import OmegaConf
+
+    if str(OmegaConf.select(cfg, "method.kind", default="learned")) != "learned":
+        return None
+    rl = str(OmegaConf.select(cfg, "train.algorithm", default="a2c") or "a2c").upper()
+    teacher = OmegaConf.select(cfg, "train.warm_start", default=None)
+    return f"DAgger + {rl}" if teacher and not OmegaConf.select(cfg, "train.warm_start_from", default=None) else rl
+
+
 def read_run(run: Path) -> RunRecord:
     """Config (the latest checkpoint's, else .hydra/config.yaml), checkpoints, curve, wall time and evaluation of
     one run folder."""
@@ -143,7 +155,8 @@ def read_run(run: Path) -> RunRecord:
     rec = RunRecord(path=run, method=str(method), disturbance=str(OmegaConf.select(cfg, "disturbance.name")),
                     seed=int(OmegaConf.select(cfg, "seed", default=0)),
                     kind=str(OmegaConf.select(cfg, "method.kind", default="learned")),
-                    num_envs=OmegaConf.select(cfg, "env.num_envs"), wall_s=_wall_seconds(run))
+                    num_envs=OmegaConf.select(cfg, "env.num_envs"), wall_s=_wall_seconds(run),
+                    recipe=recipe_name(cfg))
     points = []
     for state in states:
         reward = state.get("reward_mean")

@@ -162,3 +162,21 @@ def test_run_curves_draw_every_method_of_a_panel_in_the_papers_order(figures, tm
     assert [line.get_color() for line in large.get_lines()] == [plotting.method_color("a2c"),
                                                                  plotting.method_color("dobnet_n64")]
     assert [t.get_text() for t in small.get_legend().get_texts()] == ["A2C (seed 0)"]
+
+
+def test_curve_labels_name_the_recipe_where_the_method_does_not(figures, tmp_path):
+    # the method is the network, the recipe how it learned: an A2C network trained by PPO is not "A2C" alone
+    from dobnet_trl.runs import RunRecord
+
+    frames = np.arange(1, 51) * 1000.0
+
+    def run(method: str, recipe: str, seed: int = 0) -> RunRecord:
+        return RunRecord(path=tmp_path / f"{method}-{recipe}-{seed}.csv", method=method, disturbance="large",
+                         seed=seed, kind="learned", num_envs=None, curve=(frames, np.full(50, -1.0)),
+                         curve_source="csv", recipe=recipe)
+
+    plotting.run_curves([run("a2c", "PPO"), run("dobnet_n64", "A2C")], tmp_path / "curves.png")
+    texts = [t.get_text() for t in figures[0].axes[0].get_legend().get_texts()]
+    assert texts == ["A2C net, by PPO (seed 0)", "DOB-Net n=64, by A2C (seed 0)"]
+    plotting.run_curves([run("a2c", "A2C")], tmp_path / "curves2.png")
+    assert [t.get_text() for t in figures[1].axes[0].get_legend().get_texts()] == ["A2C (seed 0)"]
