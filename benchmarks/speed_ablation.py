@@ -1,7 +1,7 @@
 """Ablation of the speed changes of issue 6, interleaved in one process (process clock, 1 thread): each change
 switched off alone, all switched off (session 1), and the plain-PyTorch yardstick. Monkeypatches the project's
 classes, so run it on its own, from the repository root: `python -m benchmarks.speed_ablation 16 256` (num_envs
-list). Output: docs/speed-notes.md."""
+list). Output: docs/design/speed-notes.md."""
 import sys, time, torch
 torch.set_num_threads(1)
 from tensordict.nn import TensorDictModule

@@ -167,7 +167,7 @@ def test_plain_loop_is_the_same_dynamics_as_the_env(make_cfg):
 
 @pytest.mark.heavy
 def test_the_documented_command_runs():
-    """`python -m benchmarks.bench env ...` from the repository root (README, docs/performance.md)."""
+    """`python -m benchmarks.bench env ...` from the repository root (README, docs/guide/performance.md)."""
     proc = subprocess.run([sys.executable, "-m", "benchmarks.bench", "env", "--num-envs", "2", "--steps", "3",
                            "--repeats", "1", "--warmup", "1", "--no-plain-history"],
                           cwd=REPO, capture_output=True, text=True, timeout=120)

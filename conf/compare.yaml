@@ -17,7 +17,7 @@ example_episode: 0      # the episode drawn in the 3-D and observer figures
 boxplot_log: false      # a log distance axis in distance_boxplot.png (on small the distances span decades)
 extra_overrides: []     # passed to every evaluate call
 progress_bar: true      # a bar over the methods with an ETA (stderr); the oracle runs first and is the slowest
-# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/robustness.md): the simulated vehicle, sensors and
+# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/guide/robustness.md): the simulated vehicle, sensors and
 # sea differ from what the controllers were built or trained for; the controllers keep their nominal model.
 perturb:
   mass_scale: 1.0        # mass and added mass x this
@@ -49,7 +49,7 @@ hydra:
         example_episode=K    the episode drawn in the 3-D and observer figures (default 0)
         boxplot_log=true     a log distance axis in the box plot (useful on small)
         extra_overrides=[..] passed to every evaluate call
-        perturb.KEY=V        every method on a perturbed vehicle (docs/robustness.md; evaluate --help)
+        perturb.KEY=V        every method on a perturbed vehicle (docs/guide/robustness.md; evaluate --help)
     footer: |-
       One method: python -m dobnet_trl.evaluate --help
     # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's

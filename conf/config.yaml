@@ -20,7 +20,7 @@ env:
   num_envs: 16
 
 # The default recipe is pure RL, as the paper trains DOB-Net: PPO from scratch, no teacher and no model
-# (docs/training-recipe.md; measured in results/study/rl/table.md). Privileged simulator information enters only
+# (docs/guide/training-recipe.md; measured in results/study/rl/table.md). Privileged simulator information enters only
 # where the deployed actor never reads it: the asymmetric critic's disturbance preview and the auxiliary loss that
 # fits the observer's embedding to the true disturbance. Distillation from the model-based predictive MPC (DAgger,
 # the default before this one) is one key away: preset=distill. Other presets: preset=paper (the paper's A2C at
@@ -77,7 +77,7 @@ train:
   # U(-b, b) x u_max (disturbance.bias, set for the training env only; evaluations keep their scenario). A policy
   # that never met a steady push keeps a steady offset under one (the paper's sinusoids average to zero).
   disturbance_bias: 0.0
-  # Training-only domain randomisation (docs/robustness.md): every training episode, each vehicle draws its own
+  # Training-only domain randomisation (docs/guide/robustness.md): every training episode, each vehicle draws its own
   # mass, drag and thrust-limit factors U(lo, hi) and sensors: a position- and a velocity-noise std U(0, max) and
   # a delay of 0..max control periods. The controllers' model and every evaluation keep the nominal vehicle
   # (evaluate's perturb.* tests them off it). Off: all ranges [1, 1], no noise, no delay.
@@ -93,7 +93,7 @@ train:
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no
   # privileged input, and the linear read-out is not part of it. 0: off (the paper's A2C).
   aux_disturbance_coeff: 0.0
-  # Warm start (dobnet_trl/warm_start.py, docs/training-recipe.md): DAgger from a causal classical teacher before RL.
+  # Warm start (dobnet_trl/warm_start.py, docs/guide/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)
   warm_start_epochs: 2          # passes over all rounds' data after each round
@@ -108,7 +108,7 @@ train:
   warm_start_from: null         # or a checkpoint: RL starts from its actor instead of a DAgger warm start
   warm_start_critic: false      # with warm_start_from an RL run's checkpoint: start from its critic too (fine-tuning)
   # the actor's learning rate = train.lr x this (the critic's: train.lr). 0.05: the stabiliser the paper's 16-agent
-  # A2C needs here (at 1 it collapsed, at 0.1 one seed swung 2x: docs/training-recipe.md). After a warm start
+  # A2C needs here (at 1 it collapsed, at 0.1 one seed swung 2x: docs/experiments/training-recipe-study.md). After a warm start
   # (preset=distill, warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)
   actor_lr_scale: 0.05
   checkpoint_every_frames: 2_000_000   # rounded up to whole rounds of episodes (num_envs * max_steps frames)
@@ -136,8 +136,8 @@ hydra:
     header: |-
       == ${hydra.help.app_name} ==
       Train a learned method of DOB-Net (Wang et al.) on the batched AUV environment. The default recipe is the
-      paper's method: A2C by reinforcement learning, model-free (preset=paper_stable, docs/training-recipe.md);
-      preset=distill: DAgger from the model-based predictive MPC instead (docs/warm-start.md).
+      paper's method: A2C by reinforcement learning, model-free (preset=paper_stable, docs/guide/training-recipe.md);
+      preset=distill: DAgger from the model-based predictive MPC instead (docs/guide/warm-start.md).
       Usage: python -m dobnet_trl.train +method=NAME [key=value ...]
       Options that matter:
         +method=NAME             required: a2c hwa2c_x hwa2c_xu ra2c_x ra2c_xu dobnet_n3 dobnet_n64 (learned);
@@ -149,9 +149,9 @@ hydra:
         train.total_frames=F     RL frames (default 50,000,000, the paper's)
         train.algorithm=a2c|ppo  the update (default a2c, the paper's Algorithm 1)
         train.lr=LR              learning rate (default 7e-4; the actor's: x train.actor_lr_scale, 0.05)
-        train.learners=K         K seeds in one process (train.learners_seeds=[...]; docs/population.md)
+        train.learners=K         K seeds in one process (train.learners_seeds=[...]; docs/guide/population.md)
         train.warm_start=NAME    DAgger from a teacher before RL: predictive_mpc | dobc | rise (default none)
-        train.resume=PATH        continue a run: its folder or a checkpoint (docs/runs.md)
+        train.resume=PATH        continue a run: its folder or a checkpoint (docs/guide/runs.md)
         logger=NAME              wandb (offline, the default) | csv | tensorboard | none
         hydra.run.dir=DIR        the run folder (default outputs/DATE/TIME)
     footer: |-

@@ -14,7 +14,7 @@ out: null            # metrics JSON (an .npz of trajectories is written beside i
 overwrite: false     # ... unless overwrite=true
 oracle: null         # path of the trajopt JSON on the same realisations -> median_ratio_to_oracle
 save_arrays: true
-# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/robustness.md): the simulated vehicle, sensors and
+# Evaluation-time perturbations (dobnet_trl/envs/perturb.py, docs/guide/robustness.md): the simulated vehicle, sensors and
 # sea differ from what the controllers were built or trained for; the controllers keep their nominal model.
 perturb:
   mass_scale: 1.0        # mass and added mass x this
@@ -47,7 +47,7 @@ hydra:
         threads=N            torch threads (default 1)
         perturb.KEY=V        the simulated vehicle differs from the controller's model: mass_scale, drag_scale,
                              thrust_scale, amplitude_scale, position_noise, velocity_noise, delay_steps
-                             (docs/robustness.md)
+                             (docs/guide/robustness.md)
       Any other key can be overridden too (key=value), e.g. env.u_max or method.* gains.
     footer: |-
       All eleven methods and the figures: python -m dobnet_trl.compare --help

@@ -13,7 +13,7 @@ fps: null            # frames per second of the animation; null: real time (1 / 
 stride: 1            # draw every stride-th step (the last state is always drawn)
 dpi: 80              # figure resolution: 9 x 4.5 in, so 720 x 360 pixels at 80
 progress_bar: true   # drawing the frames takes about a minute: a bar with an ETA (stderr)
-# Evaluation-time perturbations, as evaluate's (dobnet_trl/envs/perturb.py, docs/robustness.md): watch a controller
+# Evaluation-time perturbations, as evaluate's (dobnet_trl/envs/perturb.py, docs/guide/robustness.md): watch a controller
 # on a vehicle, sensors or sea that differ from its model; the drawn path is the true one.
 perturb:
   mass_scale: 1.0
@@ -46,7 +46,7 @@ hydra:
         overwrite=true       replace an existing out= (refused otherwise, before the run)
         fps=F stride=N dpi=D playback rate (default real time), every N-th step, resolution (default 80)
         env.max_steps=T      a shorter episode (e.g. a quick look)
-        perturb.KEY=V        a perturbed vehicle, sensors or sea (evaluate --help; docs/robustness.md)
+        perturb.KEY=V        a perturbed vehicle, sensors or sea (evaluate --help; docs/guide/robustness.md)
     footer: |-
       Scores over many episodes: python -m dobnet_trl.evaluate --help
     # CleanRL-style short help: the options that matter (header), the groups, and where the full config is; hydra's

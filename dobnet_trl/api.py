@@ -5,7 +5,7 @@
     controller = Controller("dobnet_n64")        # numpy: observation [6] -> thrust [3] N, e.g. in a gymnasium loop
 
 Both are built by the same composition as evaluate (`dobnet_trl.policies.make_policy` on
-`dobnet_trl.envs.make_env_from_config`), so they act exactly as the evaluated policies do. docs/python-api.md
+`dobnet_trl.envs.make_env_from_config`), so they act exactly as the evaluated policies do. docs/guide/python-api.md
 has the loops.
 """
 

@@ -3,7 +3,7 @@
 `dobnet_trl.controllers` builds every non-learned method's policy from its config; this module holds the
 controllers that the trajectory optimiser (its warm start) and the predictive MPC (its observer) build on.
 
-Equations: the docstrings below (RISE; the corrected discrete NDOB and DOBC), paper section IV.A; docs/physics.md.
+Equations: the docstrings below (RISE; the corrected discrete NDOB and DOBC), paper section IV.A; docs/design/physics.md.
 
 Each controller is a `TensorDictModuleBase` acting on the whole batch in one call. It reads "observation"
 (x = [q - q_target, qdot]), "prev_action" (the applied, clipped u_{t-1}), "is_init" (InitTracker) and its own

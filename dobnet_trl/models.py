@@ -52,7 +52,7 @@ class TDModule(TensorDictModule):
     Why: tensordict 0.14's `_write_to_tensordict` passes every output through `TensorDict.from_any`, which for a
     plain tensor ends in `importlib.util.find_spec("pandas")` (a file-system scan of sys.path when pandas is
     absent): measured 47 us per output, 7 outputs per actor step, paid again in the loss and the advantages
-    (docs/speed-notes.md, where every override of a private method is listed). Non-tensor outputs still go
+    (docs/design/speed-notes.md, where every override of a private method is listed). Non-tensor outputs still go
     through from_any."""
 
     def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):

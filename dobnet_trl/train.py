@@ -17,7 +17,7 @@ from dobnet_trl.training.checks import check_overrides, validate_config
 from dobnet_trl.training.loop import train
 from dobnet_trl.training.resume import ABSENT_MEANS
 
-# The names this module defined or re-exported before dobnet_trl.training existed (docs/python-api.md, scripts)
+# The names this module defined or re-exported before dobnet_trl.training existed (docs/guide/python-api.md, scripts)
 make_env = make_method_env
 __all__ = ["ABSENT_MEANS", "CheckpointError", "TrainingError", "TrainingInterrupted", "check_overrides", "cli",
            "load_checkpoint", "make_env", "train", "validate_config"]

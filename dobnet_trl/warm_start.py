@@ -1,8 +1,8 @@
 """Warm start of a learned method from a teacher controller: DAgger, then the usual RL (`train.warm_start=NAME`).
 
-Why: the predictive MPC (`+method=predictive_mpc`, docs/predictive-mpc.md) holds `large` at 0.07 m with only the
+Why: the predictive MPC (`+method=predictive_mpc`, docs/design/predictive-mpc.md) holds `large` at 0.07 m with only the
 observation and its own past actions, i.e. with exactly what DOB-Net's actor reads. So a DOB-Net can in principle
-represent a controller that good; RL from scratch does not find it within the budget (docs/training-recipe.md).
+represent a controller that good; RL from scratch does not find it within the budget (docs/experiments/training-recipe-study.md).
 The paper's authors pre-trained a base controller on trajectory-optimisation solutions for the same reason.
 
 DAgger (Ross et al. 2011) rather than plain behaviour cloning: a clone trained only on the teacher's own states

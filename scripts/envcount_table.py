@@ -1,4 +1,4 @@
-"""Quality against frames for the environment-count runs (docs/performance.md, *Environment count*): the median distance over
+"""Quality against frames for the environment-count runs (docs/guide/performance.md, *Environment count*): the median distance over
 steps 101-200 on `large` (100 episodes, seed 1000) of each run's checkpoints, evaluated by
 scripts/eval_checkpoints.sh into results/envcount/<run>/. Prints a markdown table; the nearest checkpoint within
 1.1 M frames of each row is used.

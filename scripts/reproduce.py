@@ -10,7 +10,7 @@ by one.
 
 Stages, each resumable: (1) train: a finished seed (final.pt with the frames asked for) is skipped, an interrupted one
 resumed with train.resume, missing seeds of one method and scenario train as one population process
-(train.learners=K, docs/population.md) where the recipe allows it, else one process per seed; (2) evaluate every
+(train.learners=K, docs/guide/population.md) where the recipe allows it, else one process per seed; (2) evaluate every
 final checkpoint (100 episodes, seed 1000, oracle ratio against results/<scenario>/trajopt.json; large-trained models
 also on `collected`), reusing evaluations of the same checkpoint and realisations; (3) select per method and scenario
 the seed with the best training return (a clone without RL frames: the lowest final cloning loss; never the
@@ -44,7 +44,7 @@ RECIPES: dict[str, list[str]] = {
     "default": [],                     # the project's default config (conf/config.yaml): the paper's A2C + stabiliser
     "distill": ["preset=distill"],     # DAgger clone of the predictive MPC, no RL frames (the default until the RL one)
     "ppo": ["preset=ppo"],             # PPO from scratch, the default before the warm start
-    "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/warm-start.md)
+    "warm_mpc": ["preset=warm_mpc"],   # DAgger from the predictive MPC, then gentle PPO (docs/guide/warm-start.md)
     "a2c": ["preset=a2c"],             # this project's A2C recipe before the recipe study
     "paper": ["preset=paper"],         # the paper's A2C at 16 agents
 }
@@ -55,7 +55,7 @@ SEEDS = [0, 1, 2]
 FRAMES = 50_000_000  # the paper: 16 agents x 43.4 h of 0.05 s steps
 # RL frames per seed when --frames is not given: the paper's budget for the RL recipes (the default's is its
 # conf/config.yaml train.total_frames; tests/test_reproduce.py ties the two); the distillation recipe is the DAgger
-# clone with no RL after it (RL after the clone measured worse, docs/warm-start.md).
+# clone with no RL after it (RL after the clone measured worse, docs/guide/warm-start.md).
 RECIPE_FRAMES: dict[str, int] = {"default": FRAMES, "distill": 0, "ppo": FRAMES, "warm_mpc": FRAMES,
                                   "a2c": FRAMES, "paper": FRAMES}
 EVALUATION = ["episodes=100", "seed=1000"]  # the comparison's realisations (docs/results.md)
@@ -223,7 +223,7 @@ def plan(args: argparse.Namespace) -> list[Group]:
             states = [locate(gdir, s, args.frames) for s in args.seeds]
             tasks = []
             for st in states:
-                if st.status == "partial":  # resumed alone: a population cannot resume (docs/population.md)
+                if st.status == "partial":  # resumed alone: a population cannot resume (docs/guide/population.md)
                     tasks.append(Task("resume", method, scenario, [st.seed], st.folder, args.frames - st.frames,
                                       num_envs, train_command(method, scenario, recipe, args, [
                                           f"seed={st.seed}", f"train.resume={st.folder}",
@@ -301,7 +301,7 @@ def study_ppo_factors(speeds: dict[str, list[tuple[int, float]]]) -> tuple[list[
 
 
 def task_seconds(task: Task, speeds: dict[str, list[tuple[int, float]]], factor: float) -> float:
-    """A population of K learners x N envs runs like one learner of K x N envs (docs/population.md: 4 x 256 at
+    """A population of K learners x N envs runs like one learner of K x N envs (docs/guide/population.md: 4 x 256 at
     0.97-1.00x of 1 x 1024), so its K x frames take K x frames / speed(K x N)."""
     k = len(task.seeds)
     speed = _interp_log(speeds[SPEED_PROXY.get(task.method, task.method) if task.method not in speeds
@@ -332,7 +332,7 @@ def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict
 
 
 # K DAgger clones in one process (train.learners=K, Population.warm_start) cost 1 + 0.25 (K - 1) times one clone.
-# Measured (python -m benchmarks.bench clone --learners 1 3): see docs/warm-start.md, Cost.
+# Measured (python -m benchmarks.bench clone --learners 1 3): see docs/guide/warm-start.md, Cost.
 POPULATION_CLONE_COST_PER_EXTRA_LEARNER = 0.25
 
 

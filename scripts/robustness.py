@@ -1,5 +1,5 @@
 """The robustness sweep: every method on `large` under one evaluation-time perturbation at a time (perturb.*, see
-dobnet_trl/envs/perturb.py and docs/robustness.md), the shipped models, the comparison's realisations.
+dobnet_trl/envs/perturb.py and docs/guide/robustness.md), the shipped models, the comparison's realisations.
 
     python scripts/robustness.py                       # results/robustness/: metrics.json, table.md, one figure each
     python scripts/robustness.py --episodes 20 --out /tmp/rob   # a quick look

@@ -1,5 +1,5 @@
 """Stable-Baselines3 on the gymnasium id (dobnet_trl/AUVStationKeeping-v0, normalised actions), scored with the
-comparison's metric: the check that our own methods are the better choice (docs/stable-baselines3.md).
+comparison's metric: the check that our own methods are the better choice (docs/guide/stable-baselines3.md).
 
     pip install -e ".[sb3]"
     python scripts/sb3_baseline.py --algo ppo --disturbance large --max-wall-s 1140       # train, save, evaluate

@@ -414,7 +414,7 @@ STABILITY_FACTOR = 2.0
 
 
 def stability_command(folder: Path, seeds: list[int], frames: int, extra: list[str] = ()) -> list[str]:
-    """One population process (train.learners: K seeds of 16 environments in one process, docs/population.md)."""
+    """One population process (train.learners: K seeds of 16 environments in one process, docs/guide/population.md)."""
     return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, *extra, "disturbance=large",
             f"seed={seeds[0]}", f"train.learners={len(seeds)}", f"train.learners_seeds=[{','.join(map(str, seeds))}]",
             f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
@@ -422,7 +422,7 @@ def stability_command(folder: Path, seeds: list[int], frames: int, extra: list[s
 
 def stability_resume_command(folder: Path, frames: int) -> list[str] | None:
     """The command that continues an interrupted stability run in its folder (a population resumes all its
-    learners, docs/population.md), or None: nothing to resume (no checkpoints yet, or every learner finished)."""
+    learners, docs/guide/population.md), or None: nothing to resume (no checkpoints yet, or every learner finished)."""
     learners = sorted(folder.glob("learner_*"))
     if not learners or not any(d.glob("checkpoint_*.pt") for d in learners):
         return None

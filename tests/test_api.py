@@ -1,5 +1,5 @@
 """The Python API: load_policy (TorchRL loop) and Controller (numpy loop, e.g. the gymnasium id) act exactly as
-the evaluated policies; docs/python-api.md's snippets run as written."""
+the evaluated policies; docs/guide/python-api.md's snippets run as written."""
 
 from __future__ import annotations
 
@@ -54,10 +54,10 @@ def test_bad_inputs_are_named():
 
 
 def test_the_documented_snippets_run(tmp_path, monkeypatch):
-    text = (REPO / "docs" / "python-api.md").read_text()
+    text = (REPO / "docs" / "guide" / "python-api.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert len(blocks) >= 2
     monkeypatch.chdir(REPO)  # the snippets name pretrained/ as a user in the checkout would
     for block in blocks:
         namespace: dict = {}
-        exec(compile(block.replace("range(200)", f"range({STEPS})"), "docs/python-api.md", "exec"), namespace)
+        exec(compile(block.replace("range(200)", f"range({STEPS})"), "docs/guide/python-api.md", "exec"), namespace)

@@ -1,4 +1,4 @@
-"""docs/model-zoo.md is generated from the shipped checkpoints (scripts/model_zoo.py) and current; the command it
+"""docs/guide/model-zoo.md is generated from the shipped checkpoints (scripts/model_zoo.py) and current; the command it
 derives for a checkpoint reproduces that checkpoint's training config."""
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ def _zoo():
 def test_the_page_is_current_and_lists_every_checkpoint():
     zoo = _zoo()
     text = zoo.build()
-    assert (REPO / "docs" / "model-zoo.md").read_text() == text, \
-        "stale: python scripts/model_zoo.py --out docs/model-zoo.md --force"
+    assert (REPO / zoo.PAGE).read_text() == text, \
+        "stale: python scripts/model_zoo.py --out docs/guide/model-zoo.md --force"
     shipped = sorted(p.relative_to(REPO).as_posix() for p in (REPO / "pretrained").rglob("*.pt"))
     listed = [line.split(" | ")[0].strip("|` ") for line in text.splitlines() if line.startswith("| `pretrained/")]
     assert listed == shipped

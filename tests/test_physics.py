@@ -38,7 +38,7 @@ def _run_constant(env, force, steps):
 
 def test_params_from_config_default_numbers(cfg):
     p = VehicleParams.from_config(cfg.env, dtype=torch.float64)
-    # physics.md: M = diag(90, 90, 140), Dq = 0.5 rho Cd A = diag(102.5, 102.5, 393.6)
+    # docs/design/physics.md: M = diag(90, 90, 140), Dq = 0.5 rho Cd A = diag(102.5, 102.5, 393.6)
     assert p.inertia.tolist() == pytest.approx([90.0, 90.0, 140.0])
     assert p.quadratic_drag.tolist() == pytest.approx([102.5, 102.5, 393.6])
     assert p.linear_drag.tolist() == pytest.approx([15.0, 15.0, 40.0])
@@ -99,7 +99,7 @@ def test_terminal_velocity_under_constant_force(make_base_env):
     f = force.abs()
     expected = torch.sign(force) * (-dl + torch.sqrt(dl**2 + 4 * dq * f)) / (2 * dq)
     assert torch.allclose(vel[-1], expected.expand(4, 3), atol=1e-9)
-    # physics.md: 120 N holds 1.01 m/s horizontally and 0.50 m/s vertically
+    # docs/design/physics.md: 120 N holds 1.01 m/s horizontally and 0.50 m/s vertically
     _, _, vel = _run_constant(env, [120.0, 120.0, 120.0], 200)
     assert vel[-1, 0].tolist() == pytest.approx([1.01, 1.01, 0.50], abs=0.006)
 

@@ -1,5 +1,5 @@
 """The pure-RL recipe options: the training-only distance reward, the auxiliary disturbance loss of DOB-Net's
-embedding, and the KL-adaptive PPO learning rate (conf/config.yaml, docs/training-recipe.md)."""
+embedding, and the KL-adaptive PPO learning rate (conf/config.yaml, docs/guide/training-recipe.md)."""
 
 from __future__ import annotations
 

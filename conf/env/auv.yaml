@@ -1,4 +1,4 @@
-# Simulated AUV (3-DOF translation, orientation held). Numbers and sources: docs/physics.md; (estimate) = engineering estimate.
+# Simulated AUV (3-DOF translation, orientation held). Numbers and sources: docs/design/physics.md; (estimate) = engineering estimate.
 num_envs: 64                # batched vehicles per process (the default recipe's; preset=a2c: 256; preset=paper: 16)
 device: cpu                 # any torch device; "cuda" runs the env, collector and loss on the GPU
 dt: 0.05                    # control period [s] (paper)

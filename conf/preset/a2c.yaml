@@ -1,5 +1,5 @@
 # @package _global_
-# The A2C recipe that was this project's default before the training-recipe study (docs/training-recipe.md):
+# The A2C recipe that was this project's default before the training-recipe study (docs/experiments/training-recipe-study.md):
 # the paper's A2C hyperparameters at 256 environments with critic value scale 10. The models shipped before the
 # study (pretrained/, except those the study retrained) were trained with it.
 env:

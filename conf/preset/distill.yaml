@@ -1,5 +1,5 @@
 # @package _global_
-# Distillation from a model-based teacher (docs/warm-start.md): DAgger from the causal predictive MPC, which plans
+# Distillation from a model-based teacher (docs/guide/warm-start.md): DAgger from the causal predictive MPC, which plans
 # with the vehicle's model and the model-based disturbance-observer estimate, so this recipe needs the model the
 # paper's method does without. 60 rounds of one episode per environment (768 k frames at 64 environments), then
 # 30 polish epochs over all rounds' data, and no RL frames (train.total_frames: 0). The default recipe before the

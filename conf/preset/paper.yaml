@@ -19,7 +19,7 @@ train:
   gamma: 0.99
   gae_lambda: 1.0
   value_scale: 100.0   # not a paper number: the critic output scale that keeps 16-env A2C stable here (config.yaml)
-  # the paper's algorithm, whatever the default recipe is (docs/training-recipe.md)
+  # the paper's algorithm, whatever the default recipe is (docs/guide/training-recipe.md)
   algorithm: a2c
   lr_schedule: constant
   normalize_advantage: false

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's A2C at its 16 agents (preset=paper, every paper hyperparameter unchanged) plus the stabiliser that
-# keeps it from collapsing here (docs/training-recipe.md, "Stability at the paper's 16 environments"). Measured on
+# keeps it from collapsing here (docs/experiments/training-recipe-study.md, "Stability at the paper's 16 environments"). Measured on
 # DOB-Net n=64, `large`, seeds 0-2 in one population (python scripts/study.py stability), 50 M frames each:
 # - actor at 0.05 x (this preset): no collapse, 0.61-0.83 m at 2 M -> 0.200-0.210 m at best; after 10 M the worst
 #   checkpoint was 1.35x / 1.28x / 1.34x of its seed's best: the 2x stability test passed on all three seeds;

@@ -1,5 +1,5 @@
 # @package _global_
-# The best recipe measured so far (docs/warm-start.md): DAgger from the causal predictive MPC (30 rounds of one
+# The best recipe measured so far (docs/guide/warm-start.md): DAgger from the causal predictive MPC (30 rounds of one
 # episode per environment, 384 k frames at 64 environments), then the default PPO recipe fine-tuning the clone
 # gently: the actor at 0.1 x the critic's learning rate, no entropy bonus, the first 200 updates critic only.
 # On `large` the plain default recipe after the same warm start lost the clone (0.21 m -> 0.70 m in 1.5 M frames).

@@ -77,7 +77,7 @@ class LeanTransformedEnv(TransformedEnv):
     `run_type_checks=True`, takes TorchRL's own path unchanged. A "next" preset (a recurrent policy's
     ("next", hidden) outputs) is merged as TorchRL merges it: before the transforms, the env's entries first.
 
-    It overrides private TransformedEnv / EnvBase methods of torchrl 0.14.1: docs/speed-notes.md lists every such
+    It overrides private TransformedEnv / EnvBase methods of torchrl 0.14.1: docs/design/speed-notes.md lists every such
     override with its reason, its test and its upstream status (check there before upgrading torchrl).
     """
 

@@ -107,7 +107,7 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     frames_per_batch = num_envs * int(cfg.train.frames_per_env)
     if cfg.collector.name == "single":
         # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
-        # faster collection at 16 envs, 1.24x at 256: docs/speed-notes.md); traj ids are never read by A2C.
+        # faster collection at 16 envs, 1.24x at 256: docs/design/speed-notes.md); traj ids are never read by A2C.
         return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
                          device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
