@@ -93,6 +93,15 @@ train:
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no
   # privileged input, and the linear read-out is not part of it. 0: off (the paper's A2C).
   aux_disturbance_coeff: 0.0
+  # Imitation anchor during RL (dobnet_trl/training/anchor.py; Kickstarting, DAPG): the RL loss plus lambda x the
+  # squared error (thrust-limit units) of the actor's deterministic action to a reference's, on the RL batch's
+  # own states. RL after a clone trades the precision its reward barely pays for; the anchor keeps it.
+  # lambda = anchor_coeff, decayed linearly to anchor_floor over anchor_decay_frames RL frames (0: constant).
+  anchor_coeff: 0.0             # 0: off
+  anchor_floor: 0.0
+  anchor_decay_frames: 0
+  anchor_teacher: null          # null: a frozen copy of the actor as RL starts (needs warm_start or warm_start_from)
+                                # | predictive_mpc | dobc | rise: labels each visited state (model-based, as DAgger)
   # Warm start (dobnet_trl/warm_start.py, docs/guide/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)

@@ -99,6 +99,7 @@ def population_unsupported(cfg: DictConfig) -> list[str]:
         # the options below are the one learner's only (training.learner: its aids, its critic warm start)
         "train.aux_disturbance_coeff > 0": (float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0
                                             and cfg.method.get("arch") == "dobnet"),
+        "train.anchor_coeff > 0": float(cfg.train.get("anchor_coeff", 0.0) or 0.0) > 0,
         "train.desired_kl": cfg.train.get("desired_kl") is not None,
         "train.normalize_return=true": bool(cfg.train.get("normalize_return", False)),
         "train.warm_start_critic=true": bool(cfg.train.get("warm_start_critic", False)),

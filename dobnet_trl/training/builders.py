@@ -18,6 +18,7 @@ from dobnet_trl.checkpoints import TrainingInterrupted, make_method_env
 from dobnet_trl.config import flatten, group_choices
 from dobnet_trl.plain_actor import FastPolicy
 from dobnet_trl.training.aids import ReturnNormalizer, make_disturbance_readout
+from dobnet_trl.training.anchor import anchored_policy
 from dobnet_trl.training.checks import LOGGER_BACKENDS, check_logger
 from dobnet_trl.training.console import say
 
@@ -108,7 +109,9 @@ def make_collector(cfg: DictConfig, env: TransformedEnv, actor, total_frames: in
     if cfg.collector.name == "single":
         # FastPolicy: the actor's step as one module over the same weights (bit-identical samples, measured 1.9x
         # faster collection at 16 envs, 1.24x at 256: docs/design/speed-notes.md); traj ids are never read by A2C.
-        return Collector(env, FastPolicy(actor), frames_per_batch=frames_per_batch, total_frames=total_frames,
+        # train.anchor_teacher: the teacher labels each visited state while the student acts (training.anchor)
+        policy = anchored_policy(cfg, FastPolicy(actor), env)
+        return Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
                          device=env.device, track_traj_ids=False)
     if cfg.collector.name == "multi":
         workers = int(cfg.collector.num_workers)

@@ -72,6 +72,38 @@ def validate_config(cfg: DictConfig) -> None:
         if str(teacher) not in TEACHERS:
             raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
                                 f"controller to clone), got {teacher!r}")
+    _check_anchor(cfg)
+
+
+def _check_anchor(cfg: DictConfig) -> None:
+    """train.anchor_*: lambda >= floor >= 0, a known teacher, and something to anchor to."""
+    t = cfg.train
+    try:
+        coeff, floor = float(t.get("anchor_coeff", 0.0) or 0.0), float(t.get("anchor_floor", 0.0) or 0.0)
+        decay = float(t.get("anchor_decay_frames", 0) or 0)
+    except (TypeError, ValueError):
+        raise TrainingError("train.anchor_coeff, anchor_floor and anchor_decay_frames must be numbers, got "
+                            f"{t.get('anchor_coeff')!r}, {t.get('anchor_floor')!r}, {t.get('anchor_decay_frames')!r}"
+                            ) from None
+    if not (math.isfinite(coeff) and math.isfinite(floor) and math.isfinite(decay)) or min(coeff, floor, decay) < 0:
+        raise TrainingError(f"train.anchor_coeff, anchor_floor and anchor_decay_frames must be finite and >= 0, got "
+                            f"{coeff}, {floor}, {decay}")
+    if coeff == 0:
+        return
+    if floor > coeff:
+        raise TrainingError(f"train.anchor_floor ({floor}) must not exceed train.anchor_coeff ({coeff}): lambda "
+                            "decays from anchor_coeff down to anchor_floor")
+    teacher = t.get("anchor_teacher")
+    if teacher is not None and str(teacher) not in TEACHERS:
+        raise TrainingError(f"train.anchor_teacher must be null (the actor as RL starts) or one of "
+                            f"{', '.join(TEACHERS)}, got {teacher!r}")
+    if teacher is None and not t.get("warm_start") and not t.get("warm_start_from") and not t.get("resume"):
+        raise TrainingError("train.anchor_coeff > 0 with train.anchor_teacher=null anchors the actor to itself as "
+                            "RL starts, which from scratch is a random network: give train.warm_start or "
+                            "train.warm_start_from (the clone to keep), or train.anchor_teacher=predictive_mpc")
+    if cfg.collector.name != "single":
+        raise TrainingError("train.anchor_coeff > 0 needs collector=single (its labels follow one collector's "
+                            f"batches in order), got collector={cfg.collector.name}")
 
 
 # The paper's learning rate is 7e-4; RMSprop and Adam move every weight by about lr per update whatever the

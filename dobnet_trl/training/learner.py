@@ -15,6 +15,7 @@ from torch import nn
 from dobnet_trl.checkpoints import ResetRNGRecorder, TrainingError, load_checkpoint, make_method_env, make_models
 from dobnet_trl.models import hidden_keys
 from dobnet_trl.training.aids import aid_states, restore_aid
+from dobnet_trl.training.anchor import ImitationAnchor, make_anchor
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
 from dobnet_trl.training.console import say
 from dobnet_trl.training.update import NonFiniteError, clip_gradients
@@ -35,6 +36,7 @@ class Learner:
         self.env = env
         self.readout = getattr(loss, "disturbance_readout", None)
         self.return_normalizer = getattr(loss, "return_normalizer", None)
+        self.anchor: ImitationAnchor | None = None  # train.anchor_coeff (build makes it)
         self.recent: list[list[float]] = [[]]  # the last 20 episode rewards (per learner)
         self.warms: list[dict | None] = [None]  # the warm-start record (per learner)
         self.folders: list[Path] = []
@@ -50,6 +52,7 @@ class Learner:
         learner.folders = [Path(run_dir)]
         learner.cfg_dict = OmegaConf.to_container(cfg, resolve=True)
         learner.recorder = next(tr for tr in env.transform if isinstance(tr, ResetRNGRecorder))
+        learner.anchor = make_anchor(cfg, actor, env, learner.h_keys)
         return learner
 
     @property
@@ -87,6 +90,12 @@ class Learner:
         restore_aid(resume, self.readout, "disturbance_readout", "train.aux_disturbance_coeff", "0")
         self.optimizer.load_state_dict(resume["optimizer"])
         frames, updates = int(resume["frames"]), int(resume["updates"])
+        if self.anchor is not None and self.anchor.teacher is None:
+            if "anchor_reference" not in resume:
+                raise TrainingError("train.anchor_coeff > 0, but the checkpoint to resume was trained without the "
+                                    "anchor (no anchor_reference to continue): resume it with train.anchor_coeff=0, "
+                                    "or start a new run with train.warm_start_from=<it>")
+            self.anchor.freeze_reference(resume["anchor_reference"])
         if resume.get("env_rng") is not None:
             self.env.base_env.set_rng_state(resume["env_rng"])
         if not resume.get("at_episode_boundary", False):
@@ -127,6 +136,11 @@ class Learner:
     def seed_collection(self) -> None:
         """The collection goes on from the RNG state the construction (and a warm start) left."""
 
+    def start_anchor(self) -> None:
+        """RL starts (after a warm start, not on a resume): freeze the anchor's reference, the actor as it is now."""
+        if self.anchor is not None:
+            self.anchor.freeze_reference()
+
     def collector(self, total_frames: int, seed_offset: int):
         # seed_offset: resumed worker processes (collector=multi) must not replay the episodes they began with
         return make_collector(self.cfg, self.env, self.actor, total_frames=total_frames, seed_offset=seed_offset)
@@ -161,7 +175,8 @@ class Learner:
             "reward_mean": sum(rewards) / len(rewards) if rewards else float("nan"), "recent_rewards": list(rewards),
             "warm_start": self.warms[0],
         }
-        yield self.folders[0] / name, {**state, **aid_states(self.readout, self.return_normalizer)}
+        anchor = self.anchor.state() if self.anchor is not None else {}
+        yield self.folders[0] / name, {**state, **aid_states(self.readout, self.return_normalizer), **anchor}
 
     def episodes(self, data: TensorDictBase) -> list[tuple[int, float, float]]:
         """(learner, mean return, mean final distance) of the episodes that ended in the batch."""
@@ -175,9 +190,12 @@ class Learner:
     def update_scalars(self, losses: TensorDictBase, grad_norm: torch.Tensor, data: TensorDictBase
                        ) -> list[tuple[str, float]]:
         scalars = [("train/lr", self.optimizer.param_groups[-1]["lr"])]
-        for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "loss_aux", "kl_approx"):
+        for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "loss_aux", "loss_anchor",
+                    "kl_approx"):
             if key in losses.keys():  # no "loss_entropy" without an entropy bonus (entropy_coeff=0)
                 scalars.append((f"train/{key}", losses[key].item()))
+        if self.anchor is not None:
+            scalars.append(("train/anchor_coeff", self.anchor.coeff))
         return scalars + [("train/grad_norm", grad_norm.item()), ("train/action_scale", data["scale"].mean().item())]
 
     def scalar_prefix(self, k: int) -> str:

@@ -105,6 +105,8 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
             raise TrainingInterrupted(message, exit_code=128 + int(stop.signum), checkpoint=None)
         cloned = True
     learners.seed_collection()
+    if resume is None:
+        learners.start_anchor()  # train.anchor_coeff: the reference is the actor as RL starts (a resume restored it)
 
     def checkpoint(name: str, at_boundary: bool, clone: bool = False) -> list[Path]:
         paths = []
@@ -153,6 +155,8 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
             if schedule_lr:
                 for group in learners.optimizer.param_groups:  # lr_scale: train.actor_lr_scale's actor group
                     group["lr"] = learning_rate(learners.cfg, frames) * group.get("lr_scale", 1.0)
+            if getattr(learners, "anchor", None) is not None:
+                learners.anchor.set_frames(frames)  # lambda of this batch: its decay is a function of the frames
             frames += per_batch
             updates += 1
             try:

@@ -314,6 +314,9 @@ class Population:
             f"of {self.num_envs} episodes each)")
         return self.warm_start(stop=stop, say=say, progress=progress, log=log)
 
+    def start_anchor(self) -> None:
+        """No anchor: check_population_config refuses train.anchor_coeff > 0 (config.population_unsupported)."""
+
     def seed_collection(self) -> None:
         torch.manual_seed(self.run_seed)  # the collection's draws (one global RNG for the whole population env)
 

@@ -21,8 +21,9 @@ from torchrl.objectives import ClipPPOLoss
 from dobnet_trl.checkpoints import TrainingError
 
 # The terms a step minimises (the losses omit "loss_entropy" when entropy_coeff is 0, "loss_aux" without the
-# disturbance read-out); a critic-only step (after a warm start) minimises "loss_critic" alone.
-LOSS_TERMS = ("loss_objective", "loss_critic", "loss_entropy", "loss_aux")
+# disturbance read-out, "loss_anchor" without the imitation anchor); a critic-only step (after a warm start)
+# minimises "loss_critic" alone.
+LOSS_TERMS = ("loss_objective", "loss_critic", "loss_entropy", "loss_aux", "loss_anchor")
 
 
 class NonFiniteError(TrainingError):
@@ -187,11 +188,14 @@ def scaled_step(optimizer: torch.optim.Optimizer, lr_factors: torch.Tensor | Non
         p.addcmul_(p - b, extra.view(-1, *[1] * (p.ndim - 1)))  # p + (factor - 1) x the step just taken
 
 
-def with_aux(loss_module, loss_td: TensorDictBase, batch: TensorDictBase) -> TensorDictBase:
-    """loss_td plus "loss_aux" (train.aux_disturbance_coeff) when the loss carries a disturbance read-out."""
+def with_aux(loss_module, loss_td: TensorDictBase, batch: TensorDictBase, anchor=None) -> TensorDictBase:
+    """loss_td plus "loss_aux" (train.aux_disturbance_coeff) when the loss carries a disturbance read-out, and
+    "loss_anchor" (train.anchor_coeff: training.anchor.ImitationAnchor) when the learner has an anchor."""
     readout = getattr(loss_module, "disturbance_readout", None)
     if readout is not None:
         loss_td.set("loss_aux", readout(batch))
+    if anchor is not None:
+        loss_td.set("loss_anchor", anchor.loss(batch))
     return loss_td
 
 
@@ -223,6 +227,9 @@ def rl_update(cfg: DictConfig, data: TensorDictBase, learners: Learners, critic_
     t = cfg.train
     data = data.reshape(learners.count * learners.num_envs, -1)  # [envs, time]: recurrent losses need sequences
     zero_hidden_at_episode_starts(data, learners.h_keys)
+    anchor = getattr(learners, "anchor", None)
+    if anchor is not None:  # every batch, critic-only ones too: the frozen reference's recurrent state follows them
+        anchor.label(data)
     # the critic fits shaped / normalised / scaled returns; logged episode rewards stay the env's
     shape_rewards(cfg, data, learners.return_normalizer)
     with torch.no_grad():
@@ -231,7 +238,8 @@ def rl_update(cfg: DictConfig, data: TensorDictBase, learners: Learners, critic_
             learners.normalize_advantages(data)
     loss_module = learners.loss
     if not isinstance(loss_module, ClipPPOLoss):
-        losses, grad_norm = gradient_step(with_aux(loss_module, loss_module(data), data), learners, critic_only)
+        losses, grad_norm = gradient_step(with_aux(loss_module, loss_module(data), data, anchor), learners,
+                                          critic_only)
         return data, losses, grad_norm
     actor = learners.actor
     with torch.no_grad(), set_recurrent_mode(True):
@@ -244,7 +252,7 @@ def rl_update(cfg: DictConfig, data: TensorDictBase, learners: Learners, critic_
     for _ in range(int(t.ppo_epochs)):
         for idx in learners.minibatches(minibatches):
             batch = data[idx]
-            loss_td = with_aux(loss_module, loss_module(batch), batch)
+            loss_td = with_aux(loss_module, loss_module(batch), batch, anchor)
             if adaptive:
                 adapt_learning_rate(cfg, learners.optimizer, float(loss_td["kl_approx"]))
             losses, grad_norm = gradient_step(loss_td, learners, critic_only)
