@@ -31,7 +31,7 @@ elapsed time: steadier when other jobs share the machine.
 `clone`: the DAgger warm start's two costs per method (one round's rollout with the teacher, one cloning step), the
   measured speeds behind scripts/reproduce.py's estimate of the default recipe.
 `latency`: one control step of a learned controller at batch 1 (default DOB-Net n64): the TorchRL policy, the plain
-  module of dobnet_trl.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
+  module of dobnet_trl.models.export, torch.compile, the torch.export program, AOTInductor and ONNX Runtime.
 
     python -m benchmarks.bench train [--quick] [--methods ...] [--num-envs ...] [--device cuda]
     python -m benchmarks.bench latency [--method dobnet_n64] [--no-compile] [--no-aoti]
@@ -54,9 +54,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from dobnet_trl.checkpoints import make_method_env, make_models
 from dobnet_trl.config import compose
 from dobnet_trl.envs import AUVEnv, make_env_from_config
-from dobnet_trl.export import controller_from_actor, export_onnx, export_program, onnx_session
-from dobnet_trl.models import hidden_keys, needs_history
-from dobnet_trl.plain_actor import PlainActor
+from dobnet_trl.models.export import controller_from_actor, export_onnx, export_program, onnx_session
+from dobnet_trl.models.networks import hidden_keys, needs_history
+from dobnet_trl.models.plain_actor import PlainActor
 
 from benchmarks.learners import PopulationBench, ProjectA2C  # noqa: F401  (bench.ProjectA2C: its old home)
 from benchmarks.timing import CLOCKS, interleaved_rounds
@@ -786,7 +786,7 @@ def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "latency", help="one DOB-Net control step at batch 1: TorchRL policy, plain, compiled, exported, ONNX",
         description="Median latency (microseconds) of one control step at batch 1, recurrent state as explicit "
-                    "inputs/outputs: the TorchRL policy on a tensordict; the plain module dobnet_trl.export "
+                    "inputs/outputs: the TorchRL policy on a tensordict; the plain module dobnet_trl.models.export "
                     "builds; torch.compile of it; the torch.export program; AOTInductor (the exported program "
                     "compiled to a .pt2 package); ONNX with onnxruntime.\n\n"
                     "    python -m benchmarks.bench latency\n"
@@ -808,7 +808,7 @@ def add_latency_parser(subparsers: argparse._SubParsersAction) -> None:
 # -------------------------------------------------------------------------------------------------- clone
 def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, clock: str = "process",
                 log: Callable[[str], None] = print, learners: Sequence[int] = (1,)) -> list[dict]:
-    """Per method: the two costs of a DAgger warm start (dobnet_trl/warm_start.py) at the config's env count,
+    """Per method: the two costs of a DAgger warm start (dobnet_trl/training/warm_start.py) at the config's env count,
     measured with warm_start's own pieces: one round's rollout (env.max_steps steps of every environment with the
     student and the teacher both evaluated: TeacherMix runs both on every step) and one cloning step (loss over
     `warm_start_minibatch_envs` whole episodes, backward, clip, Adam), the median of `steps_timed`.
@@ -818,10 +818,10 @@ def bench_clone(make_cfg: Callable[[str], Any], methods, steps_timed: int = 5, c
     under one teacher, the stacked cloning step over K minibatches; "vs_one" is its cost over K = 1's."""
     from torchrl.modules.utils import get_primers_from_module
 
-    from dobnet_trl.plain_actor import FastPolicy
+    from dobnet_trl.models.plain_actor import FastPolicy
     from dobnet_trl.training.population import population_cloning_step
     from dobnet_trl.training.stacked import PopulationPolicy, make_population
-    from dobnet_trl.warm_start import TeacherMix, cloning_step, make_teacher, set_log_std
+    from dobnet_trl.training.warm_start import TeacherMix, cloning_step, make_teacher, set_log_std
 
     timer = CLOCKS[clock]
     rows = []

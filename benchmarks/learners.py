@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 from dobnet_trl.checkpoints import make_method_env, make_models
-from dobnet_trl.models import hidden_keys
+from dobnet_trl.models.networks import hidden_keys
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
 from dobnet_trl.training.learner import Learner
 from dobnet_trl.training.population import Population

@@ -24,10 +24,10 @@ from benchmarks.bench import (
     latency_variants,
     plain_a2c_loss,
 )
-from dobnet_trl.training import update as T
 from dobnet_trl.config import compose
 from dobnet_trl.envs import AUVEnv
-from dobnet_trl.plain_actor import PlainActor
+from dobnet_trl.models.plain_actor import PlainActor
+from dobnet_trl.training import update as T
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -102,7 +102,7 @@ train:
   anchor_decay_frames: 0
   anchor_teacher: null          # null: a frozen copy of the actor as RL starts (needs warm_start or warm_start_from)
                                 # | predictive_mpc | dobc | rise: labels each visited state (model-based, as DAgger)
-  # Warm start (dobnet_trl/warm_start.py, docs/guide/training-recipe.md): DAgger from a causal classical teacher before RL.
+  # Warm start (dobnet_trl/training/warm_start.py, docs/guide/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)
   warm_start_epochs: 2          # passes over all rounds' data after each round

@@ -4,7 +4,7 @@
     policy, env = load_policy("dobnet_n64", disturbance="large", num_envs=4, seed=0)   # TorchRL: td -> td
     controller = Controller("dobnet_n64")        # numpy: observation [6] -> thrust [3] N, e.g. in a gymnasium loop
 
-Both are built by the same composition as evaluate (`dobnet_trl.policies.make_policy` on
+Both are built by the same composition as evaluate (`dobnet_trl.control.policies.make_policy` on
 `dobnet_trl.envs.make_env_from_config`), so they act exactly as the evaluated policies do. docs/guide/python-api.md
 has the loops.
 """
@@ -41,15 +41,15 @@ def load_policy(method: str, checkpoint: str | Path | None = None, disturbance: 
     pretrained/{method}-{small|large}.pt; a classical one (rise, dobc, predictive_mpc) needs none. `overrides`:
     hydra overrides (e.g. "env.max_steps=50", "method.gains..."). Run it under
     `set_exploration_type(ExplorationType.DETERMINISTIC)` for the evaluated (mean) actions. The oracle (trajopt)
-    plans each episode with its whole disturbance known: it is no step-by-step policy (dobnet_trl.trajopt)."""
+    plans each episode with its whole disturbance known: it is no step-by-step policy (dobnet_trl.control.trajopt)."""
     cfg = _config(method, disturbance, overrides)
     kind = method_kind(method)
     if kind == "oracle":
         raise ValueError("trajopt is the trajectory-optimisation oracle: it plans each episode with the whole "
-                         "disturbance known, so it is no step-by-step policy; use dobnet_trl.trajopt.plan")
+                         "disturbance known, so it is no step-by-step policy; use dobnet_trl.control.trajopt.plan")
     if checkpoint is not None and kind != "learned":
         raise ValueError(f"method {method} is {kind}: it has no trained weights; remove checkpoint=")
-    from dobnet_trl.policies import make_policy  # the one composition helper of this module
+    from dobnet_trl.control.policies import make_policy  # the one composition helper of this module
 
     env = make_env_from_config(cfg, num_envs=num_envs, seed=seed, history=True)
     policy = make_policy(cfg, env, checkpoint)  # appends the primers of its recurrent / controller state to env

@@ -27,7 +27,7 @@ from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
 from dobnet_trl.envs.perturb import apply_domain_randomization
 from dobnet_trl.files import signals_held, write_atomic
-from dobnet_trl.models import make_actor_critic, needs_history
+from dobnet_trl.models.networks import make_actor_critic, needs_history
 
 __all__ = ["CHECKPOINT_GLOB", "FINAL_NAME", "CHECKPOINT_NAMES", "TrainingError", "TrainingInterrupted", "CheckpointError",
            "ResetRNGRecorder",

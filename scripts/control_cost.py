@@ -48,7 +48,7 @@ def step_cost(method: str, batch: int) -> dict:
             return {"note": "not measured"}
         solve = json.loads((OUT.parent / "large" / "trajopt.json").read_text())["oracle_solve_time_s"]
         return {"ms_per_step_mean": 1e3 * solve / 200, "note": "recorded whole-episode plan (wall-clock) / 200"}
-    from dobnet_trl.policies import make_policy
+    from dobnet_trl.control.policies import make_policy
 
     policy = Timed(make_policy(cfg, env))
     td = env.reset()

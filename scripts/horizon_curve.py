@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from dobnet_trl.config import compose
-from dobnet_trl.evaluate import evaluate
+from dobnet_trl.evaluation.evaluate import evaluate
 
 OUT = Path(__file__).resolve().parent.parent / "results" / "large"
 HORIZONS = (10, 20, 40, 80)
@@ -47,7 +47,7 @@ def run(part: str, horizons: list[int]) -> dict:
 
 
 def plot() -> None:
-    from dobnet_trl import plotting  # noqa: F401  (sets the Agg backend)
+    from dobnet_trl.evaluation import plotting  # noqa: F401  (sets the Agg backend)
     import matplotlib.pyplot as plt
 
     parts: dict[str, dict] = {"preview": {}, "predictor": {}}

@@ -317,7 +317,7 @@ def clone_speeds() -> dict[str, dict] | None:
 
 
 def clone_seconds(method: str, num_envs: int, warm: dict, speeds: dict[str, dict]) -> float:
-    """One DAgger warm start (dobnet_trl/warm_start.py): every round one rollout of all environments (scaled
+    """One DAgger warm start (dobnet_trl/training/warm_start.py): every round one rollout of all environments (scaled
     linearly from the measured env count and episode length) and `epochs` passes over all rounds' episodes so far,
     then `polish_epochs` passes over all of them, in minibatches of `minibatch_envs` episodes."""
     import math
@@ -509,7 +509,7 @@ def verify_finals(groups: list[Group], args: argparse.Namespace) -> dict[tuple[s
     final.pt short of the frames asked for is left out (resumed next time)."""
     from dobnet_trl import files
     from dobnet_trl.checkpoints import load_checkpoint
-    from dobnet_trl.reproduction import recipe_signature, training_distance
+    from dobnet_trl.evaluation.reproduction import recipe_signature, training_distance
 
     finals: dict[tuple[str, str], dict[int, dict]] = {}
     adopted = read_adopted(results_dir(args, groups))
@@ -653,9 +653,9 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
 
     import torch
 
-    from dobnet_trl.compare import realisation_sha256, stale_reasons
+    from dobnet_trl.evaluation.compare import realisation_sha256, stale_reasons
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import run_evaluation
+    from dobnet_trl.evaluation.evaluate import run_evaluation
 
     torch.set_num_threads(1)
     scenarios = sorted({ev for (_, s) in finals for ev in [s] + ALSO_EVALUATED_ON.get(s, [])})
@@ -684,7 +684,7 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
               f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {_rel(out)}", flush=True)
 
 
-# The constant-push test (dobnet_trl.evaluate.constant_push_error): 0.5 x u_max on x, 16 episodes, seed 1000
+# The constant-push test (dobnet_trl.evaluation.evaluate.constant_push_error): 0.5 x u_max on x, 16 episodes, seed 1000
 PUSH = {"axis": 0, "fraction": 0.5, "episodes": 16, "seed": 1000}
 PUSH_CLASSICAL = ["rise", "dobc"]  # the baselines for scale (the oracle reads the future; the MPC predicts it)
 
@@ -697,7 +697,7 @@ def evaluate_pushes(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
     import torch
 
     from dobnet_trl import files
-    from dobnet_trl.evaluate import constant_push_error
+    from dobnet_trl.evaluation.evaluate import constant_push_error
 
     torch.set_num_threads(1)
     jobs = [(m, rec["checkpoint"], out_root / "evals" / "push" / s / f"{m}-s{seed}.json")
@@ -740,7 +740,7 @@ def push_errors_cm(out_root: Path, method: str, scenario: str | None = None,
 def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) -> str:
     """The table of the steady errors under the constant push: per training scenario and method the median over
     the seeds in `training` [min-max], in cm; RISE and DOBC for scale."""
-    from dobnet_trl.plotting import LABELS
+    from dobnet_trl.evaluation.plotting import LABELS
 
     rows = []
     for method in PUSH_CLASSICAL:
@@ -756,8 +756,8 @@ def push_markdown(out_root: Path, training: dict[str, dict[str, list[dict]]]) ->
     return "\n".join([
         "### Steady error under a constant push", "",
         f"A constant {PUSH['fraction']:g} x u_max push on x (`disturbance=recorded` on a constant record, "
-        f"{PUSH['episodes']} episodes, seed {PUSH['seed']}; `dobnet_trl.evaluate.constant_push_error`): the median "
-        "over episodes of the mean distance over the last 50 of 200 steps. A controller with integral action or a "
+        f"{PUSH['episodes']} episodes, seed {PUSH['seed']}; `dobnet_trl.evaluation.evaluate.constant_push_error`): "
+        "the median over episodes of the mean distance over the last 50 of 200 steps. A controller with integral action or a "
         "disturbance estimate holds it near 0; a memoryless one keeps an offset.", "",
         "| trained on | method | seeds | steady error [cm], median [min-max] |", "|---|---|---|---|", *rows])
 
@@ -768,7 +768,7 @@ def ship(finals: dict[tuple[str, str], dict[int, dict]], args: argparse.Namespac
     final cloning loss); pretrained/seeds/: every final.
     Returns the shipped files left alone because they differ (without --replace-shipped)."""
     from dobnet_trl import files
-    from dobnet_trl.reproduction import select_seed
+    from dobnet_trl.evaluation.reproduction import select_seed
 
     kept = []
     # training.json keeps the groups this invocation did not see (`--methods a2c` must not drop hwa2c_x's record)
@@ -809,7 +809,7 @@ def export_curves(finals: dict[tuple[str, str], dict[int, dict]], out_root: Path
     import numpy as np
 
     from dobnet_trl import files
-    from dobnet_trl.runs import read_run
+    from dobnet_trl.evaluation.runs import read_run
 
     for (method, scenario), seeds in finals.items():
         for seed, rec in seeds.items():
@@ -857,8 +857,8 @@ def shipped_view() -> dict:
     """Today's numbers: the single-seed shipped models' evaluations in results/{small,large,collected}/ and their
     checkpoints' training records."""
     from dobnet_trl.checkpoints import load_checkpoint
-    from dobnet_trl.reproduction import (CLASSICAL as CLASSICAL_ROWS, LEARNED, recipe_signature, training_distance,
-                                         view_from_folders)
+    from dobnet_trl.evaluation.reproduction import (CLASSICAL as CLASSICAL_ROWS, LEARNED, recipe_signature,
+                                                    training_distance, view_from_folders)
 
     training: dict[str, dict[str, list[dict]]] = {}
     for scenario in SCENARIOS:
@@ -878,7 +878,7 @@ def shipped_view() -> dict:
 
 
 def reproduction_view(out_root: Path) -> dict:
-    from dobnet_trl.reproduction import LEARNED, view_from_folders
+    from dobnet_trl.evaluation.reproduction import LEARNED, view_from_folders
 
     selection = json.loads((out_root / "training.json").read_text())
     training = {s: {m: v["seeds"] for m, v in per.items()} for s, per in selection.items()}
@@ -891,7 +891,7 @@ def reproduction_view(out_root: Path) -> dict:
 
 
 def tables_markdown(view: dict, out_root: Path | None = None) -> str:
-    from dobnet_trl.reproduction import seed_table
+    from dobnet_trl.evaluation.reproduction import seed_table
 
     names = {"small": "Small simulated disturbances", "large": "Large simulated disturbances",
              "collected": "Collected disturbances (models trained on large)"}
@@ -907,7 +907,7 @@ def tables_markdown(view: dict, out_root: Path | None = None) -> str:
 def compute_markdown(training: dict[str, dict[str, list[dict]]]) -> str:
     """The compute the finished runs recorded: per method and scenario the DAgger stage's wall-clock per seed
     (median, min-max) and summed, and the total. Seeds without a record (trained before it existed) are counted."""
-    from dobnet_trl.plotting import LABELS
+    from dobnet_trl.evaluation.plotting import LABELS
 
     rows, total, unrecorded = [], 0.0, 0
     for scenario in SCENARIOS:
@@ -935,8 +935,8 @@ def readme_table(view: dict, out_root: Path) -> str:
     """The README's results table: per method, the median [min-max] over seeds of the median distance over steps
     101-200 on each evaluation scenario, the converged radius and the ratio to the oracle on `large`, and the steady
     error under the constant push of the model trained on `large`. One row per method, the paper's order."""
-    from dobnet_trl.plotting import LABELS
-    from dobnet_trl.reproduction import d_late, episode_return, format_spread, oracle_percent, radius, spread
+    from dobnet_trl.evaluation.plotting import LABELS
+    from dobnet_trl.evaluation.reproduction import d_late, episode_return, format_spread, oracle_percent, radius, spread
 
     def cell(scenario: str, method: str, get: Callable[[dict], float | None], digits: int) -> str:
         runs = view["metrics"].get(scenario, {}).get(method) or []
@@ -986,12 +986,12 @@ def update_readme(view: dict, out_root: Path, path: Path | None = None) -> bool:
 
 def figures(view: dict, out_root: Path) -> list[Path]:
     """Training curves (Fig. 3 layout: one panel per training scenario, seeds' band), box plots pooled over
-    seeds, and the 3-D trajectories of the shipped seed (Fig. 6, 8): plotting.py's own functions."""
+    seeds, and the 3-D trajectories of the shipped seed (Fig. 6, 8): dobnet_trl.evaluation.plotting's own functions."""
     import numpy as np
 
-    from dobnet_trl import plotting
+    from dobnet_trl.evaluation import plotting
     from dobnet_trl.config import compose
-    from dobnet_trl.runs import RunRecord
+    from dobnet_trl.evaluation.runs import RunRecord
 
     def curves(folder: Path) -> list:
         records = []
@@ -1041,7 +1041,7 @@ def figures(view: dict, out_root: Path) -> list[Path]:
 
 def write_claims_doc(view: dict, command: str, path: Path = CLAIMS_DOC) -> None:
     from dobnet_trl import files
-    from dobnet_trl.reproduction import RULES, claims_markdown
+    from dobnet_trl.evaluation.reproduction import RULES, claims_markdown
 
     seed_note = ("**Single seed per method** (the shipped models): no seed spread, so a difference may be seed "
                  "noise." if view["single_seed"] else "Seeds: median over seeds, [min-max] in brackets.")

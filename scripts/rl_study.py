@@ -157,7 +157,7 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import evaluate
 
     overrides = ["+method=dobnet_n64", f"disturbance={scenario}", f"episodes={episodes}", f"seed={seed}",
                  f"checkpoint={ckpt}"] + ([f"disturbance.path={path}"] if path else [])
@@ -186,7 +186,7 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
     checkpoint. A run stopped early (a screen) keeps its held-out curve only."""
     import torch
 
-    from dobnet_trl.evaluate import constant_push_error
+    from dobnet_trl.evaluation.evaluate import constant_push_error
 
     torch.set_num_threads(1)
     held = record.setdefault("held_out", {})

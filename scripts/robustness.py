@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> dict:
     import torch
 
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import evaluate
 
     torch.set_num_threads(1)
     results: dict = {"episodes": args.episodes, "seed": args.seed, "disturbance": "large", "rows": {}}
@@ -111,7 +111,7 @@ def figures(results: dict, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dobnet_trl import plotting
+    from dobnet_trl.evaluation import plotting
 
     paths = []
     for key, values in PERTURBATIONS.items():

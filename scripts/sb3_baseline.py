@@ -336,7 +336,7 @@ def evaluate(predict: Callable, disturbance: str, episodes: int, seed: int, over
 
     from dobnet_trl.config import compose
     from dobnet_trl.envs import make_env_from_config
-    from dobnet_trl.evaluate import distance_metrics, realisation_fingerprint
+    from dobnet_trl.evaluation.evaluate import distance_metrics, realisation_fingerprint
 
     cfg = compose([f"disturbance={disturbance}", *overrides])
     env = make_env_from_config(cfg, num_envs=episodes, seed=seed, history=False)  # no policy here reads history
@@ -419,7 +419,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         result["training"] = training
     elif (args.model_dir / CONFIG_FILE).is_file():
         result["training_options"] = json.loads((args.model_dir / CONFIG_FILE).read_text())
-    from dobnet_trl.evaluate import write_json_atomic
+    from dobnet_trl.evaluation.evaluate import write_json_atomic
 
     write_json_atomic(args.out, result, overwrite=args.overwrite)
     print(summary_line(result))

@@ -53,7 +53,7 @@ ARMS: dict[str, dict[str, str]] = {
     # and a steady push in training (constant offset per episode, U(-0.25, 0.25) x u_max): integral-like action
     "ppo_privileged_stable_bias": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
                                    "disturbance.bias": "0.25"},
-    # the first two-stage recipe: DAgger from the causal predictive MPC (dobnet_trl/warm_start.py), 30 rounds,
+    # the first two-stage recipe: DAgger from the causal predictive MPC (dobnet_trl/training/warm_start.py), 30 rounds,
     # checkpoints every 0.5 M frames for the frames-to-quality curve
     "ppo_privileged_stable_warm_mpc": {**PPO, **PREVIEW, "train.clip_grad": "separate", "train.lr_schedule": "linear",
                                        "train.warm_start": "predictive_mpc", "train.warm_start_rounds": "30",
@@ -128,7 +128,7 @@ def comparison_metrics(ckpt: Path, scenario: str) -> dict:
     import torch
 
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import add_oracle_ratio, evaluate
+    from dobnet_trl.evaluation.evaluate import add_oracle_ratio, evaluate
 
     torch.set_num_threads(1)
     metrics, _ = evaluate(compose(["+method=dobnet_n64", f"disturbance={scenario}", "episodes=100", "seed=1000",
@@ -182,7 +182,7 @@ def evaluate_run(arm: str, seed: int, frames: int) -> dict:
 def constant_push_error(checkpoint: Path | None, method: str = "dobnet_n64", axis: int = 0, fraction: float = 0.5,
                         episodes: int = 16) -> float:
     """evaluate.constant_push_error with the study's record folder (runs/study/)."""
-    from dobnet_trl.evaluate import constant_push_error as push_error
+    from dobnet_trl.evaluation.evaluate import constant_push_error as push_error
 
     return push_error(method, checkpoint, axis=axis, fraction=fraction, episodes=episodes, record_dir=RUNS)
 

@@ -9,12 +9,12 @@ import torch
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, make_method_env, make_models
 from dobnet_trl.config import compose
-from dobnet_trl.plain_actor import FastPolicy
+from dobnet_trl.models.plain_actor import FastPolicy
 from dobnet_trl.train import train
 from dobnet_trl.training.anchor import LABEL_KEY, anchor_coefficient, anchored_policy, make_anchor
 from dobnet_trl.training.builders import make_collector
 from dobnet_trl.training.update import zero_hidden_at_episode_starts
-from dobnet_trl.models import hidden_keys
+from dobnet_trl.models.networks import hidden_keys
 
 TINY = ["train.warm_start=null", "env.num_envs=4", "env.max_steps=30", "train.total_frames=480",
         "train.checkpoint_every_frames=160", "train.progress_bar=false", "logger=none", "train.algorithm=ppo",

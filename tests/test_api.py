@@ -20,7 +20,7 @@ STEPS = 12
 
 @pytest.mark.parametrize("method", ["dobnet_n64", "hwa2c_x", "dobc"])  # recurrent, history windows, observer state
 def test_controller_in_a_gymnasium_loop_matches_the_evaluated_rollout(method):
-    from dobnet_trl.evaluate import rollout_method
+    from dobnet_trl.evaluation.evaluate import rollout_method
 
     cfg = compose([f"+method={method}", "disturbance=large", f"env.max_steps={STEPS}"])
     rollout, _ = rollout_method(cfg, episodes=1, seed=7)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from dobnet_trl.files import remove_stale_temporaries, temp_path, write_atomic
 from dobnet_trl.checkpoints import CHECKPOINT_NAMES
+from dobnet_trl.files import remove_stale_temporaries, temp_path, write_atomic
 
 
 def _dead_pid() -> int:
@@ -50,7 +50,7 @@ def test_write_atomic_removes_its_temporary_on_an_exception(tmp_path):
 
 def test_evaluate_removes_stale_temporaries_of_its_outputs(tmp_path, capsys):
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import run_evaluation
+    from dobnet_trl.evaluation.evaluate import run_evaluation
 
     dead = _dead_pid()
     out = tmp_path / "rise.json"

@@ -9,7 +9,8 @@ import torch
 from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
-from dobnet_trl.controllers import DOBCController, RISEController, make_controller
+from dobnet_trl.control.classical import DOBCController, RISEController
+from dobnet_trl.control.controllers import make_controller
 from dobnet_trl.envs import make_env_from_config
 
 torch.set_num_threads(1)

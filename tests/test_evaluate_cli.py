@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from dobnet_trl.config import compose
-from dobnet_trl.evaluate import evaluate, realisation_fingerprint, rollout_method
-from dobnet_trl.policies import PRETRAINED_DIR
+from dobnet_trl.control.policies import PRETRAINED_DIR
+from dobnet_trl.evaluation.evaluate import evaluate, realisation_fingerprint, rollout_method
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = ("distance", "converged_radius", "return_mean", "realisation_sha256")

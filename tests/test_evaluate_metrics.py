@@ -9,8 +9,9 @@ import torch
 
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.evaluate import add_oracle_ratio, distance_metrics, realisation_fingerprint, write_json_atomic
-from dobnet_trl.plotting import linear_probe
+from dobnet_trl.evaluation.evaluate import (add_oracle_ratio, distance_metrics, realisation_fingerprint,
+                                            write_json_atomic)
+from dobnet_trl.evaluation.plotting import linear_probe
 
 
 def test_distance_metrics_hand_computed():
@@ -86,7 +87,7 @@ def test_linear_probe_recovers_a_linear_map():
 def test_constant_push_integral_action_holds_it_a_memoryless_clone_keeps_an_offset(tmp_path):
     """constant_push_error (0.5 u_max = 60 N on x): RISE's integral action and DOBC's disturbance observer hold the
     target to under a millimetre; the default recipe's A2C clone (no memory: a proportional offset) does not."""
-    from dobnet_trl.evaluate import constant_push_error
+    from dobnet_trl.evaluation.evaluate import constant_push_error
 
     assert constant_push_error("rise", episodes=4, record_dir=tmp_path) < 1e-3
     assert constant_push_error("dobc", episodes=4, record_dir=tmp_path) < 1e-3

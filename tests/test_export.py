@@ -11,7 +11,8 @@ from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl.checkpoints import make_method_env, make_models
-from dobnet_trl.export import ControllerStep, controller_from_actor, load_exported, main
+from dobnet_trl.export import main
+from dobnet_trl.models.export import ControllerStep, controller_from_actor, load_exported
 
 try:
     import onnxruntime  # noqa: F401
@@ -99,7 +100,7 @@ def test_exported_controller_matches_torchrl_policy_over_an_episode(make_cfg, tm
     if HAVE_ORT:
         import onnx
 
-        from dobnet_trl.export import onnx_session
+        from dobnet_trl.models.export import onnx_session
 
         session = onnx_session(onnx_path)
         run = lambda *xs: session.run(None, {n: x.numpy() for n, x in zip(names, xs)})  # noqa: E731
@@ -143,7 +144,7 @@ def test_deterministic_action_is_torchrl_deterministic_sample(make_cfg, extra):
 
 
 def test_exported_program_has_a_dynamic_batch(make_cfg, tmp_path):
-    from dobnet_trl.export import export_program
+    from dobnet_trl.models.export import export_program
 
     cfg = make_cfg("+method=dobnet_n64", "env.num_envs=1", "logger=none")
     torch.manual_seed(0)
@@ -162,7 +163,7 @@ def test_exported_program_has_a_dynamic_batch(make_cfg, tmp_path):
 
 
 def test_export_refuses_non_learned_methods(make_cfg, tmp_path):
-    from dobnet_trl.export import controller_from_checkpoint
+    from dobnet_trl.models.export import controller_from_checkpoint
 
     cfg = make_cfg("+method=rise", "env.num_envs=1")
     with pytest.raises(ValueError, match="only learned methods"):
@@ -176,7 +177,7 @@ def test_fast_policy_collects_the_same_batches_as_the_torchrl_actor(make_cfg, me
     writes and on what the env returns; also under DETERMINISTIC exploration."""
     from torchrl.collectors import Collector
 
-    from dobnet_trl.plain_actor import FastPolicy
+    from dobnet_trl.models.plain_actor import FastPolicy
 
     cfg = make_cfg(f"+method={method}", "env.num_envs=3", "env.max_steps=7", "logger=none", *extra)
     batches = []
@@ -206,7 +207,7 @@ def test_training_env_takes_the_lean_path_with_the_same_batches(make_cfg, method
     from torchrl.collectors import Collector
     from torchrl.envs import TransformedEnv
 
-    from dobnet_trl.plain_actor import FastPolicy
+    from dobnet_trl.models.plain_actor import FastPolicy
 
     cfg = make_cfg(f"+method={method}", "env.num_envs=3", "env.max_steps=7", "logger=none")
     batches = []

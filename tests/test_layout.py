@@ -1,6 +1,7 @@
 """The package's layout rules (issue 29), checked from the source with `ast`: no import circle (function-local
 imports included: a hidden circle still couples the modules), no private name imported across modules, no
-module over MAX_LINES lines, and dobnet_trl/train.py the CLI only."""
+module over MAX_LINES lines, the packages that show the pipeline (envs -> models -> training -> control ->
+evaluation), and at the top level only the shared library modules and the command lines, each thin (the CLI only)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,21 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "dobnet_trl"
 MAX_LINES = 600
 TRAIN_CLI_MAX_LINES = 100
+CLI_MAX_LINES = 200  # convert's argparse parser is the longest
+
+# package -> modules it must hold (it may hold more)
+PACKAGES = {
+    "envs": {"auv", "disturbances", "gym_env", "perturb", "physics", "transforms"},
+    "records": {"common", "ndbc", "turbulence", "user_record"},
+    "models": {"networks", "plain_actor", "export"},
+    "training": {"loop", "learner", "population", "update", "warm_start"},
+    "control": {"classical", "controllers", "predictive", "trajopt", "policies"},
+    "evaluation": {"evaluate", "compare", "replay", "plotting", "render", "reproduction", "runs"},
+}
+# the command lines (`python -m dobnet_trl.<name>`, pyproject's [project.scripts]) and the library modules every
+# stage shares: nothing else at the top level (no module left behind at, or re-exported from, an old path)
+COMMANDS = {"train", "evaluate", "compare", "replay", "export", "convert", "plotting"}
+SHARED = {"api", "checkpoints", "config", "files", "gym_registration"}
 
 
 def _module_name(path: Path) -> str:
@@ -105,3 +121,29 @@ def test_module_sizes():
     sizes = {name: len(path.read_text(encoding="utf-8").splitlines()) for name, path in _modules().items()}
     assert not {n: s for n, s in sizes.items() if s > MAX_LINES}, f"modules over {MAX_LINES} lines"
     assert sizes["dobnet_trl.train"] <= TRAIN_CLI_MAX_LINES
+
+
+def test_pipeline_packages():
+    for package, required in PACKAGES.items():
+        folder = PACKAGE / package
+        assert (folder / "__init__.py").is_file(), f"dobnet_trl/{package}/ is not a package"
+        missing = {m for m in required if not (folder / f"{m}.py").is_file()}
+        assert not missing, f"dobnet_trl/{package}/ lacks {sorted(missing)}"
+
+
+def test_top_level_holds_only_commands_and_shared_modules():
+    top = {p.stem for p in PACKAGE.glob("*.py")} - {"__init__"}
+    assert top == COMMANDS | SHARED, f"unexpected top-level modules {sorted(top - COMMANDS - SHARED)}, " \
+                                     f"missing {sorted(COMMANDS | SHARED - top)}"
+    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert packages == set(PACKAGES), f"packages {sorted(packages)}, expected {sorted(PACKAGES)}"
+
+
+def test_command_lines_are_thin():
+    """A command-line module parses its options and calls into the packages: no class of its own, a few lines."""
+    for name in sorted(COMMANDS):
+        path = PACKAGE / f"{name}.py"
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        classes = [node.name for node in tree.body if isinstance(node, ast.ClassDef)]
+        assert not classes, f"dobnet_trl/{name}.py defines {classes}: that belongs in a package"
+        assert len(path.read_text(encoding="utf-8").splitlines()) <= CLI_MAX_LINES, f"dobnet_trl/{name}.py"

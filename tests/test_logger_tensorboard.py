@@ -8,8 +8,8 @@ import importlib.util
 import pytest
 import torch
 
-from dobnet_trl import runs
 from dobnet_trl.config import compose
+from dobnet_trl.evaluation import runs
 from dobnet_trl.train import TrainingError, train
 
 TINY = ["+method=a2c", "preset=a2c", "env.num_envs=4", "env.max_steps=20", "train.total_frames=480",

@@ -72,7 +72,7 @@ def test_one_policy_factory_serves_every_kind(method):
 
     from dobnet_trl.config import compose
     from dobnet_trl.envs import make_env_from_config
-    from dobnet_trl.policies import make_policy
+    from dobnet_trl.control.policies import make_policy
 
     cfg = compose([f"+method={method}", "disturbance=large", "env.max_steps=120"])
     env = make_env_from_config(cfg, num_envs=2, seed=4)

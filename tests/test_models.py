@@ -8,9 +8,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 
-from dobnet_trl.config import compose, methods_of_kind
-from dobnet_trl.models import critic_hidden_keys, hidden_keys, make_actor_critic
 from dobnet_trl.checkpoints import make_method_env
+from dobnet_trl.config import compose, methods_of_kind
+from dobnet_trl.models.networks import critic_hidden_keys, hidden_keys, make_actor_critic
 from dobnet_trl.training.builders import make_collector, make_loss
 
 LEARNED = methods_of_kind("learned")
@@ -184,7 +184,7 @@ def test_tdmodule_writes_what_tensordictmodule_writes():
     from tensordict import TensorDict
     from tensordict.nn import TensorDictModule
 
-    from dobnet_trl.models import TDModule
+    from dobnet_trl.models.networks import TDModule
 
     class TwoOut(torch.nn.Module):
         def forward(self, x):

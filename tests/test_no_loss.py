@@ -17,9 +17,9 @@ import pytest
 import torch
 
 from dobnet_trl import checkpoints, files
-from dobnet_trl import evaluate as ev
-from dobnet_trl.compare import run_comparison
 from dobnet_trl.config import compose
+from dobnet_trl.evaluation import evaluate as ev
+from dobnet_trl.evaluation.compare import run_comparison
 from dobnet_trl.train import TrainingError, check_overrides, train
 
 REPO = Path(__file__).resolve().parent.parent

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from dobnet_trl import evaluate as ev
-from dobnet_trl.compare import run_comparison
 from dobnet_trl.config import compose
+from dobnet_trl.evaluation import evaluate as ev
+from dobnet_trl.evaluation.compare import run_comparison
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -8,10 +8,10 @@ import pytest
 import torch
 from omegaconf import open_dict
 
-from dobnet_trl import evaluate as ev
 from dobnet_trl.config import compose
 from dobnet_trl.envs import AUVEnv
 from dobnet_trl.envs.perturb import TRUE_OBSERVATION, CorruptObservation, check_perturbation, perturbed_vehicle
+from dobnet_trl.evaluation import evaluate as ev
 
 
 def _cfg(*extra: str, method: str = "rise"):

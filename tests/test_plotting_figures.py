@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dobnet_trl import plotting
+from dobnet_trl.evaluation import plotting
 
 
 @pytest.fixture
@@ -146,7 +146,7 @@ def test_the_observer_r2_in_the_docs_is_the_figures():
 
 
 def test_run_curves_draw_every_method_of_a_panel_in_the_papers_order(figures, tmp_path):
-    from dobnet_trl.runs import RunRecord
+    from dobnet_trl.evaluation.runs import RunRecord
 
     frames = np.arange(1, 51) * 1000.0
 
@@ -166,7 +166,7 @@ def test_run_curves_draw_every_method_of_a_panel_in_the_papers_order(figures, tm
 
 def test_curve_labels_name_the_recipe_where_the_method_does_not(figures, tmp_path):
     # the method is the network, the recipe how it learned: an A2C network trained by PPO is not "A2C" alone
-    from dobnet_trl.runs import RunRecord
+    from dobnet_trl.evaluation.runs import RunRecord
 
     frames = np.arange(1, 51) * 1000.0
 

@@ -14,7 +14,7 @@ from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 
 from dobnet_trl import train as T
 from dobnet_trl.checkpoints import FINAL_NAME, TrainingError, actor_from_checkpoint, critic_preview_steps, make_models
-from dobnet_trl.models import hidden_keys, make_actor_critic
+from dobnet_trl.models.networks import hidden_keys, make_actor_critic
 from dobnet_trl.training.builders import make_loss, make_optimizer
 from dobnet_trl.training.checks import learner_learning_rates
 from dobnet_trl.training.learner import Learner
@@ -478,7 +478,7 @@ def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_
     from statistics import mean, stdev
 
     from dobnet_trl.config import compose
-    from dobnet_trl.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import evaluate
 
     seeds, n, updates = [0, 1, 2], 8, 12
     # a fixed clone (the 40-round default's seed 2, shipped until session 6), not whichever model is shipped now:

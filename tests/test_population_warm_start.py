@@ -10,10 +10,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from dobnet_trl import train as T
 from dobnet_trl.checkpoints import make_models
 from dobnet_trl.config import compose
-from dobnet_trl.plain_actor import FastPolicy
+from dobnet_trl.models.plain_actor import FastPolicy
 from dobnet_trl.training.population import Population, population_cloning_step
 from dobnet_trl.training.stacked import make_population
-from dobnet_trl.warm_start import cloning_step, warm_start
+from dobnet_trl.training.warm_start import cloning_step, warm_start
 
 # the population refuses the pure-RL default's auxiliary loss (train.learners > 1 runs without it)
 TINY = ["env.num_envs=4", "env.max_steps=20", "train.progress_bar=false", "logger=none", "disturbance=large",

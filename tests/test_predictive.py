@@ -10,10 +10,10 @@ import torch
 from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
-from dobnet_trl.controllers import make_controller
+from dobnet_trl.control.controllers import make_controller
+from dobnet_trl.control.predictive import (PredictiveMPCController, _stage_windows, ar_fit, ar_forecast,
+                                           deconvolve_observer, predict_step_means)
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.predictive import (PredictiveMPCController, _stage_windows, ar_fit, ar_forecast, deconvolve_observer,
-                                   predict_step_means)
 
 torch.set_num_threads(1)
 
@@ -117,7 +117,7 @@ def test_future_disturbance_does_not_change_past_actions():
 @pytest.mark.heavy
 def test_predictive_mpc_beats_dobc_on_large():
     """Seeded, 6 episodes of `large`: the median distance over steps 101-200 falls below DOBC's."""
-    from dobnet_trl.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import evaluate
 
     median = {}
     for method in ("dobc", "predictive_mpc"):

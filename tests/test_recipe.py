@@ -7,9 +7,9 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
 from dobnet_trl.config import compose
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.checkpoints import load_checkpoint, make_method_env, make_models
 from dobnet_trl.train import train
 from dobnet_trl.training.builders import make_loss, make_optimizer
 from dobnet_trl.training.learner import Learner
@@ -82,7 +82,7 @@ def _first_update_grads(cfg):
     with torch.no_grad():
         data = env.rollout(20, actor, break_when_any_done=False)
     params = {k: p.detach().clone() for k, p in loss.named_parameters()}
-    from dobnet_trl.models import hidden_keys
+    from dobnet_trl.models.networks import hidden_keys
 
     rl_update(cfg, data.reshape(-1), Learner(cfg, actor, critic, loss, opt, 4, hidden_keys(cfg.method)))
     return {k: p.detach() - params[k] for k, p in loss.named_parameters()}

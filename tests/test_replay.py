@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dobnet_trl import replay
 from dobnet_trl.config import compose
+from dobnet_trl.evaluation import replay
 
 REPO = Path(__file__).resolve().parent.parent
 SHORT = "env.max_steps=8"  # a few steps: the animation machinery is what is under test, not the controller

@@ -1,5 +1,5 @@
-"""scripts/reproduce.py and dobnet_trl/reproduction.py: the dry run (plan + estimate, nothing written, no torch),
-the seed tables, the selection by training return, refused options and the claims' verdict rule. Seconds."""
+"""scripts/reproduce.py and dobnet_trl/evaluation/reproduction.py: the dry run (plan + estimate, nothing written, no
+torch), the seed tables, the selection by training return, refused options and the claims' verdict rule. Seconds."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from dobnet_trl import reproduction as R
+from dobnet_trl.evaluation import reproduction as R
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "reproduce.py"

@@ -1,4 +1,4 @@
-"""Plots and tables of one's own runs (dobnet_trl.runs, `python -m dobnet_trl.plotting --runs`), on tiny real
+"""Plots and tables of one's own runs (dobnet_trl.evaluation.runs, `python -m dobnet_trl.plotting --runs`), on tiny real
 training runs: a csv-logged pair of seeds, a run logged nowhere (curve from its checkpoints), a classical job."""
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from dobnet_trl import plotting, runs
+from dobnet_trl import plotting
 from dobnet_trl.config import compose
+from dobnet_trl.evaluation import runs
 from dobnet_trl.train import train
 
 REPO = Path(__file__).resolve().parent.parent

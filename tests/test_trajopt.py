@@ -8,9 +8,10 @@ import torch
 from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.config import compose
-from dobnet_trl.controllers import make_controller
+from dobnet_trl.control.controllers import make_controller
+from dobnet_trl.control.trajopt import (OpenLoopPolicy, OraclePolicy, make_problem, rollout_cost, solve_mpc,
+                                        solve_trajopt)
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.trajopt import OpenLoopPolicy, OraclePolicy, make_problem, rollout_cost, solve_mpc, solve_trajopt
 
 torch.set_num_threads(1)
 

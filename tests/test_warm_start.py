@@ -1,4 +1,5 @@
-"""train.warm_start: DAgger from a classical teacher (dobnet_trl/warm_start.py), then RL with critic-only updates."""
+"""train.warm_start: DAgger from a classical teacher (dobnet_trl/training/warm_start.py), then RL with critic-only
+updates."""
 
 from __future__ import annotations
 
@@ -12,14 +13,14 @@ from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.config import compose
-from dobnet_trl.plain_actor import FastPolicy
 from dobnet_trl.checkpoints import make_models
+from dobnet_trl.config import compose
+from dobnet_trl.models.plain_actor import FastPolicy
 from dobnet_trl.train import TrainingError, load_checkpoint, make_env, train
 from dobnet_trl.training.builders import make_loss, make_optimizer
 from dobnet_trl.training.learner import Learner
 from dobnet_trl.training.update import rl_update
-from dobnet_trl.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
+from dobnet_trl.training.warm_start import TeacherMix, cloning_loss, make_teacher, set_log_std, warm_start
 
 # total_frames 0 (the clone alone) unless a test gives its RL frames: these tests were written when that was the
 # default; the distillation recipe (preset=distill) still has it
@@ -251,7 +252,7 @@ def test_sigint_inside_a_warm_start_round_saves_it_and_train_resume_continues_it
     import os
     import signal
 
-    import dobnet_trl.warm_start as ws
+    import dobnet_trl.training.warm_start as ws
     from dobnet_trl.checkpoints import TrainingInterrupted
 
     real, sent = ws.cloning_loss, []

@@ -1,6 +1,6 @@
 # DOBC: Chen (2000) nonlinear disturbance observer on the nominal model + PD feedback with -dhat compensation,
 # saturated ("considering control constraints"); optional Sun & Guo (2016) RBF model-uncertainty term.
-# Equations: dobnet_trl/classical.py (docs/design/physics.md); paper section IV.A. Gains: number or [x, y, z].
+# Equations: dobnet_trl/control/classical.py (docs/design/physics.md); paper section IV.A. Gains: number or [x, y, z].
 name: dobc
 kind: classical
 observer_form: corrected   # corrected (exact low-pass of the one-step inverse dynamics) | paper (printed form)

@@ -8,6 +8,6 @@ inputs: [observation, prev_action]
 embedding_size: 3
 hidden_size: 64           # both GRUs' hidden size and the MLP width
 mlp_depth: 2              # hidden layers of the controller head and of the critic
-distribution: normal      # normal (tanh-bounded mean, env clips) | tanh_normal (dobnet_trl/models.py)
+distribution: normal      # normal (tanh-bounded mean, env clips) | tanh_normal (dobnet_trl/models/networks.py)
 loc_bound: null           # tanh_normal only: bound of the pre-tanh mean (null: unbounded)
 init_log_std: 0.0         # initial log std, in thrust-limit units (1.0 = u_max)

@@ -1,6 +1,6 @@
 # Causal predictive MPC: the DOBC's corrected disturbance observer (dhat), an autoregressive predictor of d fitted
 # online to the recent dhat window (batched least squares), receding-horizon box-iLQR on the predicted d
-# (dobnet_trl/predictive.py; docs/design/predictive-mpc.md). Reads only the observation, its previous action and its state.
+# (dobnet_trl/control/predictive.py; docs/design/predictive-mpc.md). Reads only the observation, its previous action and its state.
 name: predictive_mpc
 kind: classical
 c: 10.0                    # observer gain [1/s] (as dobc.yaml)

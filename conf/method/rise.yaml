@@ -1,5 +1,5 @@
 # RISE, robust integral of the sign of the error (Fischer et al. 2014), discretised at dt (trapezoid).
-# Equations: dobnet_trl/classical.py (docs/design/physics.md); gain search: docs/experiments/baselines-notes.md. Gains: number or [x, y, z].
+# Equations: dobnet_trl/control/classical.py (docs/design/physics.md); gain search: docs/experiments/baselines-notes.md. Gains: number or [x, y, z].
 name: rise
 kind: classical
 ks: 800.0              # (ks+1) e2 proportional gain [N s/m]; keep ks+1 <~ 1000 at dt = 0.05

@@ -1,6 +1,6 @@
 # Trajectory optimisation with full knowledge of the episode's disturbance (the ideal case, paper V.A):
 # min sum x'Qx + u'Ru + x_T'Qx_T (the reward's cost, undiscounted) over |u| <= u_max through the env's own RK4
-# in float64, batched over episodes and axes. See dobnet_trl/trajopt.py and physics-reference.md section 5.
+# in float64, batched over episodes and axes. See dobnet_trl/control/trajopt.py and physics-reference.md section 5.
 name: trajopt
 kind: oracle
 mode: full             # full (whole episode, open loop) | mpc (receding horizon, perfect preview over `horizon`)

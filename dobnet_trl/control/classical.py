@@ -1,6 +1,6 @@
 """Classical baselines as TorchRL policies: RISE and DOBC (NDOB + feedback, optional Sun & Guo RBF term).
 
-`dobnet_trl.controllers` builds every non-learned method's policy from its config; this module holds the
+`dobnet_trl.control.controllers` builds every non-learned method's policy from its config; this module holds the
 controllers that the trajectory optimiser (its warm start) and the predictive MPC (its observer) build on.
 
 Equations: the docstrings below (RISE; the corrected discrete NDOB and DOBC), paper section IV.A; docs/design/physics.md.
@@ -270,6 +270,6 @@ def classical_from_method_cfg(method: Mapping[str, Any], params: VehicleParams, 
         return DOBCController(params, dt, c=method["c"], wn=method["wn"], zeta=method["zeta"],
                               observer_form=method["observer_form"], mass_scale=nominal["mass_scale"],
                               drag_scale=nominal["drag_scale"], rbf=rbf)
-    raise ValueError(f"no classical controller named {name!r} here (rise, dobc; dobnet_trl.controllers builds "
+    raise ValueError(f"no classical controller named {name!r} here (rise, dobc; dobnet_trl.control.controllers builds "
                      "the others)")
 

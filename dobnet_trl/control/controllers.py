@@ -1,9 +1,11 @@
 """The policy of every non-learned method, built from its config: `make_controller(cfg, env)`.
 
-- classical: RISE and DOBC (`dobnet_trl.classical`) and the causal predictive MPC (`dobnet_trl.predictive`);
-- oracle: trajectory optimisation with the whole episode's disturbance (`dobnet_trl.trajopt`).
+- classical: RISE and DOBC (`dobnet_trl.control.classical`) and the causal predictive MPC
+  (`dobnet_trl.control.predictive`);
+- oracle: trajectory optimisation with the whole episode's disturbance (`dobnet_trl.control.trajopt`).
 
-The controller classes are re-exported here (`from dobnet_trl.controllers import DOBCController` keeps working).
+The controller classes themselves are imported from their modules (e.g. `from dobnet_trl.control.classical import
+DOBCController`).
 """
 
 from __future__ import annotations
@@ -14,16 +16,11 @@ import torch
 from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 
-from dobnet_trl.classical import (ClassicalController, DOBCController, RISEController, OBSERVER_FORMS,
-                                  classical_from_method_cfg)
 from dobnet_trl.config import method_kind
+from dobnet_trl.control.classical import ClassicalController, classical_from_method_cfg
+from dobnet_trl.control.predictive import predictive_from_method_cfg
+from dobnet_trl.control.trajopt import make_oracle_policy
 from dobnet_trl.envs.physics import VehicleParams
-from dobnet_trl.predictive import predictive_from_method_cfg
-from dobnet_trl.trajopt import make_oracle_policy
-
-__all__ = ["ClassicalController", "RISEController", "DOBCController", "OBSERVER_FORMS", "make_controller",
-           "controller_from_method_cfg"]
-
 
 def params_and_dt(cfg: DictConfig, env: Any) -> tuple[VehicleParams, float, torch.device]:
     """Vehicle model and dt from the env the policy will act on (falls back to cfg.env)."""

@@ -13,9 +13,9 @@ from torchrl.modules.utils import get_primers_from_module
 from dobnet_trl.checkpoints import actor_from_checkpoint, latest_checkpoint, load_checkpoint
 from dobnet_trl.config import METHODS
 from dobnet_trl.config import method_kind as _kind_of
-from dobnet_trl.controllers import make_controller
+from dobnet_trl.control.controllers import make_controller
 
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parents[2] / "pretrained"
 # Models trained on the simulated scenarios; the measured ("collected") and recorded disturbances are test-only,
 # as in the paper, so they are faced by the models trained on the large sinusoids.
 TRAINING_SCENARIO = {"small": "small", "large": "large"}
@@ -35,8 +35,8 @@ def default_checkpoint(method: str, scenario: str) -> Path:
 def make_policy(cfg: DictConfig, env: TransformedEnv, checkpoint: str | Path | None = None) -> TensorDictModuleBase:
     """The method of cfg.method as a policy on env, whatever its kind: a learned actor loads its weights from
     `checkpoint` (or the shipped pretrained model); classical controllers and the oracle are built from their
-    config (dobnet_trl.controllers; the oracle plans each episode when it starts, from the env's realisation, and
-    keeps its solver reports in `policy.results`). Appends the primers its recurrent/controller state needs to
+    config (dobnet_trl.control.controllers; the oracle plans each episode when it starts, from the env's realisation,
+    and keeps its solver reports in `policy.results`). Appends the primers its recurrent/controller state needs to
     env: reset the env after this call."""
     if method_kind(cfg) == "learned":
         policy = load_learned_actor(cfg, env, checkpoint)

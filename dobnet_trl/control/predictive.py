@@ -14,7 +14,7 @@ controller uses what a real vehicle has: the observation, its own previous actio
    regressors apart (conditioning). The "symmetric" form imposes the palindromic characteristic polynomial of
    undamped sinusoids (a_p = -1, a_i = a_{p-i}): p/2 unknowns instead of p, roots pinned to the unit circle.
    The predicted dhat is deconvolved back to dtilde with the known observer pole (undoing its 0.1 s lag).
-3. MPC: every `replan_every` steps, the batched box-iLQR of `dobnet_trl.trajopt` on the vehicle model over
+3. MPC: every `replan_every` steps, the batched box-iLQR of `dobnet_trl.control.trajopt` on the vehicle model over
    `horizon` steps with the predicted d, warm-started from the shifted previous plan; the plan is applied open
    loop until the next re-plan.
 """
@@ -25,9 +25,9 @@ from typing import Any, Mapping
 
 import torch
 
-from dobnet_trl.classical import ClassicalController, DOBCController
+from dobnet_trl.control.classical import ClassicalController, DOBCController
+from dobnet_trl.control.trajopt import Problem, ilqr
 from dobnet_trl.envs.physics import VehicleParams
-from dobnet_trl.trajopt import Problem, ilqr
 
 __all__ = ["PREDICTOR_FORMS", "ar_fit", "ar_forecast", "deconvolve_observer", "predict_step_means",
            "PredictiveMPCController"]

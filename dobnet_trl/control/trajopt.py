@@ -32,8 +32,8 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch.func import jvp
 
-from dobnet_trl.classical import classical_from_method_cfg
 from dobnet_trl.config import method_config
+from dobnet_trl.control.classical import classical_from_method_cfg
 from dobnet_trl.envs.physics import VehicleParams, integrate_period
 
 __all__ = [

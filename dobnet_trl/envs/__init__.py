@@ -28,7 +28,7 @@ def make_env_from_config(
 ) -> TransformedEnv:
     """The composed environment: AUVEnv + InitTracker, previous action, 10-step history, step count, episode
     reward. `history=False` leaves out the CatFrames windows (methods that do not read them run faster).
-    `preview_steps`: the env also writes "disturbance_preview" (the privileged critic's input, models.py)."""
+    `preview_steps`: the env also writes "disturbance_preview" (the privileged critic's input, models/networks.py)."""
     base = AUVEnv(cfg.env, cfg.disturbance, num_envs=num_envs, device=device, seed=cfg.seed if seed is None else seed,
                   preview_steps=preview_steps)
     transforms = [InitTracker(), PreviousAction(), StepCounter(), RewardSum()]

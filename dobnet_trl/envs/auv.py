@@ -76,7 +76,7 @@ class AUVEnv(EnvBase):
         if self.state_cost.shape != (6,) or self.action_cost.shape != (3,):
             raise ValueError("env.state_cost needs 6 numbers (diag Q) and env.action_cost 3 numbers (diag R)")
         self.check_actions = check_actions
-        # Training-time privileged input (asymmetric critic, models.py): d(t + k dt) for k in preview_steps, in
+        # Training-time privileged input (asymmetric critic, models/networks.py): d(t + k dt) for k in preview_steps, in
         # u_max units, written as "disturbance_preview" [N, 3 * len(preview_steps)]. No controller reads it.
         self.preview_steps = [int(k) for k in preview_steps]
         if any(k < 0 for k in self.preview_steps):

@@ -14,7 +14,7 @@ it is for analysis, not for the policy. Episodes truncate after env.max_steps (2
 
 `render_mode="rgb_array"`: `render()` returns the current state as an [H, W, 3] uint8 picture (matplotlib Agg:
 the vehicle and its path relative to the target, the disturbance and thrust vectors of the last step, the
-distance so far; dobnet_trl.render). Drawing costs ~0.1 s a frame, so render only the frames you keep.
+distance so far; dobnet_trl.evaluation.render). Drawing costs ~0.1 s a frame, so render only the frames you keep.
 
 Seeding follows gymnasium: `reset(seed=s)` makes the episode sequence reproducible; a first `reset()` without a
 seed draws one from `self.np_random` (fresh entropy), so unseeded copies (e.g. in a vector env) differ, unless
@@ -118,7 +118,7 @@ class AUVStationKeepingEnv(gymnasium.Env):
             return None
         if self._td is None:
             raise RuntimeError("AUVStationKeepingEnv: call reset() before render()")
-        from dobnet_trl.render import EpisodeArtist
+        from dobnet_trl.evaluation.render import EpisodeArtist
 
         trace = {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in self._trace.items()}
         if self._artist is None:

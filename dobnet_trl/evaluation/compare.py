@@ -14,17 +14,16 @@ import json
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dobnet_trl import files, plotting
-from dobnet_trl.checkpoints import TrainingError
-from dobnet_trl.config import CONF_DIR, METHODS, compose, flatten, method_kind, resolve_threads
+from dobnet_trl import files
+from dobnet_trl.config import METHODS, compose, flatten, method_kind
+from dobnet_trl.control.policies import PRETRAINED_DIR, TRAINING_SCENARIO
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.evaluate import evaluate, realisation_fingerprint, run_evaluation, settings_fingerprint
-from dobnet_trl.policies import PRETRAINED_DIR, TRAINING_SCENARIO
+from dobnet_trl.evaluation import plotting
+from dobnet_trl.evaluation.evaluate import evaluate, realisation_fingerprint, run_evaluation, settings_fingerprint
 
 
 def scenario_overrides(cfg: DictConfig) -> list[str]:
@@ -310,18 +309,3 @@ def _read_curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     data = np.loadtxt(path, delimiter=",", ndmin=2)
     return (data[:, 0], data[:, 1]) if data.size else None
-
-
-@hydra.main(config_path=str(CONF_DIR), config_name="compare", version_base=None)
-def main(cfg: DictConfig) -> None:
-    try:
-        torch.set_num_threads(resolve_threads(cfg))
-        run_comparison(cfg)
-    except (OSError, ValueError, TrainingError) as err:  # a refusal or bad input: its message, no traceback
-        raise SystemExit(f"compare: error: {err}") from None
-    finally:
-        files.discard_hydra_folder()  # hydra's outputs/compare/<time>/ holds nothing (the results go to out_dir=)
-
-
-if __name__ == "__main__":
-    main()

@@ -12,12 +12,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -25,12 +23,9 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from dobnet_trl import files
-from dobnet_trl.checkpoints import TrainingError
-from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads
+from dobnet_trl.control.policies import make_policy, method_kind, resolve_checkpoint
 from dobnet_trl.envs import make_env_from_config
-from dobnet_trl.envs.perturb import NOMINAL as PERTURB_KEYS
 from dobnet_trl.envs.perturb import TRUE_OBSERVATION, apply_perturbation, check_perturbation, is_nominal
-from dobnet_trl.policies import make_policy, method_kind, resolve_checkpoint
 
 HALF = 100  # the paper's box plots split the 200-step episode into steps 1-100 and 101-200
 CONVERGED_WINDOW = 50  # converged region: max distance over the last 50 steps
@@ -332,35 +327,3 @@ def _run_evaluation(cfg: DictConfig, quiet: bool) -> dict[str, Any]:
     if not quiet:
         print(summary_line(metrics) + (f"\nmetrics -> {paths[0]}" if paths else ""))
     return metrics
-
-
-@hydra.main(config_path=str(CONF_DIR), config_name="evaluate", version_base=None)
-def main(cfg: DictConfig) -> None:
-    if "method" not in cfg:
-        raise SystemExit(f"evaluate: choose a method with +method=NAME, NAME one of: {', '.join(METHODS)}")
-    try:
-        torch.set_num_threads(resolve_threads(cfg))
-        run_evaluation(cfg)
-    except (OSError, ValueError, TrainingError) as err:  # bad input or a refused out=: one line, no traceback
-        raise SystemExit(f"evaluate: error: {err}") from None
-    finally:
-        files.discard_hydra_folder()  # hydra's outputs/evaluate/<time>/ holds nothing (the results go to out=)
-
-
-def cli(argv: list[str] | None = None) -> None:
-    """`python -m dobnet_trl.evaluate`: an unknown +method= is one line with the valid names (hydra would print a
-    schema traceback), then the hydra app."""
-    from dobnet_trl.config import unknown_method_message
-
-    for arg in sys.argv[1:] if argv is None else argv:
-        key, _, value = arg.lstrip("+").partition("=")
-        if key == "method" and value not in METHODS:
-            raise SystemExit(f"evaluate: error: {unknown_method_message(value)}")
-        if key.startswith("perturb.") and key.split(".", 1)[1] not in PERTURB_KEYS:
-            raise SystemExit(f"evaluate: error: unknown key {key!r}; valid: "
-                             f"{', '.join('perturb.' + k for k in PERTURB_KEYS)}")
-    main()
-
-
-if __name__ == "__main__":
-    cli()

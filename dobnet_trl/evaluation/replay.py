@@ -4,26 +4,24 @@
     python -m dobnet_trl.replay +method=dobnet_n64 checkpoint=outputs/2026-12-13/10-00-00 out=mine.gif
     python -m dobnet_trl.replay +method=dobc disturbance=collected out=dobc.mp4      # mp4 needs ffmpeg
 
-The episode is run by evaluate's own rollout (`dobnet_trl.evaluate.rollout_method`: the same environment, the
+The episode is run by evaluate's own rollout (`dobnet_trl.evaluation.evaluate.rollout_method`: the same environment, the
 same policies, deterministic actions), so `episodes=E episode=K seed=S` shows exactly the K-th episode that
-`evaluate episodes=E seed=S` scores. Frames are drawn by `dobnet_trl.render.EpisodeArtist`.
+`evaluate episodes=E seed=S` scores. Frames are drawn by `dobnet_trl.evaluation.render.EpisodeArtist`.
 """
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dobnet_trl.envs.perturb import TRUE_OBSERVATION, changed_perturbation, is_nominal
 from dobnet_trl import files
-from dobnet_trl.config import CONF_DIR, METHODS, method_kind, resolve_threads
+from dobnet_trl.config import METHODS, method_kind
+from dobnet_trl.envs.perturb import TRUE_OBSERVATION, changed_perturbation, is_nominal
 
 SUFFIXES = (".gif", ".mp4")
 
@@ -66,7 +64,7 @@ def _checkpoint(cfg: DictConfig) -> Path | None:
             raise ReplayError(f"method {cfg.method.name} is {kind}: it has no trained weights, so "
                               f"checkpoint={checkpoint} would be ignored; remove checkpoint=")
         return None
-    from dobnet_trl.policies import resolve_checkpoint  # the one checkpoint helper this module uses
+    from dobnet_trl.control.policies import resolve_checkpoint  # the one checkpoint helper this module uses
 
     return resolve_checkpoint(cfg, checkpoint)
 
@@ -74,7 +72,7 @@ def _checkpoint(cfg: DictConfig) -> Path | None:
 def run_episode(cfg: DictConfig) -> dict[str, Any]:
     """One seeded episode of cfg.method: positions [T+1, 3] relative to the target (row 0: the start),
     disturbance and applied thrust [T, 3] (N), the return, and what ran (method, scenario, seed, checkpoint)."""
-    from dobnet_trl.evaluate import rollout_method  # evaluate's rollout: one path for every method
+    from dobnet_trl.evaluation.evaluate import rollout_method  # evaluate's rollout: one path for every method
 
     episodes, episode = int(cfg.get("episodes", 1)), int(cfg.get("episode", 0))
     if episodes < 1:
@@ -118,7 +116,7 @@ def frame_indices(states: int, stride: int) -> list[int]:
 
 
 def _title(ep: dict[str, Any]) -> str:
-    from dobnet_trl.plotting import LABELS
+    from dobnet_trl.evaluation.plotting import LABELS
 
     what = LABELS.get(ep["method"], ep["method"])
     source = f", {Path(ep['checkpoint']).name}" if ep["checkpoint"] else ""
@@ -151,7 +149,7 @@ def write_animation(ep: dict[str, Any], out: Path, fps: float | None = None, str
     is the slow part (about 0.3 s a frame): progress_bar shows it with an ETA."""
     from tqdm import tqdm
 
-    from dobnet_trl.render import EpisodeArtist
+    from dobnet_trl.evaluation.render import EpisodeArtist
 
     frames = frame_indices(len(ep["positions"]), int(stride))
     idx = tqdm(frames, desc=f"replay: drawing {out.name}", unit="frame", dynamic_ncols=True, disable=not progress_bar)
@@ -217,22 +215,3 @@ def record_checkpoint_video(checkpoint: Path, out: Path, stride: int = 2) -> Pat
     cfg = compose([f"+method={run['method']['name']}", f"checkpoint={checkpoint}", f"out={out}", *scenario,
                    f"stride={int(stride)}", "progress_bar=false"], config_name="replay")
     return run_replay(cfg, quiet=True)
-
-
-@hydra.main(config_path=str(CONF_DIR), config_name="replay", version_base=None)
-def main(cfg: DictConfig) -> None:
-    if "method" not in cfg:
-        raise SystemExit(f"replay: choose a method with +method=NAME, NAME one of: {', '.join(METHODS)}")
-    from dobnet_trl.checkpoints import CheckpointError  # an empty or corrupt checkpoint file
-
-    torch.set_num_threads(resolve_threads(cfg))
-    try:
-        run_replay(cfg)
-    except (ValueError, OSError, CheckpointError) as err:  # bad input: ReplayError, a checkpoint's method, out=
-        raise SystemExit(f"replay: error: {err}") from None
-    finally:
-        files.discard_hydra_folder()  # hydra's outputs/replay/<time>/ holds nothing (the animation goes to out=)
-
-
-if __name__ == "__main__":
-    main()

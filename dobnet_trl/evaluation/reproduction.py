@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from dobnet_trl.plotting import LABELS
+from dobnet_trl.evaluation.plotting import LABELS
 
 LEARNED = ("a2c", "hwa2c_x", "hwa2c_xu", "ra2c_x", "ra2c_xu", "dobnet_n3", "dobnet_n64")
 CLASSICAL = ("rise", "dobc", "predictive_mpc", "trajopt")

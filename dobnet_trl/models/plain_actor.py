@@ -6,7 +6,8 @@
 - `FastPolicy`: the actor's step as one TensorDictModule, what the training collector runs (the same samples as
   the ProbabilisticActor, without the per-module tensordict traffic).
 
-`dobnet_trl.export` builds the exported controller on PlainActor; `dobnet_trl.train` collects with FastPolicy.
+`dobnet_trl.models.export` builds the exported controller on PlainActor; the training collector
+(`dobnet_trl.training.builders.make_collector`) runs FastPolicy.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ The reference (train.anchor_teacher):
 - null: a frozen copy of the actor as RL starts (the clone of a DAgger warm start or of train.warm_start_from):
   cheap, no model. Its labels are computed after each collection on the batch's [envs, time] sequences, the copy's
   own recurrent state carried from one batch to the next (the student's stored states are not the copy's).
-- a classical teacher (predictive_mpc, rise, dobc: dobnet_trl/warm_start.TEACHERS): it labels every visited state
+- a classical teacher (predictive_mpc, rise, dobc: dobnet_trl/training/warm_start.TEACHERS): it labels every visited state
   during collection, as DAgger does, while the student's action is the one applied (AnchorLabeller). It needs the
   vehicle's model: a model-based option, like the DAgger warm start.
 """
@@ -25,7 +25,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.warm_start import cloning_errors, make_teacher
+from dobnet_trl.training.warm_start import cloning_errors, make_teacher
 
 LABEL_KEY = "teacher_action"  # the reference action of every step (newtons), as in DAgger's batches
 

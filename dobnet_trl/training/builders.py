@@ -16,7 +16,7 @@ from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 from dobnet_trl.checkpoints import TrainingInterrupted, make_method_env
 from dobnet_trl.config import flatten, group_choices
-from dobnet_trl.plain_actor import FastPolicy
+from dobnet_trl.models.plain_actor import FastPolicy
 from dobnet_trl.training.aids import ReturnNormalizer, make_disturbance_readout
 from dobnet_trl.training.anchor import anchored_policy
 from dobnet_trl.training.checks import LOGGER_BACKENDS, check_logger

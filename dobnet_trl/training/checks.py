@@ -16,7 +16,7 @@ from dobnet_trl.config import (METHODS, compose, group_choices, method_kind, pop
                                unknown_method_message)
 from dobnet_trl.envs.perturb import check_randomization
 from dobnet_trl.envs.physics import check_vehicle_config
-from dobnet_trl.warm_start import TEACHERS
+from dobnet_trl.training.warm_start import TEACHERS
 
 MAX_FRAMES = 1e13  # frames budgets above this are typos (1e30 once overflowed deep in the collector)
 

@@ -13,13 +13,13 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from dobnet_trl.checkpoints import ResetRNGRecorder, TrainingError, load_checkpoint, make_method_env, make_models
-from dobnet_trl.models import hidden_keys
+from dobnet_trl.models.networks import hidden_keys
 from dobnet_trl.training.aids import aid_states, restore_aid
 from dobnet_trl.training.anchor import ImitationAnchor, make_anchor
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
 from dobnet_trl.training.console import say
 from dobnet_trl.training.update import NonFiniteError, clip_gradients
-from dobnet_trl.warm_start import ScalarLog, WarmStartResult, warm_start, warm_start_source
+from dobnet_trl.training.warm_start import ScalarLog, WarmStartResult, warm_start, warm_start_source
 
 
 class Learner:
@@ -126,7 +126,7 @@ class Learner:
 
     def dagger(self, stop: Callable[[], bool], progress: Path, log: ScalarLog | None = None
                ) -> list[WarmStartResult]:
-        """The DAgger warm start from train.warm_start (dobnet_trl/warm_start.py), on its own env and seed."""
+        """The DAgger warm start from train.warm_start (dobnet_trl/training/warm_start.py), on its own env and seed."""
         t = self.cfg.train
         say(f"warm start: DAgger from {t.warm_start} ({t.warm_start_rounds} rounds of {self.num_envs} episodes)")
         cfg = self.cfg

@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from dobnet_trl.checkpoints import (FINAL_NAME, WARM_START_PROGRESS, CheckpointWriteError, TrainingError,
                                     TrainingInterrupted, checkpoint_interval, save_checkpoint)
 from dobnet_trl.config import CONF_DIR, method_kind
-from dobnet_trl.evaluate import run_evaluation
+from dobnet_trl.evaluation.evaluate import run_evaluation
 from dobnet_trl.files import discard_if_empty, hydra_output_dir
 from dobnet_trl.training.builders import finish_wandb, learning_rate, make_logger
 from dobnet_trl.training.checks import check_population_config, learner_learning_rates, learner_seeds, validate_config
@@ -34,7 +34,7 @@ from dobnet_trl.training.run_folder import (checkpoint_write_failed, choose_run_
                                             write_hydra_files)
 from dobnet_trl.training.signals import StopOnSignal, warm_start_interrupted
 from dobnet_trl.training.update import NonFiniteError, rl_update
-from dobnet_trl.warm_start import warm_record
+from dobnet_trl.training.warm_start import warm_record
 
 
 def train(cfg: DictConfig) -> float:
@@ -91,7 +91,7 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
     if resume is None and t.warm_start_from:
         learners.start_from(t.warm_start_from)
     elif resume is None and t.warm_start:
-        # DAgger from a classical teacher before RL (dobnet_trl/warm_start.py); its own env and seed, so the RL
+        # DAgger from a classical teacher before RL (dobnet_trl/training/warm_start.py); its own env and seed, so the RL
         # phase below draws the same episodes as a run without it. Its frames are reported, not counted in
         # train.total_frames (the RL budget and its learning-rate schedule stay those of a plain run).
         progress = run_dir / WARM_START_PROGRESS
@@ -223,7 +223,7 @@ def run_training(cfg: DictConfig, run_dir: Path, resume: dict | None, start_note
 def record_videos(checkpoints: list[Path], folders: list[Path], run_dir: Path) -> None:
     """train.video: each final checkpoint's seeded episode as <run dir>/videos/<learner folder>-final.gif. A
     failure to draw it is reported, not raised: the training itself is done and saved."""
-    from dobnet_trl.replay import record_checkpoint_video
+    from dobnet_trl.evaluation.replay import record_checkpoint_video
 
     for path, folder in zip(checkpoints, folders):
         name = "final.gif" if folder == run_dir else f"{folder.name}-final.gif"

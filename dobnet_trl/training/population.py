@@ -20,7 +20,7 @@ from tensordict import TensorDictBase
 from torchrl.modules import ProbabilisticActor
 
 from dobnet_trl.checkpoints import LEARNER_DIR, ResetRNGRecorder, make_method_env, make_models
-from dobnet_trl.models import hidden_keys, make_actor_critic
+from dobnet_trl.models.networks import hidden_keys, make_actor_critic
 from dobnet_trl.training.builders import fast_optimizer, make_loss, make_optimizer
 from dobnet_trl.training.checks import learner_learning_rates, learner_seeds
 from dobnet_trl.training.console import say
@@ -28,7 +28,7 @@ from dobnet_trl.training.stacked import (PopulationNet, PopulationPolicy, learne
                                          parameter_pairs, unstack)
 from dobnet_trl.training.update import (NonFiniteError, clip_learner_gradients, clip_per_learner, learner_means,
                                         rl_update, scaled_step)
-from dobnet_trl.warm_start import ScalarLog, WarmStartResult, cloning_errors, dagger, warm_start_source
+from dobnet_trl.training.warm_start import ScalarLog, WarmStartResult, cloning_errors, dagger, warm_start_source
 
 
 def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):

@@ -1,7 +1,7 @@
 """The stacked networks of a population (issue 15): K independent learners of one method evaluated in one call.
 
-A population is built from K ordinary (actor, critic) pairs of `dobnet_trl.models.make_actor_critic` by stacking
-each parameter into a [K, ...] tensor. Every network block is replaced by its stacked twin (a Linear by batched
+A population is built from K ordinary (actor, critic) pairs of `dobnet_trl.models.networks.make_actor_critic` by
+stacking each parameter into a [K, ...] tensor. Every network block is replaced by its stacked twin (a Linear by batched
 matmuls, torch.baddbmm; a GRU written out with batched matmuls; parameter-free blocks such as ScaledConcat, Tanh,
 ForceUnits and CriticInput are shared as they are), so one call evaluates all K parameter sets. Why not
 `torch.func.functional_call` + `vmap` over the K modules: in torch 2.13 vmap has no batching rule for
@@ -30,7 +30,7 @@ from torch import nn
 from torchrl.modules import GRUModule, IndependentNormal, ProbabilisticActor
 from torchrl.modules.tensordict_module.rnn import recurrent_mode
 
-from dobnet_trl.plain_actor import PlainActor, flat_key, split_actor
+from dobnet_trl.models.plain_actor import PlainActor, flat_key, split_actor
 
 
 def learner_rows(k: int, num_envs: int) -> slice:
@@ -59,7 +59,7 @@ class StackedLinear(nn.Module):
 
 class StackedGRU(nn.Module):
     """K single-layer nn.GRUs written out with batched matmuls (PyTorch's gate order r, z, n; see
-    dobnet_trl.export.GRUStep). Parameters keep nn.GRU's names (`weight_hh_l0` [K, 3H, H], ...), except the
+    dobnet_trl.models.plain_actor.GRUStep). Parameters keep nn.GRU's names (`weight_hh_l0` [K, 3H, H], ...), except the
     input weights, stored transposed as `weight_ih_t` [K, in, 3H] (see StackedLinear)."""
 
     TRANSPOSED = {"weight_ih_t": "weight_ih_l0"}

@@ -44,8 +44,8 @@ from torchrl.modules.utils import get_primers_from_module
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoint
 from dobnet_trl.config import flatten, method_config
-from dobnet_trl.controllers import params_and_dt, controller_from_method_cfg
-from dobnet_trl.plain_actor import FastPolicy
+from dobnet_trl.control.controllers import params_and_dt, controller_from_method_cfg
+from dobnet_trl.models.plain_actor import FastPolicy
 
 ScalarLog = Callable[[int, str, float, int], None]  # log(learner k, name, value, step)
 
