@@ -1,0 +1,137 @@
+"""Domain randomisation, measured: DOB-Net n=64 fine-tuned with and without train.domain_randomization (the
+pure-RL study's arms `ftc_push_dr` and `ftc_push`, scripts/rl_study.py), each run's checkpoint chosen on the
+held-out episodes (seed 2000) at or below a common frame budget, then evaluated on the comparison's episodes (seed
+1000, 100 episodes) nominal and under the robustness test points, one perturbation at a time (perturb.*). RISE and
+DOBC come from the robustness sweep (results/robustness/metrics.json, the same episodes).
+
+    python scripts/rl_study.py run --arms ftc_push_dr ftc_push --seeds 0 1 --frames 6000000
+    python scripts/rl_study.py evaluate --arms ftc_push_dr ftc_push     # the held-out curve of every checkpoint
+    python scripts/dr_compare.py --frames 6000000                       # results/robustness/domain_randomization.*
+
+Existing outputs are refused unless --force.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+RUNS = REPO / "runs" / "rl-study"
+EVALS = REPO / "results" / "study" / "rl" / "evals"
+ROBUSTNESS = REPO / "results" / "robustness" / "metrics.json"
+ARMS = {"ftc_push": "without", "ftc_push_dr": "with domain randomisation"}
+# the issue's test points: each alone (docs/guide/robustness.md)
+TEST_POINTS = [("nominal", None), ("mass_scale", 1.3), ("drag_scale", 0.7), ("thrust_scale", 0.6),
+               ("position_noise", 0.05), ("delay_steps", 2)]
+
+
+def point_name(key: str, value: float | None) -> str:
+    return key if value is None else f"{key}={value:g}"
+
+
+def chosen_checkpoint(arm: str, seed: int, frames: int) -> tuple[Path, int]:
+    """The run's checkpoint with the best held-out distance among those at or below `frames`."""
+    record_path = EVALS / f"{arm}-s{seed}.json"
+    if not record_path.is_file():
+        sys.exit(f"no held-out evaluation {record_path}: run `python scripts/rl_study.py evaluate --arms {arm}`")
+    held = json.loads(record_path.read_text()).get("held_out", {})
+    eligible = {name: row for name, row in held.items() if row["frames"] <= frames}
+    if not eligible:
+        sys.exit(f"{arm} s{seed}: no checkpoint at or below {frames:,} frames in {record_path}")
+    name = min(eligible, key=lambda n: eligible[n]["d_101_200"])
+    return RUNS / arm / f"s{seed}" / name, int(eligible[name]["frames"])
+
+
+def measure(ckpt: Path, episodes: int, seed: int) -> dict:
+    import torch
+
+    from dobnet_trl.config import compose
+    from dobnet_trl.evaluation.evaluate import constant_push_error, evaluate
+
+    torch.set_num_threads(1)
+    rows = {}
+    for key, value in TEST_POINTS:
+        overrides = ["+method=dobnet_n64", "disturbance=large", f"episodes={episodes}", f"seed={seed}",
+                     f"checkpoint={ckpt}"] + ([] if value is None else [f"perturb.{key}={value}"])
+        torch.manual_seed(seed)
+        metrics, _ = evaluate(compose(overrides, config_name="evaluate"))
+        rows[point_name(key, value)] = {"d_101_200": metrics["distance"]["steps_101_200"]["median"],
+                                        "converged_radius": metrics["converged_radius"]["median"],
+                                        "return": metrics["return_mean"]}
+    rows["nominal"]["push_error_m"] = constant_push_error("dobnet_n64", ckpt)
+    return rows
+
+
+def table(results: dict) -> str:
+    base = json.loads(ROBUSTNESS.read_text())["rows"] if ROBUSTNESS.is_file() else {}
+    points = [point_name(k, v) for k, v in TEST_POINTS]
+    sweep_name = {"nominal": "nominal"}
+    lines = [f"# Domain randomisation: DOB-Net n=64 with and without it (`large`, {results['episodes']} episodes, "
+             f"seed {results['seed']})", "",
+             "Median distance over steps 101-200 [m]; learned rows: median (min to max) over seeds. Each run's "
+             f"checkpoint is chosen on held-out episodes (seed 2000) among those at or below {results['frames']:,} "
+             "frames. Both arms fine-tune the shipped pure-RL seeds (`pretrained/rl/dobnet_n64-large-s{seed}.pt`, "
+             "50 M frames) with the same keys (`ftc_push`: scripts/rl_study.py ARMS); `ftc_push_dr` adds "
+             "train.domain_randomization: mass x U(0.7, 1.4), drag x U(0.6, 1.4), thrust limit x U(0.5, 1.0), "
+             "position noise std U(0, 0.07) m, velocity noise std U(0, 0.05) m/s, delay 0-3 steps, per vehicle "
+             "and episode. Written by `python scripts/dr_compare.py`.", "",
+             "| controller | seeds | chosen at | " + " | ".join(points) + " | push error [cm] |",
+             "|---|---|---|" + "---|" * len(points) + "---|"]
+    for row in ("rise", "dobc"):
+        if row in base:
+            cells = [f"{base[row][sweep_name.get(p, p)]['d_101_200']:.3f}" for p in points]
+            lines.append(f"| {row.upper()} | - | - | " + " | ".join(cells) + " | - |")
+    for arm, label in ARMS.items():
+        runs = results["arms"].get(arm)
+        if not runs:
+            continue
+        cells = []
+        for p in points:
+            values = [r["rows"][p]["d_101_200"] for r in runs.values()]
+            cells.append(f"{statistics.median(values):.3f} ({min(values):.3f} to {max(values):.3f})")
+        push = [100 * r["rows"]["nominal"]["push_error_m"] for r in runs.values()]
+        frames = ", ".join(f"{r['frames'] / 1e6:g} M" for r in runs.values())
+        lines.append(f"| DOB-Net n=64, {label} (`{arm}`) | {','.join(runs)} | {frames} | " + " | ".join(cells)
+                     + f" | {statistics.median(push):.2f} ({min(push):.2f} to {max(push):.2f}) |")
+    lines += ["", f"Wall-clock of the evaluations: {results['wall_s']:.0f} s (one core, beside trainings).", ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python scripts/dr_compare.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=6_000_000, help="the common budget: checkpoints at or below")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--out", type=Path, default=REPO / "results" / "robustness")
+    parser.add_argument("--force", action="store_true", help="replace existing outputs")
+    args = parser.parse_args()
+    json_out, md_out = args.out / "domain_randomization.json", args.out / "domain_randomization.md"
+    if not args.force and (json_out.exists() or md_out.exists()):
+        sys.exit(f"{json_out} or {md_out} exists: pass --force to replace them")
+    start = time.perf_counter()
+    results: dict = {"frames": args.frames, "episodes": args.episodes, "seed": args.seed, "arms": {}}
+    for arm in ARMS:
+        for seed in args.seeds:
+            ckpt, frames = chosen_checkpoint(arm, seed, args.frames)
+            print(f"[dr] {arm} s{seed}: {ckpt.name} ({frames:,} frames)", flush=True)
+            results["arms"].setdefault(arm, {})[str(seed)] = {
+                "checkpoint": ckpt.name, "frames": frames, "rows": measure(ckpt, args.episodes, args.seed)}
+    results["wall_s"] = time.perf_counter() - start
+    from dobnet_trl import files
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    files.write_atomic(json_out, files.json_writer(results))
+    md_out.write_text(table(results))
+    print(md_out.read_text())
+
+
+if __name__ == "__main__":
+    main()
