@@ -1,6 +1,8 @@
 # `python -m dobnet_trl.compare disturbance=large episodes=100 seed=1000 out_dir=results/large`
 # Every method through conf/evaluate.yaml; like it, this config does not inherit the training config.
 defaults:
+  - env_schema@env       # the types of the env and perturb sections (dobnet_trl/schema.py); the values are below
+  - perturb_schema@perturb
   - env: auv
   - disturbance: large
   - _self_

@@ -1,6 +1,8 @@
 # dobnet-trl: root config. `python -m dobnet_trl.train +method=NAME` (methods: conf/method/).
 # Every hyperparameter is here or in a group file; `python -m dobnet_trl.train --help` lists the groups.
 defaults:
+  - env_schema@env     # the types of the env and train sections (dobnet_trl/schema.py); the values are below
+  - train_schema@train
   - env: auv
   - disturbance: large
   - collector: single

@@ -2,6 +2,7 @@
 # Only what an evaluation reads: the vehicle (env), the disturbance and the method (+method=). It does not inherit
 # the training config: a learned method's network and training settings come from its checkpoint.
 defaults:
+  - evaluate_schema    # the types of these keys (dobnet_trl/schema.py); the values are below
   - env: auv
   - disturbance: large
   - _self_

@@ -1,6 +1,7 @@
 # `python -m dobnet_trl.replay +method=NAME [checkpoint=PATH] disturbance=SCENARIO seed=S out=FILE.gif|.mp4`
 defaults:
   - config
+  - perturb_schema@perturb   # the types of perturb.* (dobnet_trl/schema.py); the values are below
   - _self_
 
 checkpoint: null     # learned methods: a .pt from train, or its run folder; default pretrained/{method}-{small|large}.pt

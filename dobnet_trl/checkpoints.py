@@ -201,8 +201,10 @@ def actor_from_checkpoint(checkpoint: str | os.PathLike | dict, env=None):
     state = checkpoint if isinstance(checkpoint, dict) else load_checkpoint(checkpoint)
     # The stored training config over today's defaults: a checkpoint from before a new config key still loads.
     stored = OmegaConf.create(state["cfg"])
-    defaults = compose([f"+method={stored.method.name}"])
-    OmegaConf.set_struct(defaults, False)  # a key the checkpoint has and today's config dropped is kept, unread
+    # untyped (the schema's sections, dobnet_trl/schema.py, would refuse a key the checkpoint has and today's
+    # config dropped): such a key is kept, unread
+    defaults = OmegaConf.create(OmegaConf.to_container(compose([f"+method={stored.method.name}"])))
+    OmegaConf.set_struct(defaults, False)
     cfg = OmegaConf.merge(defaults, stored)
     if env is None:
         env = make_method_env(cfg, randomize=False)  # the nominal vehicle: the env to run the policy in

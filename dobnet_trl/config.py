@@ -9,7 +9,10 @@ from typing import Any, Iterable
 
 from omegaconf import DictConfig, OmegaConf
 
+from dobnet_trl import schema
+
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+schema.register()  # the typed sections the yaml files name in their defaults lists (dobnet_trl/schema.py)
 
 # ------------------------------------------------------------------------------------------------- method registry
 # Every method is a file conf/method/<name>.yaml whose `kind` says what it is: learned (trained by dobnet_trl.train,
@@ -83,11 +86,72 @@ def compose(overrides: Iterable[str] = (), config_name: str = "config") -> DictC
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    from hydra.errors import ConfigCompositionException
+
     if GlobalHydra.instance().is_initialized():
         # Inside a running hydra app (or a previous compose): reuse it only if it points at our tree.
         GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return hydra_compose(config_name=config_name, overrides=list(overrides))
+        try:
+            return hydra_compose(config_name=config_name, overrides=list(overrides))
+        except ConfigCompositionException as err:  # hydra's message, reworded: one line, the key, what it takes
+            raise ConfigCompositionException(composition_error_message(err)) from err
+
+
+def composition_error_message(err: BaseException) -> str:
+    """One line for hydra's refusal of a composed config (a ConfigCompositionException; the schema's or struct
+    mode's error is its cause), naming the key and what it accepts:
+      unknown config key 'train.lrr' (did you mean 'train.lr'?); valid keys of train: total_frames, ...
+      train.total_frames must be an integer, got 'abc'
+    Anything else: hydra's message on one line."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
+
+    cause = err.__cause__ if err.__cause__ is not None else err
+    full_key = str(getattr(cause, "full_key", "") or "")
+    if isinstance(cause, (ConfigAttributeError, ConfigKeyError)) and full_key:
+        parent_key, _, leaf = full_key.rpartition(".")
+        parent = getattr(cause, "parent_node", None)
+        valid = [str(k) for k in parent.keys() if k != "hydra"] if isinstance(parent, DictConfig) else []
+        hint = difflib.get_close_matches(leaf, valid, n=1)
+        did_you_mean = f" (did you mean {'.'.join(filter(None, [parent_key, hint[0]]))!r}?)" if hint else ""
+        where = f" of {parent_key}" if parent_key else ""
+        return (f"unknown config key {full_key!r}{did_you_mean}; valid keys{where}: {', '.join(valid)} "
+                "(prefix with + to add a new key)")
+    if isinstance(cause, ValidationError) and full_key:
+        return schema.type_error_message(cause)
+    return " ".join(str(err).split())
+
+
+def check_composes(overrides: Iterable[str], config_name: str = "config") -> DictConfig:
+    """Compose `overrides` as the command line will (a sweep's first value of each swept key; hydra.* left to
+    hydra) and check the schema's choices: ValueError with one line naming the key and what it accepts. Returns
+    the composed config."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import ConfigCompositionException
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except Exception:
+        return None  # hydra reports syntax errors itself
+    lines = []
+    for ov in parsed:
+        if ov.key_or_group.startswith("hydra") or not ov.input_line:
+            continue
+        if ov.is_sweep_override():
+            try:
+                first = next(iter(ov.sweep_string_iterator()))
+            except Exception:  # interval(...) and the like: the sweeper's, not a value
+                continue
+            prefix = "~" if ov.is_delete() else "++" if ov.is_force_add() else "+" if ov.is_add() else ""
+            lines.append(f"{prefix}{ov.key_or_group}{'@' + ov.package if ov.package else ''}={first}")
+        else:
+            lines.append(ov.input_line)
+    try:
+        cfg = compose(lines, config_name=config_name)
+    except ConfigCompositionException as err:
+        raise ValueError(str(err)) from None
+    schema.check_schema_choices(cfg)
+    return cfg
 
 
 def population_unsupported(cfg: DictConfig) -> list[str]:

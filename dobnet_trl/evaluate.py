@@ -13,8 +13,7 @@ from omegaconf import DictConfig
 
 from dobnet_trl import files
 from dobnet_trl.checkpoints import TrainingError
-from dobnet_trl.config import CONF_DIR, METHODS, resolve_threads, unknown_method_message
-from dobnet_trl.envs.perturb import NOMINAL as PERTURB_KEYS
+from dobnet_trl.config import CONF_DIR, METHODS, check_composes, resolve_threads, unknown_method_message
 from dobnet_trl.evaluation.evaluate import run_evaluation
 
 
@@ -33,14 +32,17 @@ def main(cfg: DictConfig) -> None:
 
 def cli(argv: list[str] | None = None) -> None:
     """`python -m dobnet_trl.evaluate`: an unknown +method= is one line with the valid names (hydra would print a
-    schema traceback), then the hydra app."""
-    for arg in sys.argv[1:] if argv is None else argv:
+    schema traceback), and so is a config hydra would refuse (an unknown key, a value of the wrong type: the
+    schema's, dobnet_trl/schema.py); then the hydra app."""
+    args = sys.argv[1:] if argv is None else argv
+    for arg in args:
         key, _, value = arg.lstrip("+").partition("=")
         if key == "method" and value not in METHODS:
             raise SystemExit(f"evaluate: error: {unknown_method_message(value)}")
-        if key.startswith("perturb.") and key.split(".", 1)[1] not in PERTURB_KEYS:
-            raise SystemExit(f"evaluate: error: unknown key {key!r}; valid: "
-                             f"{', '.join('perturb.' + k for k in PERTURB_KEYS)}")
+    try:
+        check_composes([a for a in args if not a.startswith("-") and "=" in a], config_name="evaluate")
+    except ValueError as err:
+        raise SystemExit(f"evaluate: error: {err}") from None
     main()
 
 

@@ -25,7 +25,7 @@ PACKAGES = {
 # the command lines (`python -m dobnet_trl.<name>`, pyproject's [project.scripts]) and the library modules every
 # stage shares: nothing else at the top level (no module left behind at, or re-exported from, an old path)
 COMMANDS = {"train", "evaluate", "compare", "replay", "export", "convert", "plotting"}
-SHARED = {"api", "checkpoints", "config", "files", "gym_registration"}
+SHARED = {"api", "checkpoints", "config", "files", "gym_registration", "schema"}
 
 
 def _module_name(path: Path) -> str:

@@ -147,7 +147,8 @@ def test_resume_of_a_missing_path_or_an_empty_run_folder_is_one_clear_error(tmp_
 @pytest.mark.parametrize("override,message", [
     ("env.u_max=[1e30,1e30,1e30]", "env.u_max must be at most"), ("env.mass=-1", "env.mass must be > 0"),
     ("env.num_envs=0", "env.num_envs must be an integer >= 1"), ("env.dt=0", "env.dt must be > 0"),
-    ("train.total_frames=1e30", "train.total_frames must be a whole number of frames up to"),
+    # an integer (1e30, a float, is refused at composition: tests/test_schema.py), yet no frames budget
+    ("train.total_frames=100_000_000_000_000_000", "train.total_frames must be a whole number of frames up to"),
     ("train.warm_start_from=/nonexistent.pt", "train.warm_start_from=/nonexistent.pt: no such file"),
 ])
 def test_a_config_that_cannot_run_is_refused_before_any_folder(tmp_path, override, message):

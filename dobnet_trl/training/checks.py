@@ -1,22 +1,24 @@
 """The config checks that refuse a run before any folder or file exists (validate_config, check_overrides: with the
-valid choices and a did-you-mean), and the population's (learner seeds, rates and options)."""
+valid choices and a did-you-mean), and the population's (learner seeds, rates and options).
+
+Types, unknown keys and the choices of the train and env sections are the schema's (dobnet_trl/schema.py: hydra
+refuses them at composition, check_overrides words its refusal as one line); what is here is what a schema cannot
+say: ranges with their reason, rules across keys, files that must exist, and train.lr (a number or a list)."""
 
 from __future__ import annotations
 
-import difflib
 import math
 import warnings
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dobnet_trl import files
+from dobnet_trl import files, schema
 from dobnet_trl.checkpoints import TrainingError
-from dobnet_trl.config import (METHODS, compose, group_choices, method_kind, population_unsupported, resolve_threads,
-                               unknown_method_message)
+from dobnet_trl.config import (METHODS, check_composes, group_choices, method_kind, population_unsupported,
+                               resolve_threads, unknown_method_message)
 from dobnet_trl.envs.perturb import check_randomization
 from dobnet_trl.envs.physics import check_vehicle_config
-from dobnet_trl.training.warm_start import TEACHERS
 
 MAX_FRAMES = 1e13  # frames budgets above this are typos (1e30 once overflowed deep in the collector)
 
@@ -27,19 +29,15 @@ def validate_config(cfg: DictConfig) -> None:
     if cfg.method.get("name") not in METHODS:
         raise TrainingError(unknown_method_message(cfg.method.get("name")))
     try:  # before any folder or file: a vehicle that cannot be simulated, or a bad randomisation, named by its key
+        schema.check_types(cfg)  # a config not composed onto the schema (OmegaConf.create, a resumed run's record)
+        schema.check_schema_choices(cfg)  # train.algorithm, train.warm_start, env.sim_dtype, ...
         check_vehicle_config(cfg.env)
         check_randomization(cfg.train.get("domain_randomization"))
     except ValueError as err:
         raise TrainingError(str(err)) from None
-    for key in ("total_frames", "frames_per_env", "checkpoint_every_frames"):
+    for key in ("total_frames", "frames_per_env", "checkpoint_every_frames"):  # integers (the schema's)
         value = cfg.train.get(key)
-        if value is None and key == "checkpoint_every_frames":
-            continue
-        try:
-            number = float(value)
-        except (TypeError, ValueError):
-            raise TrainingError(f"train.{key} must be a whole number of frames, got {value!r}") from None
-        if not math.isfinite(number) or number != int(number) or number > MAX_FRAMES:
+        if value is not None and int(value) > MAX_FRAMES:
             raise TrainingError(f"train.{key} must be a whole number of frames up to {MAX_FRAMES:.0e} (about 50 "
                                 f"years at 6,000 frames/s), got {value!r}")
     source = cfg.train.get("warm_start_from")
@@ -60,31 +58,21 @@ def validate_config(cfg: DictConfig) -> None:
     except ValueError as err:
         raise TrainingError(str(err)) from None
     _check_rates(cfg.train)
-    teacher = cfg.train.get("warm_start")
-    # train.warm_start_from replaces the DAgger warm start (the default recipe has one): no teacher is run then
     if float(cfg.train.get("disturbance_bias", 0.0) or 0.0) and float(cfg.disturbance.get("bias", 0.0) or 0.0):
         raise TrainingError(f"train.disturbance_bias ({cfg.train.disturbance_bias}) and disturbance.bias "
                             f"({cfg.disturbance.bias}) both set the training push: pass one of them")
     if float(cfg.train.get("aux_disturbance_coeff", 0.0) or 0.0) > 0 and cfg.method.get("arch") != "dobnet":
         raise TrainingError(f"train.aux_disturbance_coeff fits DOB-Net's disturbance embedding; {cfg.method.name} "
                             "has none (dobnet_n3, dobnet_n64 have): pass train.aux_disturbance_coeff=0")
-    if teacher is not None and not cfg.train.get("warm_start_from"):
-        if str(teacher) not in TEACHERS:
-            raise TrainingError(f"train.warm_start must be null or one of {', '.join(TEACHERS)} (a causal classical "
-                                f"controller to clone), got {teacher!r}")
     _check_anchor(cfg)
 
 
 def _check_anchor(cfg: DictConfig) -> None:
-    """train.anchor_*: lambda >= floor >= 0, a known teacher, and something to anchor to."""
+    """train.anchor_*: lambda >= floor >= 0 and something to anchor to."""
     t = cfg.train
-    try:
-        coeff, floor = float(t.get("anchor_coeff", 0.0) or 0.0), float(t.get("anchor_floor", 0.0) or 0.0)
-        decay = float(t.get("anchor_decay_frames", 0) or 0)
-    except (TypeError, ValueError):
-        raise TrainingError("train.anchor_coeff, anchor_floor and anchor_decay_frames must be numbers, got "
-                            f"{t.get('anchor_coeff')!r}, {t.get('anchor_floor')!r}, {t.get('anchor_decay_frames')!r}"
-                            ) from None
+    # their types and anchor_teacher's choices: the schema's (dobnet_trl/schema.py)
+    coeff, floor = float(t.get("anchor_coeff", 0.0) or 0.0), float(t.get("anchor_floor", 0.0) or 0.0)
+    decay = float(t.get("anchor_decay_frames", 0) or 0)
     if not (math.isfinite(coeff) and math.isfinite(floor) and math.isfinite(decay)) or min(coeff, floor, decay) < 0:
         raise TrainingError(f"train.anchor_coeff, anchor_floor and anchor_decay_frames must be finite and >= 0, got "
                             f"{coeff}, {floor}, {decay}")
@@ -93,11 +81,8 @@ def _check_anchor(cfg: DictConfig) -> None:
     if floor > coeff:
         raise TrainingError(f"train.anchor_floor ({floor}) must not exceed train.anchor_coeff ({coeff}): lambda "
                             "decays from anchor_coeff down to anchor_floor")
-    teacher = t.get("anchor_teacher")
-    if teacher is not None and str(teacher) not in TEACHERS:
-        raise TrainingError(f"train.anchor_teacher must be null (the actor as RL starts) or one of "
-                            f"{', '.join(TEACHERS)}, got {teacher!r}")
-    if teacher is None and not t.get("warm_start") and not t.get("warm_start_from") and not t.get("resume"):
+    starts_from_a_clone = t.get("warm_start") or t.get("warm_start_from") or t.get("resume")
+    if t.get("anchor_teacher") is None and not starts_from_a_clone:
         raise TrainingError("train.anchor_coeff > 0 with train.anchor_teacher=null anchors the actor to itself as "
                             "RL starts, which from scratch is a random network: give train.warm_start or "
                             "train.warm_start_from (the clone to keep), or train.anchor_teacher=predictive_mpc")
@@ -139,7 +124,7 @@ def _check_rates(t: DictConfig) -> None:
     (each learner's rate, for a list: learner_learning_rates)."""
     def number(key: str, raw=None) -> float:
         raw = t.get(key) if raw is None else raw
-        try:
+        try:  # the schema types every key here as a float but train.lr: a number or a list (schema.TrainConfig.lr)
             value = float(raw)
         except (TypeError, ValueError):
             raise TrainingError(f"train.{key} must be a number, got {raw!r}") from None
@@ -182,19 +167,17 @@ def _check_lr(lr: float) -> None:
                       stacklevel=4)  # the caller of validate_config
 
 
-def check_overrides(overrides: list[str]) -> None:
-    """Fail early, with the valid choices, on an unknown method or a misspelled key (hydra's own messages for a
-    key say only 'not in struct')."""
+def check_overrides(overrides: list[str], config_name: str = "config") -> None:
+    """Fail early, with the valid choices, on an unknown method or group option (hydra would print a traceback),
+    then compose the config as the command line will: an unknown key, a value of the wrong type (the schema's,
+    dobnet_trl/schema.py) or an invalid choice is one line naming the key and what it accepts."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
     except Exception:
         return  # hydra reports syntax errors itself
-    base = None
-    # Two passes: every method and group choice first (the key check composes the tree with them, which would fail
-    # on an unknown one with hydra's traceback instead of this message), then the keys.
-    key_overrides = []
+    # The method and group choices first (composing with an unknown one would fail with hydra's wording)
     for ov in parsed:
         key = ov.key_or_group
         if key in ("hydra.run.dir", "hydra.sweep.dir") and not ov.is_sweep_override():
@@ -216,29 +199,10 @@ def check_overrides(overrides: list[str]) -> None:
             bad = [str(v) for v in _override_values(ov) if str(v) not in choices]
             if bad:
                 raise TrainingError(f"unknown {key} {bad[0]!r}; valid choices: {', '.join(choices)}")
-            continue
-        key_overrides.append(ov)
-    for ov in key_overrides:
-        key = ov.key_or_group
-        if ov.is_add() or ov.is_force_add() or ov.is_delete():
-            continue
-        if base is None:  # the tree these keys live in: defaults + the (non-sweep) group choices given
-            groups = ("method", "env", "disturbance", "collector", "logger", "preset")
-            base = compose([o.input_line for o in parsed
-                            if o.key_or_group in groups and not o.is_sweep_override() and o.input_line])
-        parent_key, _, leaf = key.rpartition(".")
-        parent = OmegaConf.select(base, parent_key) if parent_key else base
-        if parent is None or not isinstance(parent, DictConfig):
-            top = [k for k in base.keys()]
-            raise TrainingError(f"unknown config key {key!r}: {parent_key!r} is not a config section; "
-                                f"sections and keys: {', '.join(top)}")
-        if leaf not in parent.keys():  # keys(), not `in`: a required ??? value counts as absent for `in`
-            valid = [str(k) for k in parent.keys()]
-            hint = difflib.get_close_matches(leaf, valid, n=1)
-            where = f" of {parent_key}" if parent_key else ""
-            did_you_mean = f" (did you mean {'.'.join(filter(None, [parent_key, hint[0]]))!r}?)" if hint else ""
-            raise TrainingError(f"unknown config key {key!r}{did_you_mean}; valid keys{where}: {', '.join(valid)} "
-                                "(prefix with + to add a new key)")
+    try:
+        check_composes(overrides, config_name)
+    except ValueError as err:
+        raise TrainingError(str(err)) from None
 
 
 def _override_values(ov) -> list:
