@@ -20,22 +20,38 @@ REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "reproduce.py"
 
 
+class Reproduce:
+    """scripts/reproduce.py (the CLI: parse_args, main) and dobnet_trl/reproduce/'s modules, as one namespace:
+    a name is looked up in the script, then in each module (each name lives in one)."""
+
+    def __init__(self, script):
+        from dobnet_trl.reproduce import common, estimate, evaluation, finals, launch, plan, report
+
+        self.modules = [script, plan, estimate, finals, evaluation, report, launch, common]
+        self.common, self.report = common, report
+
+    def __getattr__(self, name):
+        for module in self.modules:
+            if hasattr(module, name):
+                return getattr(module, name)
+        raise AttributeError(name)
+
+
 @pytest.fixture(scope="module")
 def rp():
     spec = importlib.util.spec_from_file_location("reproduce_script", SCRIPT)
     module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
-    yield module
+    yield Reproduce(module)
     sys.modules.pop(spec.name, None)
 
 
 @pytest.fixture
 def sandbox(rp, tmp_path, monkeypatch):
-    """reproduce.py writing into tmp_path: runs/, results/reproduce/, pretrained/."""
-    for name, sub in (("RUNS", "runs"), ("RESULTS", "results"), ("PRETRAINED", "pretrained")):
-        monkeypatch.setattr(rp, name, tmp_path / sub)
-    monkeypatch.setattr(rp, "REPO", tmp_path)
+    """The reproduction writing into tmp_path (--output-root): runs/reproduce/, results/reproduce/, pretrained/,
+    docs/reproduction.md, README.md."""
+    monkeypatch.setattr(rp.PATHS, "root", tmp_path)
     return tmp_path
 
 
@@ -91,8 +107,7 @@ def test_population_where_the_recipe_allows_it_else_one_process_per_seed(rp, san
     assert dob.population_refused == [] and [t.kind for t in dob.tasks] == ["population"]
 
 
-def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeypatch):
-    monkeypatch.setattr(rp, "RUNS", tmp_path)
+def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, sandbox):
     args = rp.parse_args(["--methods", "a2c", "--scenarios", "small", "--frames", "5000"])
     from dobnet_trl.config import compose
 
@@ -109,6 +124,12 @@ def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, tmp_path, monkeyp
     assert set(kinds) == {"resume", "single"}  # one missing seed: no population of one
     assert f"train.resume={pop / 'learner_1'}" in kinds["resume"].cmd and kinds["resume"].frames_left == 3000
     assert kinds["single"].seeds == [2]
+    # as multirun jobs: the resume continues in its own folder, the new seed lands in <group>/s2
+    jobs = {j.label.split()[0]: j for j in rp.launch_jobs([group])}
+    assert jobs["resume"].overrides == {"+method": "a2c", "disturbance": "small",
+                                        "train.resume": str(pop / "learner_1")}
+    assert jobs["resume"].subdir == "${train.resume}" and jobs["single"].folder == gdir / "s2"
+    assert jobs["single"].sweep_dir == gdir.parent and jobs["single"].subdir == "${method.name}-${disturbance.name}/s${seed}"
 
 
 @pytest.mark.parametrize("argv", [["--methods", "rise"], ["--scenarios", "collected"], ["--jobs", "0"],
@@ -138,13 +159,12 @@ def test_seed_table_median_and_min_max(tmp_path):
     assert R.spread([3.0, None, 1.0]) == (2.0, 1.0, 3.0) and R.spread([None]) is None
 
 
-def test_selection_is_by_training_return_not_by_evaluation(rp, tmp_path, monkeypatch):
+def test_selection_is_by_training_return_not_by_evaluation(rp, sandbox):
+    tmp_path = sandbox
     # seed 0 evaluates best (smallest distance), seed 1 trained best (highest reward): seed 1 ships
     assert R.select_best({0: -60.0, 1: -30.0, 2: float("nan")}) == 1
     with pytest.raises(ValueError):
         R.select_best({0: None, 1: float("nan")})
-    monkeypatch.setattr(rp, "PRETRAINED", tmp_path / "pretrained")
-    monkeypatch.setattr(rp, "REPO", tmp_path)
     finals = {}
     for seed, reward in enumerate([-60.0, -30.0, -45.0]):
         ckpt = tmp_path / "runs" / f"s{seed}" / "final.pt"
@@ -258,27 +278,26 @@ def test_clones_without_rl_are_ranked_on_their_students_training_distance():
     assert close.verdict == "reproduced" and "m" in close.measured
 
 
-def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp, tmp_path, monkeypatch):
+def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp, sandbox, monkeypatch):
     # results of one method and scenario only (as after `--methods a2c --scenarios small`): the page keeps
     # judging the shipped models, the subset's claims go beside its results
-    monkeypatch.setattr(rp, "RESULTS", tmp_path)
-    monkeypatch.setattr(rp, "README", tmp_path / "README.md")  # never the checkout's
-    (tmp_path / "README.md").write_text("no tables\n")
-    monkeypatch.setattr(rp, "CLAIMS_DOC", tmp_path / "reproduction.md")
-    (tmp_path / "reproduction.md").write_text("# claims\n\nGenerated by `x` from the shipped models (...).\n")
+    (sandbox / "README.md").write_text("no tables\n")  # never the checkout's
+    rp.PATHS.claims_doc.parent.mkdir(parents=True)
+    rp.PATHS.claims_doc.write_text("# claims\n\nGenerated by `x` from the shipped models (...).\n")
     args = rp.parse_args(["--recipe", "distill", "--report-only"])
     out_root = rp.results_dir(args, rp.plan(rp.parse_args(["--recipe", "distill", "--methods", "a2c", "--scenarios", "small"])))
     out_root.mkdir(parents=True)
     (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"chosen_seed": 0, "seeds": []}}}))
     written = []
-    monkeypatch.setattr(rp, "reproduction_view", lambda root: {"source": "subset", "training": {"small": {"a2c": []}}})
-    monkeypatch.setattr(rp, "shipped_view", lambda: {"source": "shipped"})
-    monkeypatch.setattr(rp, "tables_markdown", lambda view, out_root=None: "")
-    monkeypatch.setattr(rp, "figures", lambda view, root: [])
-    monkeypatch.setattr(rp, "write_claims_doc", lambda view, command, path=None:
-                        written.append((view["source"], path or rp.CLAIMS_DOC)))
-    rp.report(args, rp.plan(args))
-    assert written == [("subset", out_root / "claims.md"), ("shipped", rp.CLAIMS_DOC)]
+    report = rp.report  # the module: the functions report() calls are looked up there
+    monkeypatch.setattr(report, "reproduction_view", lambda root: {"source": "subset", "training": {"small": {"a2c": []}}})
+    monkeypatch.setattr(report, "shipped_view", lambda: {"source": "shipped"})
+    monkeypatch.setattr(report, "tables_markdown", lambda view, out_root=None: "")
+    monkeypatch.setattr(report, "figures", lambda view, root: [])
+    monkeypatch.setattr(report, "write_claims_doc", lambda view, command, path=None:
+                        written.append((view["source"], path or rp.PATHS.claims_doc)))
+    report.report(args, rp.plan(args))
+    assert written == [("subset", out_root / "claims.md"), ("shipped", rp.PATHS.claims_doc)]
 
 
 def _checkpoint(path: Path, cfg: dict, frames: int, loss: float = 0.02) -> Path:
@@ -366,7 +385,7 @@ def test_adoption_takes_only_the_run_the_reproduction_would_train(rp, sandbox):
     rp.adopt([src], args)
     dst = sandbox / "pretrained" / "seeds" / "a2c-small-s2-distill-0M-64envs.pt"
     assert dst.read_bytes() == src.read_bytes()
-    adopted = json.loads((sandbox / "results" / "distill-0M-64envs" / rp.ADOPTED).read_text())
+    adopted = json.loads((rp.PATHS.results / "distill-0M-64envs" / rp.ADOPTED).read_text())
     assert adopted == {"pretrained/seeds/a2c-small-s2-distill-0M-64envs.pt": {"from": "elsewhere/final.pt",
                                                                               "frames": 1280}}
     group = rp.plan(args)[0]
@@ -465,9 +484,9 @@ def test_the_readme_table_is_rewritten_between_its_markers_only(rp, tmp_path):
 @pytest.mark.parametrize("tag", ["default-50M-16envs", "distill-0M-64envs"])
 def test_the_readmes_results_tables_are_the_committed_reproductions(rp, tag):
     # the README's numbers come from the script: each table is what that reproduction's committed results regenerate
-    out_root = rp.RESULTS / tag
+    out_root = rp.PATHS.results / tag
     first, last = rp.readme_markers(tag)
-    text = rp.README.read_text()
+    text = rp.PATHS.readme.read_text()
     assert text.count(first) == 1 and text.count(last) == 1
     block = text.split(first + "\n")[1].split(last)[0]
     assert block == rp.readme_table(rp.reproduction_view(out_root), out_root) + "\n"
