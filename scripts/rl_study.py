@@ -10,22 +10,22 @@ preview and the auxiliary disturbance loss's target (train.aux_disturbance_coeff
 
 Checkpoints are chosen on held-out episodes (seed 2000, 50 episodes: never the comparison's seed 1000); the
 chosen and the final checkpoint are then measured as the comparison measures every method (100 episodes, seed
-1000), on the measured records (`collected`) and under a constant 0.5 u_max push. Runs go to
-runs/rl-study/<arm>/s<seed>/ (not in git); evaluations to results/study/rl/evals/<arm>-s<seed>.json.
+1000), on the measured records (`collected`) and under a constant 0.5 u_max push. The runs are hydra multiruns of
+dobnet_trl.train (joblib, `--jobs` at a time; `--launcher submitit_slurm` on a cluster). Runs go to
+runs/rl-study/<arm>/s<seed>/ (not in git; --output-root DIR: under DIR); evaluations to
+results/study/rl/evals/<arm>-s<seed>.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # run from a checkout: this checkout's package (dobnet_trl.reproduce.launch)
 RUNS = REPO / "runs" / "rl-study"
 RESULTS = REPO / "results" / "study" / "rl"
 SELECT_SEED, SELECT_EPISODES = 2000, 50   # checkpoint choice: held-out realisations
@@ -119,40 +119,35 @@ def run_dir(arm: str, seed: int) -> Path:
     return RUNS / arm / f"s{seed}"
 
 
-def train_command(arm: str, seed: int, frames: int) -> list[str]:
-    keys = {**{k: v.replace("{seed}", str(seed)) for k, v in ARMS[arm].items()}, "train.total_frames": str(frames),
+def arm_overrides(arm: str, seed: int, frames: int) -> dict[str, str]:
+    """The run's keys: the arm's ({seed} filled in), the frames, the seed."""
+    return {**{k: v.replace("{seed}", str(seed)) for k, v in ARMS[arm].items()}, "train.total_frames": str(frames),
             "seed": str(seed)}
-    folder = run_dir(arm, seed)
-    resume = [f"train.resume={folder}"] if any(folder.glob("*.pt")) else []
-    return [sys.executable, "-m", "dobnet_trl.train", *[f"{k}={v}" for k, v in keys.items()], *resume,
-            f"hydra.run.dir={folder}"]
+
+
+def launch_jobs(arms: list[str], seeds: list[int], frames: int) -> list:
+    """The unfinished runs as hydra multirun jobs (dobnet_trl/reproduce/launch.py): runs/rl-study/<arm>/ the sweep
+    folder, s<seed> the subdir; an interrupted run resumes in its folder."""
+    from dobnet_trl.reproduce.launch import folder_job
+
+    jobs = []
+    for arm in arms:
+        for seed in seeds:
+            if (run_dir(arm, seed) / "final.pt").is_file():
+                print(f"[rl-study] {arm} s{seed}: finished, skipped", flush=True)
+            else:
+                jobs.append(folder_job(arm_overrides(arm, seed, frames), run_dir(arm, seed), f"{arm} s{seed}"))
+    return jobs
 
 
 def cmd_run(args: argparse.Namespace) -> None:
-    jobs = [(arm, seed) for arm in args.arms for seed in args.seeds]
+    from dobnet_trl.reproduce.launch import run_options
+
     unknown = [a for a in args.arms if a not in ARMS]
     if unknown:
         sys.exit(f"unknown arm(s) {unknown}; arms: {', '.join(ARMS)}")
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
-    running: list[tuple[subprocess.Popen, str]] = []
-    while jobs or running:
-        while jobs and len(running) < args.jobs:
-            arm, seed = jobs.pop(0)
-            folder = run_dir(arm, seed)
-            final = folder / "final.pt"
-            if final.is_file():
-                print(f"[rl-study] {arm} s{seed}: finished, skipped", flush=True)
-                continue
-            folder.mkdir(parents=True, exist_ok=True)
-            log = open(folder.parent / f"s{seed}.log", "a")
-            running.append((subprocess.Popen(train_command(arm, seed, args.frames), cwd=REPO, env=env, stdout=log,
-                                             stderr=subprocess.STDOUT), f"{arm} s{seed}"))
-            print(f"[rl-study] started {arm} s{seed}", flush=True)
-        time.sleep(5)
-        for proc, name in list(running):
-            if proc.poll() is not None:
-                print(f"[rl-study] {name}: exit {proc.returncode}", flush=True)
-                running.remove((proc, name))
+    if failures := run_options(launch_jobs(args.arms, args.seeds, args.frames), args, "rl-study"):
+        sys.exit("[rl-study] " + "; ".join(failures))
 
 
 def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
@@ -197,7 +192,7 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
             held[ckpt.name] = {"frames": int(state["frames"]), "train_reward": state.get("reward_mean"),
                                "wall_s": ckpt.stat().st_mtime - start if start is not None else None,
                                **_metrics(ckpt, "large", SELECT_SEED, SELECT_EPISODES)}
-            print(f"[rl-study] {folder.relative_to(RUNS)} {ckpt.name}: held-out "
+            print(f"[rl-study] {folder.parent.name}/{folder.name} {ckpt.name}: held-out "
                   f"{held[ckpt.name]['d_101_200']:.3f} m", flush=True)
     if not (folder / "final.pt").is_file():
         return record
@@ -301,17 +296,25 @@ def cmd_table(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    from dobnet_trl.reproduce.launch import add_options
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="train arms x seeds (a finished run is skipped, an interrupted one resumed)")
     run.add_argument("--arms", nargs="+", required=True)
     run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     run.add_argument("--frames", type=int, default=5_000_000)
-    run.add_argument("--jobs", type=int, default=2)
+    add_options(run, jobs_default=2)
     ev = sub.add_parser("evaluate", help="evaluate every run folder's checkpoints")
     ev.add_argument("--arms", nargs="*")
     sub.add_parser("table", help="write results/study/rl/table.md")
+    parser.add_argument("--output-root", type=Path, default=None, metavar="DIR",
+                        help="runs/rl-study/ and results/study/rl/ under DIR (default: this checkout)")
     args = parser.parse_args()
+    if args.output_root is not None:
+        global RUNS, RESULTS
+        root = args.output_root.resolve()
+        RUNS, RESULTS = root / "runs" / "rl-study", root / "results" / "study" / "rl"
     {"run": cmd_run, "evaluate": cmd_evaluate, "table": cmd_table}[args.command](args)
 
 

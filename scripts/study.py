@@ -16,15 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # run from a checkout: this checkout's package (dobnet_trl.reproduce.launch)
 RUNS = REPO / "runs" / "study"
 RESULTS = REPO / "results" / "study"
 BASE = ["+method=dobnet_n64", "logger=csv", "train.progress_bar=false"]
@@ -102,16 +100,19 @@ def run_dir(arm: str, seed: int, frames: int) -> Path:
     return RUNS / budget_name(frames) / arm / f"s{seed}"
 
 
-def train_command(arm: str, seed: int, frames: int, extra: list[str]) -> list[str]:
-    folder = run_dir(arm, seed, frames)
+def train_overrides(arm: str, seed: int, frames: int, extra: list[str]) -> dict[str, str]:
+    """One run's overrides (key -> value): the base, the arm's ({clone}: its seed's clone), --extra, the stage's."""
     clone = run_dir(CLONE_ARM, seed, frames) / "checkpoint_000000000000.pt"
-    overrides = [f"{k}={v.format(clone=clone)}" for k, v in ARMS[arm].items()]
-    cmd = [sys.executable, "-m", "dobnet_trl.train", *BASE, *overrides, *extra, f"disturbance={SCENARIO}",
-           f"env.num_envs={NUM_ENVS}", f"seed={seed}",
-           f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
-    if any(folder.glob("checkpoint_*.pt")) or (folder / "final.pt").is_file():
-        cmd.append(f"train.resume={folder}")  # an interrupted run, or a finished one extended to a larger budget
-    return cmd
+    keys = [*BASE, *[f"{k}={v.format(clone=clone)}" for k, v in ARMS[arm].items()], *extra,
+            f"disturbance={SCENARIO}", f"env.num_envs={NUM_ENVS}", f"seed={seed}", f"train.total_frames={frames}"]
+    return dict(k.split("=", 1) for k in keys)
+
+
+def launch(jobs: list, args: argparse.Namespace) -> list[str]:
+    """The runs as hydra multiruns (dobnet_trl/reproduce/launch.py: --launcher, --jobs at a time, --hydra)."""
+    from dobnet_trl.reproduce.launch import run_options
+
+    return run_options(jobs, args, "study")
 
 
 def finished(folder: Path, frames: int) -> bool:
@@ -212,15 +213,20 @@ def wall_clock(folder: Path) -> float | None:
     stamp = folder / "wall_s.txt"
     if stamp.is_file():
         return float(stamp.read_text())
-    log = folder / "study.log"  # else the training's own closing line: "done: F frames (R frames/s)"
-    for line in log.read_text().splitlines() if log.is_file() else []:
-        if line.startswith("[train] done:"):
+    # else the training's own closing line, "done: F frames (R frames/s)": the first found (train.log: the run's own)
+    lines = [line for log in (folder / "study.log", folder / "train.log") if log.is_file()
+             for line in log.read_text().splitlines()]
+    for line in lines:
+        line = line.split("] ", 1)[1] if line.startswith("[20") else line  # train.log's lines carry a time stamp
+        if line.startswith("[train] done:") or line.startswith("done:"):
             frames, rate = line.split("done: ")[1].split(" frames (")
             return float(frames.replace(",", "")) / float(rate.split(" ")[0].replace(",", ""))
     return None
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    from dobnet_trl.reproduce.launch import folder_job as job
+
     global NUM_ENVS, SCENARIO
     NUM_ENVS, SCENARIO = args.envs, args.scenario
     jobs = [(arm, seed) for arm in args.arms for seed in args.seeds]
@@ -229,65 +235,44 @@ def cmd_run(args: argparse.Namespace) -> None:
             sys.exit(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
     print(f"[study] {len(jobs)} runs of {args.frames:,} frames, {args.jobs} at a time: "
           + ", ".join(f"{a}/s{s}" for a, s in jobs), flush=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
-    pending, running = list(jobs), []
-    while pending or running:
-        while pending and len(running) < args.jobs:
-            arm, seed = pending.pop(0)
-            folder = run_dir(arm, seed, args.frames)
-            if finished(folder, args.frames):
-                evaluate_run(arm, seed, args.frames)
-                continue
-            folder.mkdir(parents=True, exist_ok=True)
-            cmd = train_command(arm, seed, args.frames, args.extra)
-            clone = run_dir(CLONE_ARM, seed, args.frames) / "checkpoint_000000000000.pt"
-            if any("{clone}" in v for v in ARMS[arm].values()) and not clone.is_file():
-                # a fine-tuning arm whose clone is missing: make it first (the clone arm's warm start and one
-                # update; its frames-0 checkpoint is the clone), then fine-tune
-                first = [a if not a.startswith("train.total_frames=") else "train.total_frames=1"
-                         for a in train_command(CLONE_ARM, seed, args.frames, args.extra)]
-                cmd = ["bash", "-c", f"{shlex.join(first)} && {shlex.join(cmd)}"]
-            log = open(folder / "study.log", "a")
-            print(f"[study] start {arm}/s{seed}: {' '.join(cmd[2:])}", flush=True)
-            running.append((arm, seed, subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=log),
-                            time.time(), log))
-        time.sleep(5)
-        for item in list(running):
-            arm, seed, proc, start, log = item
-            if proc.poll() is None:
-                continue
-            running.remove(item)
-            log.close()
-            folder = run_dir(arm, seed, args.frames)
-            if proc.returncode != 0:
-                print(f"[study] {arm}/s{seed} FAILED (rc {proc.returncode}); see {folder / 'study.log'}", flush=True)
-                continue
-            (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
-            results = evaluate_run(arm, seed, args.frames)
-            final = results.get("final.pt", {})
-            print(f"[study] done {arm}/s{seed} in {time.time() - start:.0f} s: final d101-200 "
-                  f"{final.get('median_distance_101_200', float('nan')):.3f} m", flush=True)
+    todo = [(arm, seed) for arm, seed in jobs if not finished(run_dir(arm, seed, args.frames), args.frames)]
+    # a fine-tuning arm whose clone is missing: make it first (the clone arm's warm start and one update; its
+    # frames-0 checkpoint is the clone), then fine-tune
+    clones = sorted({seed for arm, seed in todo if any("{clone}" in v for v in ARMS[arm].values())
+                     and not (run_dir(CLONE_ARM, seed, args.frames) / "checkpoint_000000000000.pt").is_file()})
+    failures = launch([job({**train_overrides(CLONE_ARM, seed, args.frames, args.extra), "train.total_frames": "1"},
+                           run_dir(CLONE_ARM, seed, args.frames), f"clone s{seed}") for seed in clones], args)
+    failures += launch([job(train_overrides(arm, seed, args.frames, args.extra), run_dir(arm, seed, args.frames),
+                            f"{arm}/s{seed}") for arm, seed in todo], args)
+    if getattr(args, "dry_run", False):
+        return
+    for arm, seed in jobs:
+        if finished(run_dir(arm, seed, args.frames), args.frames):
+            final = evaluate_run(arm, seed, args.frames).get("final.pt", {})
+            print(f"[study] {arm}/s{seed}: final d101-200 {final.get('median_distance_101_200', float('nan')):.3f} m",
+                  flush=True)
+    for failure in failures:
+        print(f"[study] FAILED {failure}", flush=True)
     cmd_table(args)
 
 
-def clone_command(tag: str, seed: int, scenario: str) -> list[str]:
-    overrides = [f"{k}={v}" for k, v in CLONES[tag].items()]
-    return [sys.executable, "-m", "dobnet_trl.train", *BASE, "preset=warm_mpc", *overrides, f"disturbance={scenario}",
-            f"env.num_envs={NUM_ENVS}", f"seed={seed}", "train.total_frames=1",
-            f"hydra.run.dir={CLONE_RUNS / f'{scenario}-{tag}' / f's{seed}'}"]
+def clone_overrides(tag: str, seed: int, scenario: str) -> dict[str, str]:
+    keys = [*BASE, "preset=warm_mpc", *[f"{k}={v}" for k, v in CLONES[tag].items()], f"disturbance={scenario}",
+            f"env.num_envs={NUM_ENVS}", f"seed={seed}", "train.total_frames=1"]
+    return dict(k.split("=", 1) for k in keys)
 
 
 def finetune_name(tag: str, frames: int) -> str:
     return f"{tag}_rl{frames / 1e6:g}M"
 
 
-def finetune_command(tag: str, seed: int, scenario: str, frames: int) -> list[str]:
+def finetune_overrides(tag: str, seed: int, scenario: str, frames: int) -> dict[str, str]:
     """PPO for `frames` after the clone `tag` (the default config's gentle RL keys: actor at 0.1 x lr, no entropy
     bonus, 200 critic-only updates): what `train.total_frames=frames` adds to the default recipe."""
     clone = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
-    return [sys.executable, "-m", "dobnet_trl.train", *BASE, f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}",
-            f"seed={seed}", f"train.warm_start_from={clone}", f"train.total_frames={frames}",
-            f"hydra.run.dir={CLONE_RUNS / f'{scenario}-{finetune_name(tag, frames)}' / f's{seed}'}"]
+    keys = [*BASE, f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}", f"seed={seed}",
+            f"train.warm_start_from={clone}", f"train.total_frames={frames}"]
+    return dict(k.split("=", 1) for k in keys)
 
 
 def evaluate_seed(ckpt: Path, out: Path, seed: int, scenario: str) -> dict:
@@ -312,40 +297,34 @@ def evaluate_seed(ckpt: Path, out: Path, seed: int, scenario: str) -> dict:
         files.write_atomic(record, files.json_writer({**cost, "rl_frames": int(state["frames"]), "wall_s": wall}))
     push = out / f"s{seed}-push.json"
     if not push.is_file():
-        files.write_atomic(push, files.json_writer({"checkpoint": str(ckpt.relative_to(REPO)),
+        files.write_atomic(push, files.json_writer({"checkpoint": _rel(ckpt),
                                                     "steady_error_push_0.5umax_x_m": constant_push_error(ckpt)}))
     return json.loads((out / f"s{seed}.json").read_text())
 
 
-def run_seeds(jobs: list[tuple[str, int, Path, list[str], Path]], parallel: int) -> None:
-    """Train what is missing (`parallel` processes at a time) and evaluate every final: jobs of (scenario, seed,
-    run folder, training command, results folder)."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
-    pending, running = list(jobs), []
-    while pending or running:
-        while pending and len(running) < parallel:
-            scenario, seed, folder, cmd, out = job = pending.pop(0)
-            if (folder / "final.pt").is_file():
-                evaluate_seed(folder / "final.pt", out, seed, scenario)
-                continue
-            folder.mkdir(parents=True, exist_ok=True)
-            log = open(folder / "study.log", "a")
-            print(f"[study] start {folder.relative_to(REPO)}", flush=True)
-            running.append((job, subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=log), time.time(), log))
-        time.sleep(5)
-        for item in list(running):
-            (scenario, seed, folder, _, out), proc, start, log = item
-            if proc.poll() is None:
-                continue
-            running.remove(item)
-            log.close()
-            if proc.returncode != 0:
-                print(f"[study] {folder.relative_to(REPO)} FAILED (rc {proc.returncode}); see its study.log", flush=True)
-                continue
-            (folder / "wall_s.txt").write_text(f"{time.time() - start:.0f}")
+def _rel(path: Path) -> str:
+    try:
+        return str(Path(path).relative_to(REPO))
+    except ValueError:
+        return str(path)
+
+
+def run_seeds(jobs: list[tuple[str, int, Path, dict[str, str], Path]], args: argparse.Namespace) -> None:
+    """Train what is missing (a hydra multirun, `--jobs` at a time) and evaluate every final: jobs of (scenario,
+    seed, run folder, training overrides, results folder)."""
+    from dobnet_trl.reproduce.launch import folder_job as job
+
+    todo = [job(keys, folder, _rel(folder)) for _, _, folder, keys, _ in jobs if not (folder / "final.pt").is_file()]
+    failures = launch(todo, args)
+    if getattr(args, "dry_run", False):
+        return
+    for scenario, seed, folder, _, out in jobs:
+        if (folder / "final.pt").is_file():
             metrics = evaluate_seed(folder / "final.pt", out, seed, scenario)
-            print(f"[study] {folder.relative_to(REPO)}: d101-200 {metrics['distance']['steps_101_200']['median']:.3f} m",
+            print(f"[study] {_rel(folder)}: d101-200 {metrics['distance']['steps_101_200']['median']:.3f} m",
                   flush=True)
+    for failure in failures:
+        print(f"[study] FAILED {failure}", flush=True)
 
 
 def cmd_clone(args: argparse.Namespace) -> None:
@@ -356,8 +335,8 @@ def cmd_clone(args: argparse.Namespace) -> None:
         if tag not in CLONES:
             sys.exit(f"unknown clone recipe {tag!r}; recipes: {', '.join(CLONES)}")
     run_seeds([(args.scenario, seed, CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}",
-                clone_command(tag, seed, args.scenario), CLONE_RESULTS / f"{args.scenario}-{tag}")
-               for tag in args.tags for seed in args.seeds], args.jobs)
+                clone_overrides(tag, seed, args.scenario), CLONE_RESULTS / f"{args.scenario}-{tag}")
+               for tag in args.tags for seed in args.seeds], args)
     cmd_table(args)
 
 
@@ -372,8 +351,8 @@ def cmd_finetune(args: argparse.Namespace) -> None:
                 sys.exit(f"no clone {args.scenario}-{tag}/s{seed}: run `study.py clone --tags {tag}` first")
             name = f"{args.scenario}-{finetune_name(tag, args.frames)}"
             jobs.append((args.scenario, seed, CLONE_RUNS / name / f"s{seed}",
-                         finetune_command(tag, seed, args.scenario, args.frames), CLONE_RESULTS / name))
-    run_seeds(jobs, args.jobs)
+                         finetune_overrides(tag, seed, args.scenario, args.frames), CLONE_RESULTS / name))
+    run_seeds(jobs, args)
     cmd_table(args)
 
 
@@ -413,14 +392,14 @@ STABILITY_AFTER = 10_000_000  # the test: after this many frames, no checkpoint 
 STABILITY_FACTOR = 2.0
 
 
-def stability_command(folder: Path, seeds: list[int], frames: int, extra: list[str] = ()) -> list[str]:
+def stability_overrides(seeds: list[int], frames: int, extra: list[str] = ()) -> dict[str, str]:
     """One population process (train.learners: K seeds of 16 environments in one process, docs/guide/population.md)."""
-    return [sys.executable, "-m", "dobnet_trl.train", *BASE, *STABILISED_PAPER, *extra, "disturbance=large",
-            f"seed={seeds[0]}", f"train.learners={len(seeds)}", f"train.learners_seeds=[{','.join(map(str, seeds))}]",
-            f"train.total_frames={frames}", f"hydra.run.dir={folder}"]
+    keys = [*BASE, *STABILISED_PAPER, *extra, "disturbance=large", f"seed={seeds[0]}", f"train.learners={len(seeds)}",
+            f"train.learners_seeds=[{','.join(map(str, seeds))}]", f"train.total_frames={frames}"]
+    return dict(k.split("=", 1) for k in keys)
 
 
-def stability_resume_command(folder: Path, frames: int) -> list[str] | None:
+def stability_resume_overrides(folder: Path, frames: int) -> dict[str, str] | None:
     """The command that continues an interrupted stability run in its folder (a population resumes all its
     learners, docs/guide/population.md), or None: nothing to resume (no checkpoints yet, or every learner finished)."""
     learners = sorted(folder.glob("learner_*"))
@@ -428,7 +407,7 @@ def stability_resume_command(folder: Path, frames: int) -> list[str] | None:
         return None
     if all((d / "final.pt").is_file() for d in learners):
         return None
-    return [sys.executable, "-m", "dobnet_trl.train", *BASE, f"train.resume={folder}", f"train.total_frames={frames}"]
+    return {**dict(k.split("=", 1) for k in BASE), "train.resume": str(folder), "train.total_frames": str(frames)}
 
 
 def stability_verdict(curve: dict[int, float], after: int = STABILITY_AFTER, factor: float = STABILITY_FACTOR
@@ -455,16 +434,20 @@ def cmd_stability(args: argparse.Namespace) -> None:
     if not args.evaluate_only and not finished:
         folder.mkdir(parents=True, exist_ok=True)
         # an interrupted run (its learners' checkpoints, no final.pt) continues where it stopped
-        cmd = (stability_resume_command(folder, args.frames)
-               or stability_command(folder, args.seeds, args.frames, args.extra))
-        print(f"[study] stability run: {' '.join(cmd[2:])}", flush=True)
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+        from dobnet_trl.reproduce.launch import Job
+
+        args.jobs = 1
+        resume = stability_resume_overrides(folder, args.frames)
+        one = (Job(resume, folder, folder.parent, "${train.resume}", f"stability {args.name} (resumed)") if resume
+               else Job(stability_overrides(args.seeds, args.frames, args.extra), folder, folder.parent, folder.name,
+                        f"stability {args.name}"))
         start = time.time()
-        with open(folder / "study.log", "a") as log:
-            subprocess.run(cmd, cwd=REPO, env=env, stdout=log, stderr=log, check=True)
+        failures = launch([one], args)
         wall = folder / "wall_s.txt"  # summed over the run's starts
         before = float(wall.read_text()) if wall.is_file() else 0.0
         wall.write_text(f"{before + time.time() - start:.0f}")
+        if failures:
+            sys.exit(f"[study] stability run failed: {failures[0]}")
     out = STABILITY_RESULTS / f"{args.name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     done = json.loads(out.read_text()) if out.is_file() else {}
@@ -576,6 +559,14 @@ def cmd_table(args: argparse.Namespace) -> None:
     print("\n".join(lines))
 
 
+def set_output_root(root: Path) -> None:
+    """Every folder the study writes, under `root` instead of the checkout."""
+    global RUNS, RESULTS, CLONE_RUNS, CLONE_RESULTS, STABILITY_RUNS, STABILITY_RESULTS
+    RUNS, RESULTS = root / "runs" / "study", root / "results" / "study"
+    CLONE_RUNS, CLONE_RESULTS = root / "runs" / "dagger", root / "results" / "dagger"
+    STABILITY_RUNS, STABILITY_RESULTS = RUNS / "stability", RESULTS / "stability"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -610,7 +601,15 @@ def main() -> None:
     stab.add_argument("--extra", nargs="*", default=[], help="more overrides, e.g. train.actor_lr_scale=0.1")
     sub.add_parser("table", help="write results/study/table.md from the evaluations found")
     sub.add_parser("push", help="steady error of every finished run (and RISE, DOBC) under a constant push")
+    from dobnet_trl.reproduce.launch import add_options
+
+    for name in ("run", "clone", "finetune", "stability"):
+        add_options(sub.choices[name], jobs_default=1 if name == "stability" else None)
+    parser.add_argument("--output-root", type=Path, default=None, metavar="DIR",
+                        help="runs/ and results/ of the study under DIR (default: this checkout)")
     args = parser.parse_args()
+    if args.output_root is not None:
+        set_output_root(args.output_root.resolve())
     {"run": cmd_run, "clone": cmd_clone, "finetune": cmd_finetune, "table": cmd_table,
      "push": cmd_push, "stability": cmd_stability}[args.command](args)
 

@@ -333,26 +333,25 @@ def test_the_stability_verdict_reads_the_checkpoints_after_10M_against_the_best(
     assert not study.stability_verdict({**curve, 30_000_000: 0.61})["passed"]  # 0.61 > 2 x 0.30
     assert not study.stability_verdict({2_000_000: 0.5})["passed"]  # nothing after 10 M yet: not passed
     # the run is the paper's A2C at its 16 agents plus the stabiliser, as one population of the seeds
-    cmd = study.stability_command(Path("runs/x"), [0, 1, 2], 50_000_000)
-    assert "preset=paper_stable" in cmd and "train.learners=3" in cmd and "train.learners_seeds=[0,1,2]" in cmd
-    assert not any(a.startswith("env.num_envs=") for a in cmd)  # preset=paper's 16
-    assert cmd[-1] == "hydra.run.dir=runs/x"
+    keys = study.stability_overrides([0, 1, 2], 50_000_000)
+    assert keys["preset"] == "paper_stable" and keys["train.learners"] == "3"
+    assert keys["train.learners_seeds"] == "[0,1,2]" and "env.num_envs" not in keys  # preset=paper's 16
 
 
 def test_an_interrupted_stability_run_resumes_as_one_population(tmp_path):
     """study.py stability continues an interrupted population in its folder (train.resume=<folder>), starts one
     where there is none, and trains nothing once every learner has its final.pt."""
     study = _study()
-    assert study.stability_resume_command(tmp_path, 50_000_000) is None  # nothing there: a fresh run
+    assert study.stability_resume_overrides(tmp_path, 50_000_000) is None  # nothing there: a fresh run
     for k in range(3):
         (tmp_path / f"learner_{k}").mkdir()
         (tmp_path / f"learner_{k}" / "checkpoint_000032088000.pt").write_bytes(b"x")
-    cmd = study.stability_resume_command(tmp_path, 50_000_000)
-    assert f"train.resume={tmp_path}" in cmd and "train.total_frames=50000000" in cmd
-    assert not any(a.startswith(("train.learners", "preset=")) for a in cmd)  # from the checkpoints
+    keys = study.stability_resume_overrides(tmp_path, 50_000_000)
+    assert keys["train.resume"] == str(tmp_path) and keys["train.total_frames"] == "50000000"
+    assert not any(k.startswith(("train.learners", "preset")) for k in keys)  # from the checkpoints
     for k in range(3):
         (tmp_path / f"learner_{k}" / "final.pt").write_bytes(b"x")
-    assert study.stability_resume_command(tmp_path, 50_000_000) is None
+    assert study.stability_resume_overrides(tmp_path, 50_000_000) is None
 
 
 def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
