@@ -21,6 +21,7 @@ PACKAGES = {
     "training": {"loop", "learner", "population", "update", "warm_start"},
     "control": {"classical", "controllers", "predictive", "trajopt", "policies"},
     "evaluation": {"evaluate", "compare", "replay", "plotting", "render", "reproduction", "runs"},
+    "reproduce": {"common", "plan", "estimate", "launch", "finals", "evaluation", "report"},
 }
 # the command lines (`python -m dobnet_trl.<name>`, pyproject's [project.scripts]) and the library modules every
 # stage shares: nothing else at the top level (no module left behind at, or re-exported from, an old path)
