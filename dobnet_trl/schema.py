@@ -261,5 +261,10 @@ def type_error_message(err: Exception, prefix: str = "") -> str:
     key = getattr(err, "key", None)
     word = expected_type(object_type, key) if dataclasses.is_dataclass(object_type) else None
     if word is not None:
-        return f"{full_key} must be {word}, got {getattr(err, 'value', None)!r}"
+        value = getattr(err, "value", None)
+        hint = ""
+        # 5e6 reads as a float: name the integer to write (not for typos such as 1e30)
+        if word == "an integer" and isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
+            hint = f" (write it without an exponent: {int(value)} or {int(value):_})"
+        return f"{full_key} must be {word}, got {value!r}{hint}"
     return f"{full_key}: {str(getattr(err, 'msg', err)).splitlines()[0]}"

@@ -73,7 +73,8 @@ def test_every_composed_config_is_typed_and_passes_its_choices():
     ("config", "train.lrr=1", r"unknown config key 'train.lrr' \(did you mean 'train.lr'\?\); valid keys of train: "
                               r"total_frames, frames_per_env"),
     ("config", "train.total_frames=abc", "train.total_frames must be an integer, got 'abc'"),
-    ("config", "train.total_frames=1e30", r"train.total_frames must be an integer, got 1e\+30"),
+    ("config", "train.total_frames=1e30", r"train.total_frames must be an integer, got 1e\+30$"),
+    ("config", "train.total_frames=5e6", r"got 5000000.0 \(write it without an exponent: 5000000 or 5_000_000\)"),
     ("config", "train.normalize_return=maybe", "train.normalize_return must be true or false, got 'maybe'"),
     ("config", "train.desired_kl=abc", "train.desired_kl must be a number or null, got 'abc'"),
     ("config", "train.domain_randomization.mass_scal=[1,1]", "valid keys of train.domain_randomization: mass_scale"),
