@@ -1,12 +1,13 @@
 """Domain randomisation, measured: DOB-Net n=64 fine-tuned with and without train.domain_randomization (the
-pure-RL study's arms `ftc_push_dr` and `ftc_push`, scripts/rl_study.py), each run's checkpoint chosen on the
-held-out episodes (seed 2000) at or below a common frame budget, then evaluated on the comparison's episodes (seed
-1000, 100 episodes) nominal and under the robustness test points, one perturbation at a time (perturb.*). RISE and
-DOBC come from the robustness sweep (results/robustness/metrics.json, the same episodes).
+pure-RL study's arms `ftc_push_dr` and `ftc_push_nodr`, i.e. `ftc_push` at the same budget: scripts/rl_study.py),
+each run's checkpoint chosen on the held-out episodes (seed 2000) at or below a common frame budget, then evaluated
+on the comparison's episodes (seed 1000, 100 episodes) nominal and under the robustness test points, one
+perturbation at a time (perturb.*). RISE and DOBC come from the robustness sweep (results/robustness/metrics.json,
+the same episodes).
 
-    python scripts/rl_study.py run --arms ftc_push_dr ftc_push --seeds 0 1 --frames 6000000
-    python scripts/rl_study.py evaluate --arms ftc_push_dr ftc_push     # the held-out curve of every checkpoint
-    python scripts/dr_compare.py --frames 6000000                       # results/robustness/domain_randomization.*
+    python scripts/rl_study.py run --arms ftc_push_dr ftc_push_nodr --seeds 0 1 --frames 4000000
+    python scripts/rl_study.py evaluate --arms ftc_push_dr ftc_push_nodr  # the held-out curve of each checkpoint
+    python scripts/dr_compare.py --frames 4000000                        # results/robustness/domain_randomization.*
 
 Existing outputs are refused unless --force.
 """
@@ -26,7 +27,7 @@ sys.path.insert(0, str(REPO))
 RUNS = REPO / "runs" / "rl-study"
 EVALS = REPO / "results" / "study" / "rl" / "evals"
 ROBUSTNESS = REPO / "results" / "robustness" / "metrics.json"
-ARMS = {"ftc_push": "without", "ftc_push_dr": "with domain randomisation"}
+ARMS = {"ftc_push_nodr": "without", "ftc_push_dr": "with domain randomisation"}
 # the issue's test points: each alone (docs/guide/robustness.md)
 TEST_POINTS = [("nominal", None), ("mass_scale", 1.3), ("drag_scale", 0.7), ("thrust_scale", 0.6),
                ("position_noise", 0.05), ("delay_steps", 2)]
@@ -78,7 +79,8 @@ def table(results: dict) -> str:
              "Median distance over steps 101-200 [m]; learned rows: median (min to max) over seeds. Each run's "
              f"checkpoint is chosen on held-out episodes (seed 2000) among those at or below {results['frames']:,} "
              "frames. Both arms fine-tune the shipped pure-RL seeds (`pretrained/rl/dobnet_n64-large-s{seed}.pt`, "
-             "50 M frames) with the same keys (`ftc_push`: scripts/rl_study.py ARMS); `ftc_push_dr` adds "
+             "50 M frames) with the same keys (`ftc_push_nodr` = `ftc_push`: scripts/rl_study.py ARMS); "
+             "`ftc_push_dr` adds "
              "train.domain_randomization: mass x U(0.7, 1.4), drag x U(0.6, 1.4), thrust limit x U(0.5, 1.0), "
              "position noise std U(0, 0.07) m, velocity noise std U(0, 0.05) m/s, delay 0-3 steps, per vehicle "
              "and episode. Written by `python scripts/dr_compare.py`.", "",
@@ -106,7 +108,7 @@ def table(results: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python scripts/dr_compare.py", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--frames", type=int, default=6_000_000, help="the common budget: checkpoints at or below")
+    parser.add_argument("--frames", type=int, default=4_000_000, help="the common budget: checkpoints at or below")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1000)

@@ -107,6 +107,9 @@ ARMS["ftc_push"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "3.0", "train.d
 # issue 32: ftc_push with domain randomisation over the robustness sweep's perturbations (mass x1.3, drag x0.7,
 # thrust x0.6, 5 cm position noise, a 2-step delay each lie inside the ranges), to measure what it buys off the
 # nominal vehicle and costs on it
+# ftc_push again at ftc_push_dr's budget, beside it (the table's ftc_push rows are 10 M-frame runs: with the linear
+# learning-rate schedule a shorter budget is another run)
+ARMS["ftc_push_nodr"] = dict(ARMS["ftc_push"])
 ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scale": "[0.7,1.4]",
                        "train.domain_randomization.drag_scale": "[0.6,1.4]",
                        "train.domain_randomization.thrust_scale": "[0.5,1.0]",

@@ -493,7 +493,12 @@ def cmd_stability(args: argparse.Namespace) -> None:
 
 def cmd_table(args: argparse.Namespace) -> None:
     rows = []
-    for budget_dir in sorted((RESULTS / "evals").glob("*")):
+    # the runs' folders are not in git: the median wall-clock of each arm, recorded when they were there
+    recorded = RESULTS / "evals" / "wall_s.json"
+    recorded_walls = {budget: {arm: [float(s)] for arm, s in arms.items()}
+                      for budget, arms in (json.loads(recorded.read_text()) if recorded.is_file() else {}).items()
+                      if isinstance(arms, dict)}
+    for budget_dir in sorted(p for p in (RESULTS / "evals").glob("*") if p.is_dir()):
         by_arm: dict[str, dict[int, dict]] = {}
         for f in sorted(budget_dir.glob("*.json")):
             arm, _, seed = f.stem.rpartition("-s")
@@ -507,7 +512,7 @@ def cmd_table(args: argparse.Namespace) -> None:
             best = [min(c["median_distance_101_200"] for c in r.values()) for r in seeds.values()]
             walls = [wall_clock(RUNS / budget_dir.name / arm / f"s{s}")
                      for s in finals]
-            walls = [w for w in walls if w is not None]
+            walls = [w for w in walls if w is not None] or recorded_walls.get(budget_dir.name, {}).get(arm, [])
             rows.append((budget_dir.name, arm, sorted(finals), statistics.median(d), min(d), max(d),
                          statistics.median(radius), statistics.median(best),
                          statistics.median(walls) if walls else float("nan")))
