@@ -463,6 +463,7 @@ def _welch_t(a: list[float], b: list[float]) -> float:
     return (mean(a) - mean(b)) / (variance(a) / len(a) + variance(b) / len(b)) ** 0.5
 
 
+@pytest.mark.heavy  # a population of 3 and 3 ordinary runs, each evaluated: ~24 s
 def test_learners_reach_the_quality_distribution_of_separate_runs(make_cfg, tmp_path):
     """K = 3 learners in one process against the same 3 seeds as ordinary runs, each final checkpoint evaluated by
     dobnet_trl.evaluate on the same seeded episodes. Learner k starts from exactly run k's weights (the shipped

@@ -278,6 +278,7 @@ def test_clones_without_rl_are_ranked_on_their_students_training_distance():
     assert close.verdict == "reproduced" and "m" in close.measured
 
 
+@pytest.mark.heavy  # ~5 s
 def test_a_partial_reproduction_leaves_the_claims_page_on_the_shipped_models(rp, sandbox, monkeypatch):
     # results of one method and scenario only (as after `--methods a2c --scenarios small`): the page keeps
     # judging the shipped models, the subset's claims go beside its results

@@ -126,6 +126,7 @@ def _shipped() -> list[Path]:
     return sorted((REPO / "pretrained").rglob("*.pt"))
 
 
+@pytest.mark.heavy  # reads all 110 shipped checkpoints: ~7 s
 def test_every_shipped_checkpoint_config_fits_the_schema():
     """The recorded configs of pretrained/ (older than many keys) have the schema's types and choices; keys they
     lack are the resume's business (ABSENT_MEANS, today's defaults)."""
