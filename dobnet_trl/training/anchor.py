@@ -9,7 +9,8 @@ The reference (train.anchor_teacher):
   cheap, no model. Its labels are computed after each collection on the batch's [envs, time] sequences, the copy's
   own recurrent state carried from one batch to the next (the student's stored states are not the copy's).
 - a classical teacher (predictive_mpc, rise, dobc: dobnet_trl/training/warm_start.TEACHERS): it labels every visited state
-  during collection, as DAgger does, while the student's action is the one applied (AnchorLabeller). It needs the
+  during collection, as DAgger does, while the student's action is the one applied (DAgger's TeacherMix with
+  no teacher rows). It needs the
   vehicle's model: a model-based option, like the DAgger warm start.
 """
 
@@ -25,7 +26,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.training.warm_start import cloning_errors, make_teacher
+from dobnet_trl.training.warm_start import TeacherMix, cloning_errors, make_teacher
 
 LABEL_KEY = "teacher_action"  # the reference action of every step (newtons), as in DAgger's batches
 
@@ -55,13 +56,11 @@ class ImitationAnchor:
         self.coeff = anchor_coefficient(cfg, 0)
 
     # ------------------------------------------------------------------------------------------ reference
-    def freeze_reference(self, actor_state: dict | None = None) -> None:
-        """The frozen copy: of the actor now (RL starts), or of `actor_state` (a resume's saved reference)."""
+    def freeze_reference(self) -> None:
+        """The frozen copy of the actor as it is now (RL starts; a resume then loads the saved reference into it)."""
         if self.teacher is not None:
             return
         reference = copy.deepcopy(self.actor)
-        if actor_state is not None:
-            reference.load_state_dict(actor_state)
         for p in reference.parameters():
             p.requires_grad_(False)
         self.reference, self.carry = reference, {}
@@ -91,7 +90,7 @@ class ImitationAnchor:
             for key in self.h_keys:
                 h = torch.zeros_like(td[key])
                 carried = self.carry.get(key)
-                if carried is not None and carried.shape == h[:, 0].shape:
+                if carried is not None:
                     mask = first_is_init.reshape(-1, *([1] * (carried.ndim - 1)))
                     h[:, 0] = torch.where(mask, 0.0, carried)
                 td.set(key, h)
@@ -106,29 +105,8 @@ class ImitationAnchor:
         return self.coeff * cloning_errors(self.actor, batch, self.u_max.to(batch.device)).mean()
 
 
-class AnchorLabeller(TensorDictModuleBase):
-    """The collection policy with train.anchor_teacher: the student acts (its action is the one applied, its
-    random draws unchanged), then the teacher labels the same state; its action is written as LABEL_KEY. The
-    teacher's own state follows the applied action through "prev_action", as in DAgger."""
-
-    def __init__(self, student: TensorDictModuleBase, teacher: TensorDictModuleBase):
-        super().__init__()
-        self.student, self.teacher = student, teacher
-        self.in_keys = list(dict.fromkeys([*student.in_keys, *teacher.in_keys]))
-        self.out_keys = list(dict.fromkeys([*student.out_keys, *teacher.out_keys, LABEL_KEY]))
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        self.student(tensordict)
-        action = tensordict.get("action")
-        self.teacher(tensordict)  # writes "action": put the student's back
-        tensordict.set(LABEL_KEY, tensordict.get("action"))
-        tensordict.set("action", action)
-        return tensordict
-
-
 def make_anchor(cfg: DictConfig, actor, env, h_keys: Sequence[str]) -> ImitationAnchor | None:
-    """The anchor of train.anchor_coeff > 0 (None when off); with train.anchor_teacher the env gains the teacher's
-    state primers (its observer and MPC state), which the collection policy (anchored_policy) reads."""
+    """The anchor of train.anchor_coeff > 0 (None when off)."""
     if float(cfg.train.get("anchor_coeff", 0.0) or 0.0) <= 0:
         return None
     u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
@@ -136,8 +114,11 @@ def make_anchor(cfg: DictConfig, actor, env, h_keys: Sequence[str]) -> Imitation
 
 
 def anchored_policy(cfg: DictConfig, policy: TensorDictModuleBase, env) -> TensorDictModuleBase:
-    """The collection policy: `policy`, or with train.anchor_teacher (and anchor_coeff > 0) the AnchorLabeller of
-    it and the teacher (whose state primers are appended to `env` here)."""
+    """The collection policy: `policy`, or with train.anchor_teacher (and anchor_coeff > 0) DAgger's TeacherMix of
+    it and the teacher with no teacher rows: the student acts everywhere (its action applied, its random draws
+    unchanged) and the teacher's action of the same state is written as LABEL_KEY. The teacher's state primers
+    (its observer and MPC state) are appended to `env` here; its state follows the applied action through
+    "prev_action", as in DAgger."""
     teacher_name = cfg.train.get("anchor_teacher")
     if teacher_name is None or float(cfg.train.get("anchor_coeff", 0.0) or 0.0) <= 0:
         return policy
@@ -145,4 +126,6 @@ def anchored_policy(cfg: DictConfig, policy: TensorDictModuleBase, env) -> Tenso
     primers = get_primers_from_module(teacher)
     if primers is not None:
         env.append_transform(primers)
-    return AnchorLabeller(policy, teacher)
+    mix = TeacherMix(policy, teacher)
+    mix.teacher_rows = torch.zeros(env.batch_size[0], dtype=torch.bool)
+    return mix

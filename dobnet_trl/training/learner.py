@@ -90,12 +90,9 @@ class Learner:
         restore_aid(resume, self.readout, "disturbance_readout", "train.aux_disturbance_coeff", "0")
         self.optimizer.load_state_dict(resume["optimizer"])
         frames, updates = int(resume["frames"]), int(resume["updates"])
-        if self.anchor is not None and self.anchor.teacher is None:
-            if "anchor_reference" not in resume:
-                raise TrainingError("train.anchor_coeff > 0, but the checkpoint to resume was trained without the "
-                                    "anchor (no anchor_reference to continue): resume it with train.anchor_coeff=0, "
-                                    "or start a new run with train.warm_start_from=<it>")
-            self.anchor.freeze_reference(resume["anchor_reference"])
+        if self.anchor is not None:  # the frozen reference (none for a teacher), then its saved weights into it
+            self.anchor.freeze_reference()
+            restore_aid(resume, self.anchor.reference, "anchor_reference", "train.anchor_coeff", "0")
         if resume.get("env_rng") is not None:
             self.env.base_env.set_rng_state(resume["env_rng"])
         if not resume.get("at_episode_boundary", False):
