@@ -104,6 +104,10 @@ train:
   anchor_decay_frames: 0
   anchor_teacher: null          # null: a frozen copy of the actor as RL starts (needs warm_start or warm_start_from)
                                 # | predictive_mpc | dobc | rise: labels each visited state (model-based, as DAgger)
+  # Where train.domain_randomization corrupts the sensors (noise, delay), the teacher of DAgger and of the anchor
+  # reads the true state and the student its sensors: the labels say what to do, the student learns to infer it
+  # (a privileged teacher, "learning by cheating"). false: the teacher reads the student's sensors. No effect without.
+  teacher_true_state: true
   # Warm start (dobnet_trl/training/warm_start.py, docs/guide/training-recipe.md): DAgger from a causal classical teacher before RL.
   warm_start: null              # null: RL from scratch (pure RL) | predictive_mpc (preset=distill) | dobc | rise
   warm_start_rounds: 60         # DAgger rounds, each one episode (env.max_steps) per environment (40: 0.16 m on large)

@@ -114,6 +114,7 @@ class TrainConfig:
     anchor_floor: float = 0.0
     anchor_decay_frames: int = 0
     anchor_teacher: Optional[str] = choice(None, "predictive_mpc", "dobc", "rise")  # training.warm_start.TEACHERS
+    teacher_true_state: bool = True
     warm_start: Optional[str] = choice(None, "predictive_mpc", "dobc", "rise")  # training.warm_start.TEACHERS
     warm_start_rounds: int = 60
     warm_start_epochs: int = 2

@@ -53,19 +53,12 @@ def chosen_checkpoint(arm: str, seed: int, frames: int) -> tuple[Path, int]:
 def measure(ckpt: Path, episodes: int, seed: int) -> dict:
     import torch
 
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluation.evaluate import constant_push_error, evaluate
+    from dobnet_trl.evaluation.evaluate import constant_push_error, headline_metrics
 
     torch.set_num_threads(1)
-    rows = {}
-    for key, value in TEST_POINTS:
-        overrides = ["+method=dobnet_n64", "disturbance=large", f"episodes={episodes}", f"seed={seed}",
-                     f"checkpoint={ckpt}"] + ([] if value is None else [f"perturb.{key}={value}"])
-        torch.manual_seed(seed)
-        metrics, _ = evaluate(compose(overrides, config_name="evaluate"))
-        rows[point_name(key, value)] = {"d_101_200": metrics["distance"]["steps_101_200"]["median"],
-                                        "converged_radius": metrics["converged_radius"]["median"],
-                                        "return": metrics["return_mean"]}
+    rows = {point_name(key, value): headline_metrics("dobnet_n64", "large", episodes, seed, ckpt,
+                                                     [] if value is None else [f"perturb.{key}={value}"])
+            for key, value in TEST_POINTS}
     rows["nominal"]["push_error_m"] = constant_push_error("dobnet_n64", ckpt)
     return rows
 

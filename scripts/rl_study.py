@@ -154,14 +154,9 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 
 def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluation.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import headline_metrics
 
-    overrides = ["+method=dobnet_n64", f"disturbance={scenario}", f"episodes={episodes}", f"seed={seed}",
-                 f"checkpoint={ckpt}"] + ([f"disturbance.path={path}"] if path else [])
-    metrics, _ = evaluate(compose(overrides, config_name="evaluate"))
-    return {"d_101_200": metrics["distance"]["steps_101_200"]["median"],
-            "converged_radius": metrics["converged_radius"]["median"], "return": metrics["return_mean"]}
+    return headline_metrics("dobnet_n64", scenario, episodes, seed, ckpt, [f"disturbance.path={path}"] if path else [])
 
 
 def _started(folder: Path) -> float | None:

@@ -51,8 +51,7 @@ def settings() -> list[tuple[str, float]]:
 def run(args: argparse.Namespace) -> dict:
     import torch
 
-    from dobnet_trl.config import compose
-    from dobnet_trl.evaluation.evaluate import evaluate
+    from dobnet_trl.evaluation.evaluate import headline_metrics
 
     torch.set_num_threads(1)
     results: dict = {"episodes": args.episodes, "seed": args.seed, "disturbance": "large", "rows": {}}
@@ -62,16 +61,9 @@ def run(args: argparse.Namespace) -> dict:
             continue
         results["rows"][row] = {}
         for key, value in settings():
-            overrides = [f"+method={method}", "disturbance=large", f"episodes={args.episodes}", f"seed={args.seed}"]
-            if checkpoint:
-                overrides.append(f"checkpoint={REPO / checkpoint}")
-            if key != "nominal":
-                overrides.append(f"perturb.{key}={value}")
-            torch.manual_seed(args.seed)
-            metrics, _ = evaluate(compose(overrides, config_name="evaluate"))
-            results["rows"][row][f"{key}={value:g}" if key != "nominal" else "nominal"] = {
-                "d_101_200": metrics["distance"]["steps_101_200"]["median"],
-                "converged_radius": metrics["converged_radius"]["median"], "return": metrics["return_mean"]}
+            results["rows"][row][f"{key}={value:g}" if key != "nominal" else "nominal"] = headline_metrics(
+                method, "large", args.episodes, args.seed, REPO / checkpoint if checkpoint else None,
+                [f"perturb.{key}={value}"] if key != "nominal" else [])
         print(f"[robustness] {row}: done ({time.perf_counter() - start:.0f} s)", flush=True)
     results["wall_s"] = time.perf_counter() - start
     return results

@@ -31,7 +31,7 @@ BASE = ["+method=dobnet_n64", "logger=csv", "train.progress_bar=false"]
 A2C = {"train.algorithm": "a2c", "train.optimizer": "rmsprop", "train.lr": "7e-4", "train.normalize_advantage": "false",
        "train.entropy_coeff": "0.01", "train.critic_preview_steps": "[]", "train.value_scale": "10.0",
        "train.clip_grad": "joint", "train.lr_schedule": "constant",
-       # RL from scratch (the default recipe now starts with a DAgger warm start)
+       # RL from scratch, spelled out (preset=distill and preset=warm_mpc start with a DAgger warm start)
        "train.warm_start": "null", "train.actor_lr_scale": "1.0"}
 PPO = {**A2C, "train.algorithm": "ppo", "train.optimizer": "adam", "train.lr": "3e-4",
        "train.normalize_advantage": "true", "train.ppo_epochs": "4", "train.ppo_minibatches": "4", "train.ppo_clip": "0.2"}
@@ -78,7 +78,7 @@ CLONES: dict[str, dict[str, str]] = {
     # loss was still falling: under-fitted), at a linear instead of quadratic training cost
     "r40p30": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30"},
     # more rounds before the same polish: 60 rounds alone gave 0.140 m on large s0 (r40p30: 0.158-0.162 m)
-    "r60p30": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30"},  # = the default recipe
+    "r60p30": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30"},  # = preset=distill
     # and a steady push in the DAgger episodes (a constant offset per episode, U(-b, b) x u_max): the teacher's
     # observer cancels it, so the clone is taught an integral-like action
     "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
@@ -262,16 +262,22 @@ def clone_overrides(tag: str, seed: int, scenario: str) -> dict[str, str]:
     return dict(k.split("=", 1) for k in keys)
 
 
-def finetune_name(tag: str, frames: int) -> str:
-    return f"{tag}_rl{frames / 1e6:g}M"
+def finetune_name(tag: str, frames: int, anchor: float = 0.0, anchor_teacher: str | None = None) -> str:
+    """`TAG_rlFM`, then `_anchorL` (the frozen clone as the anchor's reference) or `_tanchorL` (a teacher labels)."""
+    suffix = f"_{'t' if anchor_teacher else ''}anchor{anchor:g}" if anchor else ""
+    return f"{tag}_rl{frames / 1e6:g}M{suffix}"
 
 
-def finetune_overrides(tag: str, seed: int, scenario: str, frames: int) -> dict[str, str]:
-    """PPO for `frames` after the clone `tag` (the default config's gentle RL keys: actor at 0.1 x lr, no entropy
-    bonus, 200 critic-only updates): what `train.total_frames=frames` adds to the default recipe."""
+def finetune_overrides(tag: str, seed: int, scenario: str, frames: int, anchor: float = 0.0,
+                       anchor_teacher: str | None = None) -> dict[str, str]:
+    """PPO for `frames` after the clone `tag` (preset=distill's gentle RL keys: actor at 0.1 x lr, no entropy
+    bonus, 200 critic-only updates): what `train.total_frames=frames` adds to the distillation recipe; with
+    `anchor`, the imitation anchor train.anchor_coeff (and its teacher, train.anchor_teacher)."""
     clone = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
-    keys = [*BASE, f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}", f"seed={seed}",
+    keys = [*BASE, "preset=distill", f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}", f"seed={seed}",
             f"train.warm_start_from={clone}", f"train.total_frames={frames}"]
+    if anchor:
+        keys += [f"train.anchor_coeff={anchor}", f"train.anchor_teacher={anchor_teacher or 'null'}"]
     return dict(k.split("=", 1) for k in keys)
 
 
@@ -349,9 +355,10 @@ def cmd_finetune(args: argparse.Namespace) -> None:
         for seed in args.seeds:
             if not (CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}" / "final.pt").is_file():
                 sys.exit(f"no clone {args.scenario}-{tag}/s{seed}: run `study.py clone --tags {tag}` first")
-            name = f"{args.scenario}-{finetune_name(tag, args.frames)}"
+            name = f"{args.scenario}-{finetune_name(tag, args.frames, args.anchor, args.anchor_teacher)}"
             jobs.append((args.scenario, seed, CLONE_RUNS / name / f"s{seed}",
-                         finetune_overrides(tag, seed, args.scenario, args.frames), CLONE_RESULTS / name))
+                         finetune_overrides(tag, seed, args.scenario, args.frames, args.anchor, args.anchor_teacher),
+                         CLONE_RESULTS / name))
     run_seeds(jobs, args)
     cmd_table(args)
 
@@ -536,7 +543,7 @@ def cmd_table(args: argparse.Namespace) -> None:
     for budget, arm, seeds, med, lo, hi, radius, best, wall in rows:
         lines.append(f"| {budget} | {arm} | {','.join(map(str, seeds))} | {med:.3f} m ({lo:.3f}-{hi:.3f}) | "
                      f"{radius:.3f} m | {best:.3f} m | {wall:.0f} s |")
-    clones = seed_rows([(f.name.partition("-")[0], f.name.partition("-")[2] + (" (default)" if f.name.endswith(
+    clones = seed_rows([(f.name.partition("-")[0], f.name.partition("-")[2] + (" (preset=distill)" if f.name.endswith(
         f"-{DEFAULT_CLONE}") else ""), f) for f in sorted(CLONE_RESULTS.glob("*-*"))])
     header = ["| scenario | recipe | seeds | distance 101-200, median (min-max) | converged radius, median (min-max) "
               "| ratio to oracle | return | collected | push error | wall-clock per run |",
@@ -544,16 +551,16 @@ def cmd_table(args: argparse.Namespace) -> None:
     if clones:
         lines += [
             "",
-            "## DAgger clones (the default recipe) and the RL stage after them",
+            "## DAgger clones (preset=distill) and the RL stage after them",
             "",
             "The warm start alone: `python scripts/study.py clone --tags TAG --scenario S --seeds 0 1 2` (recipes in "
-            f"`CLONES`, on top of preset=warm_mpc; `{DEFAULT_CLONE}` is the default recipe of conf/config.yaml: "
+            f"`CLONES`, on top of preset=warm_mpc; `{DEFAULT_CLONE}` is preset=distill's recipe: "
             "DAgger from the causal predictive MPC, 60 rounds and 30 polish epochs, 64 environments, no RL). "
-            "`TAG_rlFM`: then F M frames of the default config's gentle PPO stage (`python scripts/study.py "
+            "`TAG_rlFM`: then F M frames of preset=distill's gentle PPO stage (`python scripts/study.py "
             "finetune --tags TAG --frames F --scenario S --seeds ...`, i.e. `train.total_frames=F`); `_anchorL`: the same "
             "with the imitation anchor train.anchor_coeff=L (the frozen clone as reference, docs/guide/warm-start.md; "
-            "`python -m dobnet_trl.train +method=dobnet_n64 preset=distill train.warm_start_from=CLONE "
-            "train.total_frames=F train.anchor_coeff=L`). Same evaluation; "
+            "`finetune ... --anchor L`); `_tanchorL`: the anchor's labels from the predictive MPC on the student's "
+            "own states (`--anchor L --anchor-teacher predictive_mpc`, model-based). Same evaluation; "
             "`collected`: the `large` model on the measured records (RISE 0.006 m, DOBC 0.007 m); push: steady "
             "error under a constant 0.5 u_max push on x (16 episodes, mean over the last 50 of 200 steps; RISE "
             "0.05 cm, DOBC < 0.01 cm). For scale, `large`: RISE 0.175 m (R 0.400 m, return -47.5), DOBC 0.199 m; "
@@ -599,6 +606,9 @@ def main() -> None:
     finetune.add_argument("--scenario", default="large", choices=["large", "small"])
     finetune.add_argument("--envs", type=int, default=64)
     finetune.add_argument("--jobs", type=int, default=1)
+    finetune.add_argument("--anchor", type=float, default=0.0, help="train.anchor_coeff (0: no imitation anchor)")
+    finetune.add_argument("--anchor-teacher", default=None, choices=["predictive_mpc", "dobc", "rise"],
+                          help="train.anchor_teacher (default: the frozen clone is the anchor's reference)")
     stab = sub.add_parser("stability", help="the paper's A2C at 16 envs + the stabiliser, K seeds in one process: "
                                             "train, evaluate every checkpoint, the verdict")
     stab.add_argument("--name", default="paper16-stable")

@@ -75,6 +75,48 @@ def test_a_teacher_labels_the_states_the_student_visits_and_leaves_its_actions_a
         assert (label.abs() <= u_max + 1e-5).all()  # a classical controller saturates at the thrust limit
 
 
+def test_a_privileged_teacher_reads_the_true_state_while_the_student_reads_its_sensors():
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from dobnet_trl.envs.perturb import TRUE_OBSERVATION
+    from dobnet_trl.training.warm_start import TeacherMix
+
+    student = TensorDictModule(lambda o: -o[..., :3], in_keys=["observation"], out_keys=["action"])
+    teacher = TensorDictModule(lambda o: 2 * o[..., :3], in_keys=["observation"], out_keys=["action"])
+    sensed, true = torch.randn(5, 6), torch.randn(5, 6)
+    for privileged, seen_by_teacher in ((True, true), (False, sensed)):
+        mix = TeacherMix(student, teacher, true_state=privileged)
+        mix.teacher_rows = torch.zeros(5, dtype=torch.bool)
+        td = mix(TensorDict({"observation": sensed.clone(), TRUE_OBSERVATION: true.clone()}, [5]))
+        torch.testing.assert_close(td["teacher_action"], 2 * seen_by_teacher[:, :3], rtol=0, atol=0)
+        torch.testing.assert_close(td["action"], -sensed[:, :3], rtol=0, atol=0)  # the student on its sensors
+        torch.testing.assert_close(td["observation"], sensed, rtol=0, atol=0)  # the rollout keeps the sensors
+
+
+@pytest.mark.parametrize("extra, privileged", [
+    (["train.domain_randomization.position_noise=0.3", "train.domain_randomization.delay_steps=2"], True),
+    (["train.domain_randomization.position_noise=0.3", "train.teacher_true_state=false"], False),
+    (["train.domain_randomization.mass_scale=[0.8,1.2]"], False),  # the sensors are not corrupted: nothing to hide
+    ([], False)])
+def test_the_anchors_teacher_reads_the_true_state_only_where_the_sensors_lie(extra, privileged):
+    overrides = ["+method=dobnet_n64", *TINY, "train.anchor_coeff=1.0", "train.anchor_teacher=dobc", *extra]
+    cfg = compose(overrides)
+    env = make_method_env(cfg)
+    actor, _ = make_models(cfg, env)
+    assert anchored_policy(cfg, FastPolicy(actor), env).true_state is privileged
+    if not privileged:
+        return
+    # the same collection with the teacher on the sensors: the same student actions, other labels
+    torch.manual_seed(0)
+    _, _, truth = _batches(cfg, 2)
+    torch.manual_seed(0)
+    _, _, sensed = _batches(compose([*overrides, "train.teacher_true_state=false"]), 2)
+    for a, b in zip(truth, sensed):
+        torch.testing.assert_close(a["action"], b["action"], rtol=0, atol=0)
+        assert torch.isfinite(a[LABEL_KEY]).all() and not torch.allclose(a[LABEL_KEY], b[LABEL_KEY])
+
+
 def test_the_anchored_policy_is_the_plain_one_without_a_teacher():
     cfg = compose(["+method=a2c", *TINY, "train.anchor_coeff=1.0", "train.warm_start_from=null"])
     env = make_method_env(cfg)

@@ -247,6 +247,26 @@ def test_preset_distill_is_the_studys_default_clone():
     assert default.env.num_envs == clone.env.num_envs == study.NUM_ENVS == 64
 
 
+def test_study_finetune_runs_preset_distills_gentle_ppo_with_the_anchor_asked_for(tmp_path):
+    """study.py finetune: preset=distill's RL stage (not the pure-RL default's A2C) after the clone, and the
+    anchor keys with their folder name (_anchorL: the frozen clone; _tanchorL: a teacher labels)."""
+    study = _study()
+    plain = study.finetune_overrides("r60p30", 1, "large", 1_000_000)
+    teacher = study.finetune_overrides("r60p30", 1, "large", 1_000_000, 2.0, "predictive_mpc")
+    for keys in (plain, teacher):
+        cfg = compose([f"{k}={v}" for k, v in keys.items() if k != "train.warm_start_from"])
+        distill = compose(["+method=dobnet_n64", "preset=distill"])
+        for key in ("algorithm", "lr", "actor_lr_scale", "entropy_coeff", "warm_start_critic_updates"):
+            assert cfg.train[key] == distill.train[key], key
+        assert cfg.train.total_frames == 1_000_000 and cfg.seed == 1
+    assert compose([f"{k}={v}" for k, v in plain.items() if k != "train.warm_start_from"]).train.anchor_coeff == 0
+    cfg = compose([f"{k}={v}" for k, v in teacher.items() if k != "train.warm_start_from"])
+    assert cfg.train.anchor_coeff == 2.0 and cfg.train.anchor_teacher == "predictive_mpc"
+    assert study.finetune_name("r60p30", 1_000_000) == "r60p30_rl1M"
+    assert study.finetune_name("r60p30", 1_000_000, 2.0) == "r60p30_rl1M_anchor2"
+    assert study.finetune_name("r60p30", 1_000_000, 5.0, "predictive_mpc") == "r60p30_rl1M_tanchor5"
+
+
 @pytest.mark.heavy
 def test_sigint_inside_a_warm_start_round_saves_it_and_train_resume_continues_it(tmp_path, monkeypatch, capsys):
     import os

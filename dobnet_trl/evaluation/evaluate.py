@@ -14,7 +14,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -171,6 +171,21 @@ def evaluate(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         if key in rollout.keys():
             arrays[key] = rollout[key].cpu().numpy().astype(np.float32)
     return metrics, arrays
+
+
+def headline_metrics(method: str, disturbance: str, episodes: int, seed: int, checkpoint: str | Path | None = None,
+                     overrides: Sequence[str] = ()) -> dict[str, float]:
+    """The three numbers every study table reports for one evaluation: the median distance over steps 101-200, the
+    converged radius and the mean return. `overrides`: more evaluate keys (perturb.*, disturbance.path=...). The
+    global torch seed is set to `seed` first, so a method that draws from it (the oracle's solver start) repeats."""
+    from dobnet_trl.config import compose
+
+    keys = [f"+method={method}", f"disturbance={disturbance}", f"episodes={episodes}", f"seed={seed}",
+            *([f"checkpoint={checkpoint}"] if checkpoint else []), *overrides]
+    torch.manual_seed(seed)
+    metrics, _ = evaluate(compose(keys, config_name="evaluate"))
+    return {"d_101_200": metrics["distance"]["steps_101_200"]["median"],
+            "converged_radius": metrics["converged_radius"]["median"], "return": metrics["return_mean"]}
 
 
 def constant_push_error(method: str, checkpoint: str | Path | None = None, axis: int = 0, fraction: float = 0.5,

@@ -26,7 +26,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.modules.tensordict_module.rnn import set_recurrent_mode
 from torchrl.modules.utils import get_primers_from_module
 
-from dobnet_trl.training.warm_start import TeacherMix, cloning_errors, make_teacher
+from dobnet_trl.training.warm_start import TeacherMix, cloning_errors, make_teacher, teacher_reads_true_state
 
 LABEL_KEY = "teacher_action"  # the reference action of every step (newtons), as in DAgger's batches
 
@@ -126,6 +126,6 @@ def anchored_policy(cfg: DictConfig, policy: TensorDictModuleBase, env) -> Tenso
     primers = get_primers_from_module(teacher)
     if primers is not None:
         env.append_transform(primers)
-    mix = TeacherMix(policy, teacher)
+    mix = TeacherMix(policy, teacher, teacher_reads_true_state(cfg, env))
     mix.teacher_rows = torch.zeros(env.batch_size[0], dtype=torch.bool)
     return mix

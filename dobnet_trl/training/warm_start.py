@@ -45,6 +45,7 @@ from torchrl.modules.utils import get_primers_from_module
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, save_checkpoint
 from dobnet_trl.config import flatten, method_config
 from dobnet_trl.control.controllers import params_and_dt, controller_from_method_cfg
+from dobnet_trl.envs.perturb import TRUE_OBSERVATION
 from dobnet_trl.models.plain_actor import FastPolicy
 
 ScalarLog = Callable[[int, str, float, int], None]  # log(learner k, name, value, step)
@@ -91,21 +92,35 @@ def make_teacher(name: str, cfg: DictConfig, env) -> TensorDictModuleBase:
     return controller_from_method_cfg(method, params, dt, cfg.env).to(device)
 
 
+def teacher_reads_true_state(cfg: DictConfig, env) -> bool:
+    """train.teacher_true_state, where the training env corrupts the sensors (train.domain_randomization's noise or
+    delay write the true state beside them as "true_observation"). A checkpoint from before the key: False, as then."""
+    return bool(cfg.train.get("teacher_true_state", False)) and TRUE_OBSERVATION in env.observation_spec.keys()
+
+
 class TeacherMix(TensorDictModuleBase):
     """Runs the student and the teacher on every step; applies the teacher's action on the rows of
-    `teacher_rows` ([N] bool) and the student's elsewhere; writes the teacher's action as "teacher_action"."""
+    `teacher_rows` ([N] bool) and the student's elsewhere; writes the teacher's action as "teacher_action".
+    `true_state`: the teacher reads the true state ("true_observation") where the student reads its noisy or late
+    sensors ("observation"), a privileged teacher (Chen et al. 2019, "Learning by cheating")."""
 
-    def __init__(self, student: TensorDictModuleBase, teacher: TensorDictModuleBase):
+    def __init__(self, student: TensorDictModuleBase, teacher: TensorDictModuleBase, true_state: bool = False):
         super().__init__()
-        self.student, self.teacher = student, teacher
-        self.in_keys = list(dict.fromkeys([*student.in_keys, *teacher.in_keys]))
+        self.student, self.teacher, self.true_state = student, teacher, bool(true_state)
+        extra = [TRUE_OBSERVATION] if self.true_state else []
+        self.in_keys = list(dict.fromkeys([*student.in_keys, *teacher.in_keys, *extra]))
         self.out_keys = list(dict.fromkeys([*student.out_keys, *teacher.out_keys, "teacher_action"]))
         self.teacher_rows: torch.Tensor | None = None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.student(tensordict)
         student_action = tensordict.get("action")
+        if self.true_state:  # the teacher sees the truth for this one call; the rollout keeps the sensors' view
+            sensed = tensordict.get("observation")
+            tensordict.set("observation", tensordict.get(TRUE_OBSERVATION))
         self.teacher(tensordict)  # overwrites "action"; its state follows the applied action via "prev_action"
+        if self.true_state:
+            tensordict.set("observation", sensed)
         teacher_action = tensordict.get("action")
         tensordict.set("teacher_action", teacher_action)
         rows = self.teacher_rows
@@ -243,7 +258,7 @@ def dagger(cfg: DictConfig, actor, student: TensorDictModuleBase, optimizer: tor
     num_envs, steps = env.batch_size[0] // k_count, int(cfg.env.max_steps)
     u_max = env.action_spec.space.high.reshape(-1, 3)[0].to(torch.float32)
     set_log_std(actor, float(t.warm_start_log_std))
-    mix = TeacherMix(student, teacher)
+    mix = TeacherMix(student, teacher, teacher_reads_true_state(cfg, env))
     hidden = [k for k in actor.in_keys if k not in _INPUT_KEYS]  # GRU states: zero at every sequence start
     keep = [k for k in actor.in_keys if k not in hidden] + ["teacher_action", ("next", "observation")]
     generators = [torch.Generator().manual_seed(int(s) + 1_000_003) for s in seeds]
