@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO))
 
 RUNS = REPO / "runs" / "rl-study"
 EVALS = REPO / "results" / "study" / "rl" / "evals"
+DISTILLED_RUNS = REPO / "runs" / "dagger"  # scripts/study.py's clones and their fine-tunings
 ROBUSTNESS = REPO / "results" / "robustness" / "metrics.json"
 ARMS = {"ftc_push_nodr": "without", "ftc_push_dr": "with domain randomisation"}
 # the issue's test points: each alone (docs/guide/robustness.md)
@@ -50,6 +51,18 @@ def chosen_checkpoint(arm: str, seed: int, frames: int) -> tuple[Path, int]:
     return RUNS / arm / f"s{seed}" / name, int(eligible[name]["frames"])
 
 
+def distilled_checkpoint(name: str, seed: int) -> Path:
+    """The final of `python scripts/study.py finetune` run NAME (runs/dagger/large-NAME/sSEED/final.pt), or for a
+    clone recipe the shipped seed when this checkout has not trained it (pretrained/seeds/...-dagger-NAME.pt)."""
+    run = DISTILLED_RUNS / f"large-{name}" / f"s{seed}" / "final.pt"
+    shipped = REPO / "pretrained" / "seeds" / f"dobnet_n64-large-s{seed}-dagger-{name}.pt"
+    if run.is_file():
+        return run
+    if shipped.is_file():
+        return shipped
+    sys.exit(f"no checkpoint for {name} s{seed}: neither {run} nor {shipped} (train it with scripts/study.py finetune)")
+
+
 def measure(ckpt: Path, episodes: int, seed: int) -> dict:
     import torch
 
@@ -67,23 +80,36 @@ def table(results: dict) -> str:
     base = json.loads(ROBUSTNESS.read_text())["rows"] if ROBUSTNESS.is_file() else {}
     points = [point_name(k, v) for k, v in TEST_POINTS]
     sweep_name = {"nominal": "nominal"}
-    lines = [f"# Domain randomisation: DOB-Net n=64 with and without it (`large`, {results['episodes']} episodes, "
-             f"seed {results['seed']})", "",
-             "Median distance over steps 101-200 [m]; learned rows: median (min to max) over seeds. Each run's "
-             f"checkpoint is chosen on held-out episodes (seed 2000) among those at or below {results['frames']:,} "
-             "frames. Both arms fine-tune the shipped pure-RL seeds (`pretrained/rl/dobnet_n64-large-s{seed}.pt`, "
-             "50 M frames) with the same keys (`ftc_push_nodr` = `ftc_push`: scripts/rl_study.py ARMS); "
-             "`ftc_push_dr` adds "
-             "train.domain_randomization: mass x U(0.7, 1.4), drag x U(0.6, 1.4), thrust limit x U(0.5, 1.0), "
-             "position noise std U(0, 0.07) m, velocity noise std U(0, 0.05) m/s, delay 0-3 steps, per vehicle "
-             "and episode. Written by `python scripts/dr_compare.py`.", "",
-             "| controller | seeds | chosen at | " + " | ".join(points) + " | push error [cm] |",
-             "|---|---|---|" + "---|" * len(points) + "---|"]
+    if results.get("distilled"):
+        lines = [f"# Domain randomisation on the distilled DOB-Net n=64 (`large`, {results['episodes']} episodes, "
+                 f"seed {results['seed']})", "",
+                 "Median distance over steps 101-200 [m]; median (min to max) over seeds; each run's final "
+                 "checkpoint. Rows: the DAgger clone (`r60p30`, preset=distill) and its RL stages by "
+                 "`python scripts/study.py finetune` (names as in results/study/table.md: `_tanchorL` the "
+                 "predictive MPC's labels as imitation anchor with lambda L; a suffix names the --extra keys, "
+                 "docs/guide/robustness.md). Written by `python scripts/dr_compare.py --distilled NAME ...`.", "",
+                 "| controller | seeds | RL frames | " + " | ".join(points) + " | push error [cm] |",
+                 "|---|---|---|" + "---|" * len(points) + "---|"]
+        labels = {name: name for name in results["arms"]}
+    else:
+        labels = None
+        lines = [f"# Domain randomisation: DOB-Net n=64 with and without it (`large`, {results['episodes']} episodes, "
+                 f"seed {results['seed']})", "",
+                 "Median distance over steps 101-200 [m]; learned rows: median (min to max) over seeds. Each run's "
+                 f"checkpoint is chosen on held-out episodes (seed 2000) among those at or below {results['frames']:,} "
+                 "frames. Both arms fine-tune the shipped pure-RL seeds (`pretrained/rl/dobnet_n64-large-s{seed}.pt`, "
+                 "50 M frames) with the same keys (`ftc_push_nodr` = `ftc_push`: scripts/rl_study.py ARMS); "
+                 "`ftc_push_dr` adds "
+                 "train.domain_randomization: mass x U(0.7, 1.4), drag x U(0.6, 1.4), thrust limit x U(0.5, 1.0), "
+                 "position noise std U(0, 0.07) m, velocity noise std U(0, 0.05) m/s, delay 0-3 steps, per vehicle "
+                 "and episode. Written by `python scripts/dr_compare.py`.", "",
+                 "| controller | seeds | chosen at | " + " | ".join(points) + " | push error [cm] |",
+                 "|---|---|---|" + "---|" * len(points) + "---|"]
     for row in ("rise", "dobc"):
         if row in base:
             cells = [f"{base[row][sweep_name.get(p, p)]['d_101_200']:.3f}" for p in points]
             lines.append(f"| {row.upper()} | - | - | " + " | ".join(cells) + " | - |")
-    for arm, label in ARMS.items():
+    for arm, label in (labels or ARMS).items():
         runs = results["arms"].get(arm)
         if not runs:
             continue
@@ -92,8 +118,10 @@ def table(results: dict) -> str:
             values = [r["rows"][p]["d_101_200"] for r in runs.values()]
             cells.append(f"{statistics.median(values):.3f} ({min(values):.3f} to {max(values):.3f})")
         push = [100 * r["rows"]["nominal"]["push_error_m"] for r in runs.values()]
-        frames = ", ".join(f"{r['frames'] / 1e6:g} M" for r in runs.values())
-        lines.append(f"| DOB-Net n=64, {label} (`{arm}`) | {','.join(runs)} | {frames} | " + " | ".join(cells)
+        # a clone's checkpoint records the one critic-only update it was saved after: no RL to speak of
+        frames = ", ".join("-" if labels and r["frames"] < 100_000 else f"{r['frames'] / 1e6:.3g} M" for r in runs.values())
+        name = f"DOB-Net n=64, `{arm}`" if labels else f"DOB-Net n=64, {label} (`{arm}`)"
+        lines.append(f"| {name} | {','.join(runs)} | {frames} | " + " | ".join(cells)
                      + f" | {statistics.median(push):.2f} ({min(push):.2f} to {max(push):.2f}) |")
     lines += ["", f"Wall-clock of the evaluations: {results['wall_s']:.0f} s (one core, beside trainings).", ""]
     return "\n".join(lines)
@@ -107,13 +135,28 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=REPO / "results" / "robustness")
     parser.add_argument("--force", action="store_true", help="replace existing outputs")
+    parser.add_argument("--distilled", nargs="+", default=None, metavar="NAME",
+                        help="measure these clones / study.py finetune runs instead (domain_randomization_distilled.*)")
     args = parser.parse_args()
-    json_out, md_out = args.out / "domain_randomization.json", args.out / "domain_randomization.md"
+    stem = "domain_randomization_distilled" if args.distilled else "domain_randomization"
+    json_out, md_out = args.out / f"{stem}.json", args.out / f"{stem}.md"
     if not args.force and (json_out.exists() or md_out.exists()):
         sys.exit(f"{json_out} or {md_out} exists: pass --force to replace them")
     start = time.perf_counter()
     results: dict = {"frames": args.frames, "episodes": args.episodes, "seed": args.seed, "arms": {}}
-    for arm in ARMS:
+    if args.distilled:
+        import torch
+
+        results["distilled"] = True
+        for name in args.distilled:
+            for seed in args.seeds:
+                ckpt = distilled_checkpoint(name, seed)
+                frames = int(torch.load(ckpt, map_location="cpu", weights_only=True)["frames"])
+                print(f"[dr] {name} s{seed}: {ckpt}", flush=True)
+                results["arms"].setdefault(name, {})[str(seed)] = {
+                    "checkpoint": str(ckpt.relative_to(REPO)), "frames": frames,
+                    "rows": measure(ckpt, args.episodes, args.seed)}
+    for arm in ([] if args.distilled else ARMS):
         for seed in args.seeds:
             ckpt, frames = chosen_checkpoint(arm, seed, args.frames)
             print(f"[dr] {arm} s{seed}: {ckpt.name} ({frames:,} frames)", flush=True)

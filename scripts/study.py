@@ -268,12 +268,32 @@ def finetune_name(tag: str, frames: int, anchor: float = 0.0, anchor_teacher: st
     return f"{tag}_rl{frames / 1e6:g}M{suffix}"
 
 
+DR_SENSORS = ("train.domain_randomization.position_noise=0.07 train.domain_randomization.velocity_noise=0.05 "
+              "train.domain_randomization.delay_steps=3")
+# The --suffix / --extra pairs measured (results/dagger/): the table's caption says what each suffix set.
+FINETUNE_SUFFIXES = {
+    "dist1": "train.distance_reward=1.0", "dist3": "train.distance_reward=3.0", "alr1": "train.actor_lr_scale=1.0",
+    "alr1_dr": "train.actor_lr_scale=1.0 train.domain_randomization.mass_scale=[0.7,1.4] "
+               "train.domain_randomization.drag_scale=[0.6,1.4] train.domain_randomization.thrust_scale=[0.5,1.0] "
+               + DR_SENSORS,
+    "sensordr": DR_SENSORS,
+}
+
+
+def clone_checkpoint(tag: str, seed: int, scenario: str) -> Path:
+    """The clone a fine-tuning starts from: this checkout's `clone` run, else the shipped seed
+    (pretrained/seeds/dobnet_n64-SCENARIO-sSEED-dagger-TAG.pt), so a fresh checkout can fine-tune without cloning."""
+    run = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
+    shipped = REPO / "pretrained" / "seeds" / f"dobnet_n64-{scenario}-s{seed}-dagger-{tag}.pt"
+    return run if run.is_file() or not shipped.is_file() else shipped
+
+
 def finetune_overrides(tag: str, seed: int, scenario: str, frames: int, anchor: float = 0.0,
                        anchor_teacher: str | None = None) -> dict[str, str]:
     """PPO for `frames` after the clone `tag` (preset=distill's gentle RL keys: actor at 0.1 x lr, no entropy
     bonus, 200 critic-only updates): what `train.total_frames=frames` adds to the distillation recipe; with
     `anchor`, the imitation anchor train.anchor_coeff (and its teacher, train.anchor_teacher)."""
-    clone = CLONE_RUNS / f"{scenario}-{tag}" / f"s{seed}" / "final.pt"
+    clone = clone_checkpoint(tag, seed, scenario)
     keys = [*BASE, "preset=distill", f"disturbance={scenario}", f"env.num_envs={NUM_ENVS}", f"seed={seed}",
             f"train.warm_start_from={clone}", f"train.total_frames={frames}"]
     if anchor:
@@ -350,15 +370,23 @@ def cmd_finetune(args: argparse.Namespace) -> None:
     """The RL stage after existing clones (`clone` first), evaluated like them."""
     global NUM_ENVS
     NUM_ENVS = args.envs
+    if args.extra and not args.suffix:  # else their runs and results would share a folder with the plain stage's
+        sys.exit("finetune --extra needs --suffix NAME: the folder name that tells these runs apart")
+    known = FINETUNE_SUFFIXES.get(args.suffix)
+    if known is not None and not args.extra:
+        args.extra = known.split()  # a measured suffix brings its own keys
+    elif known is not None and args.extra != known.split():
+        sys.exit(f"--suffix {args.suffix} means --extra {known}; name other keys with another suffix")
     jobs = []
     for tag in args.tags:
         for seed in args.seeds:
-            if not (CLONE_RUNS / f"{args.scenario}-{tag}" / f"s{seed}" / "final.pt").is_file():
+            if not clone_checkpoint(tag, seed, args.scenario).is_file():
                 sys.exit(f"no clone {args.scenario}-{tag}/s{seed}: run `study.py clone --tags {tag}` first")
             name = f"{args.scenario}-{finetune_name(tag, args.frames, args.anchor, args.anchor_teacher)}"
-            jobs.append((args.scenario, seed, CLONE_RUNS / name / f"s{seed}",
-                         finetune_overrides(tag, seed, args.scenario, args.frames, args.anchor, args.anchor_teacher),
-                         CLONE_RESULTS / name))
+            name += f"_{args.suffix}" if args.suffix else ""
+            keys = finetune_overrides(tag, seed, args.scenario, args.frames, args.anchor, args.anchor_teacher)
+            keys.update(dict(k.split("=", 1) for k in args.extra))
+            jobs.append((args.scenario, seed, CLONE_RUNS / name / f"s{seed}", keys, CLONE_RESULTS / name))
     run_seeds(jobs, args)
     cmd_table(args)
 
@@ -560,7 +588,9 @@ def cmd_table(args: argparse.Namespace) -> None:
             "finetune --tags TAG --frames F --scenario S --seeds ...`, i.e. `train.total_frames=F`); `_anchorL`: the same "
             "with the imitation anchor train.anchor_coeff=L (the frozen clone as reference, docs/guide/warm-start.md; "
             "`finetune ... --anchor L`); `_tanchorL`: the anchor's labels from the predictive MPC on the student's "
-            "own states (`--anchor L --anchor-teacher predictive_mpc`, model-based). Same evaluation; "
+            "own states (`--anchor L --anchor-teacher predictive_mpc`, model-based); a further suffix names "
+            "finetune's `--suffix S --extra KEYS`: " + "; ".join(f"`_{k}`: {v}" for k, v in FINETUNE_SUFFIXES.items())
+            + ". Same evaluation; "
             "`collected`: the `large` model on the measured records (RISE 0.006 m, DOBC 0.007 m); push: steady "
             "error under a constant 0.5 u_max push on x (16 episodes, mean over the last 50 of 200 steps; RISE "
             "0.05 cm, DOBC < 0.01 cm). For scale, `large`: RISE 0.175 m (R 0.400 m, return -47.5), DOBC 0.199 m; "
@@ -609,6 +639,9 @@ def main() -> None:
     finetune.add_argument("--anchor", type=float, default=0.0, help="train.anchor_coeff (0: no imitation anchor)")
     finetune.add_argument("--anchor-teacher", default=None, choices=["predictive_mpc", "dobc", "rise"],
                           help="train.anchor_teacher (default: the frozen clone is the anchor's reference)")
+    finetune.add_argument("--extra", nargs="*", default=[], help="more overrides, e.g. train.distance_reward=1.0")
+    finetune.add_argument("--suffix", default="", help="appended to the folder name (_SUFFIX): name the --extra keys; a measured one (FINETUNE_SUFFIXES) "
+                               "brings its keys")
     stab = sub.add_parser("stability", help="the paper's A2C at 16 envs + the stabiliser, K seeds in one process: "
                                             "train, evaluate every checkpoint, the verdict")
     stab.add_argument("--name", default="paper16-stable")

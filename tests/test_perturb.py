@@ -119,3 +119,30 @@ def test_the_robustness_sweep_writes_its_table_and_figures_and_refuses_to_overwr
     before = (tmp_path / "rob" / "metrics.json").read_bytes()
     assert module.main() == 1 and "pass --force" in capsys.readouterr().err
     assert (tmp_path / "rob" / "metrics.json").read_bytes() == before
+
+
+@pytest.mark.heavy
+def test_the_distilled_domain_randomisation_table_measures_each_test_point_and_refuses_to_overwrite(
+        tmp_path, monkeypatch):
+    import importlib.util
+    import json
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("dr_compare", Path(__file__).resolve().parent.parent / "scripts"
+                                                  / "dr_compare.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    argv = ["dr_compare.py", "--distilled", "r60p30", "--seeds", "0", "--episodes", "2", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    module.main()  # the clone: the shipped seed, as a fresh checkout has no runs/dagger/
+    results = json.loads((tmp_path / "domain_randomization_distilled.json").read_text())
+    rows = results["arms"]["r60p30"]["0"]["rows"]
+    assert set(rows) == {module.point_name(k, v) for k, v in module.TEST_POINTS}
+    assert rows["thrust_scale=0.6"]["d_101_200"] > rows["nominal"]["d_101_200"]  # the weak thruster loses ground
+    assert rows["nominal"]["push_error_m"] >= 0
+    assert "| DOB-Net n=64, `r60p30` | 0 | - |" in (tmp_path / "domain_randomization_distilled.md").read_text()
+    before = (tmp_path / "domain_randomization_distilled.json").read_bytes()
+    with pytest.raises(SystemExit, match="--force"):
+        module.main()
+    assert (tmp_path / "domain_randomization_distilled.json").read_bytes() == before

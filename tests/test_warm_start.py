@@ -265,6 +265,9 @@ def test_study_finetune_runs_preset_distills_gentle_ppo_with_the_anchor_asked_fo
     assert study.finetune_name("r60p30", 1_000_000) == "r60p30_rl1M"
     assert study.finetune_name("r60p30", 1_000_000, 2.0) == "r60p30_rl1M_anchor2"
     assert study.finetune_name("r60p30", 1_000_000, 5.0, "predictive_mpc") == "r60p30_rl1M_tanchor5"
+    for suffix, keys in study.FINETUNE_SUFFIXES.items():  # every measured suffix's keys pass the schema
+        cfg = compose([f"{k}={v}" for k, v in plain.items() if k != "train.warm_start_from"] + keys.split())
+        assert cfg.train.total_frames == 1_000_000, suffix
 
 
 @pytest.mark.heavy
