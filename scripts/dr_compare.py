@@ -87,12 +87,10 @@ def table(results: dict) -> str:
                  "checkpoint. Rows: the DAgger clone (`r60p30`, preset=distill) and its RL stages by "
                  "`python scripts/study.py finetune` (names as in results/study/table.md: `_tanchorL` the "
                  "predictive MPC's labels as imitation anchor with lambda L; a suffix names the --extra keys, "
-                 "docs/guide/robustness.md). Written by `python scripts/dr_compare.py --distilled NAME ...`.", "",
-                 "| controller | seeds | RL frames | " + " | ".join(points) + " | push error [cm] |",
-                 "|---|---|---|" + "---|" * len(points) + "---|"]
-        labels = {name: name for name in results["arms"]}
+                 "docs/guide/robustness.md). Written by `python scripts/dr_compare.py --distilled NAME ...`.", ""]
+        labels, frames_column = {name: name for name in results["arms"]}, "RL frames"
     else:
-        labels = None
+        labels, frames_column = None, "chosen at"
         lines = [f"# Domain randomisation: DOB-Net n=64 with and without it (`large`, {results['episodes']} episodes, "
                  f"seed {results['seed']})", "",
                  "Median distance over steps 101-200 [m]; learned rows: median (min to max) over seeds. Each run's "
@@ -102,9 +100,9 @@ def table(results: dict) -> str:
                  "`ftc_push_dr` adds "
                  "train.domain_randomization: mass x U(0.7, 1.4), drag x U(0.6, 1.4), thrust limit x U(0.5, 1.0), "
                  "position noise std U(0, 0.07) m, velocity noise std U(0, 0.05) m/s, delay 0-3 steps, per vehicle "
-                 "and episode. Written by `python scripts/dr_compare.py`.", "",
-                 "| controller | seeds | chosen at | " + " | ".join(points) + " | push error [cm] |",
-                 "|---|---|---|" + "---|" * len(points) + "---|"]
+                 "and episode. Written by `python scripts/dr_compare.py`.", ""]
+    lines += [f"| controller | seeds | {frames_column} | " + " | ".join(points) + " | push error [cm] |",
+              "|---|---|---|" + "---|" * len(points) + "---|"]
     for row in ("rise", "dobc"):
         if row in base:
             cells = [f"{base[row][sweep_name.get(p, p)]['d_101_200']:.3f}" for p in points]
