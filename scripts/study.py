@@ -83,6 +83,12 @@ CLONES: dict[str, dict[str, str]] = {
     # observer cancels it, so the clone is taught an integral-like action
     "r40p30_bias": {"train.warm_start_rounds": "40", "train.warm_start_polish_epochs": "30",
                     "disturbance.bias": "0.5"},
+    # preset=distill's clone with randomised sensors in every DAgger episode (noise, delay); the teacher reads the
+    # true state (train.teacher_true_state), the student its sensors (docs/guide/robustness.md)
+    "r60p30_sensordr": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30",
+                        "train.domain_randomization.position_noise": "0.07",
+                        "train.domain_randomization.velocity_noise": "0.05",
+                        "train.domain_randomization.delay_steps": "3"},
 }
 CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
 DEFAULT_CLONE = "r60p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)
@@ -220,7 +226,9 @@ def wall_clock(folder: Path) -> float | None:
         line = line.split("] ", 1)[1] if line.startswith("[20") else line  # train.log's lines carry a time stamp
         if line.startswith("[train] done:") or line.startswith("done:"):
             frames, rate = line.split("done: ")[1].split(" frames (")
-            return float(frames.replace(",", "")) / float(rate.split(" ")[0].replace(",", ""))
+            rate = float(rate.split(" ")[0].replace(",", ""))
+            # a clone with no RL frames ("done: 0 frames (0 frames/s)"): its cost is the warm start's, recorded apart
+            return float(frames.replace(",", "")) / rate if rate > 0 else None
     return None
 
 
