@@ -509,3 +509,11 @@ def test_a_warm_start_logs_its_rounds_and_polish_and_rl_follows_on_the_same_axis
     rewards = [line.split(",") for line in scalars["episode_reward"].read_text().split()]
     assert min(int(float(step)) for step, _ in rewards) > 160  # RL's steps come after the warm start's
 
+
+
+def test_study_wall_clock_of_a_clone_without_rl_frames_is_unknown_not_a_division_by_zero(tmp_path):
+    study = _study()
+    (tmp_path / "train.log").write_text("[2026-12-23 19:00:00,000] [train] done: 0 frames (0 frames/s), mean\n")
+    assert study.wall_clock(tmp_path) is None
+    (tmp_path / "train.log").write_text("[2026-12-23 19:00:00,000] [train] done: 1,000 frames (500 frames/s), m\n")
+    assert study.wall_clock(tmp_path) == 2.0
