@@ -26,7 +26,6 @@ sys.path.insert(0, str(REPO))
 
 RUNS = REPO / "runs" / "rl-study"
 EVALS = REPO / "results" / "study" / "rl" / "evals"
-DISTILLED_RUNS = REPO / "runs" / "dagger"  # scripts/study.py's clones and their fine-tunings
 ROBUSTNESS = REPO / "results" / "robustness" / "metrics.json"
 ARMS = {"ftc_push_nodr": "without", "ftc_push_dr": "with domain randomisation"}
 # the issue's test points: each alone (docs/guide/robustness.md)
@@ -52,15 +51,15 @@ def chosen_checkpoint(arm: str, seed: int, frames: int) -> tuple[Path, int]:
 
 
 def distilled_checkpoint(name: str, seed: int) -> Path:
-    """The final of `python scripts/study.py finetune` run NAME (runs/dagger/large-NAME/sSEED/final.pt), or for a
-    clone recipe the shipped seed when this checkout has not trained it (pretrained/seeds/...-dagger-NAME.pt)."""
-    run = DISTILLED_RUNS / f"large-{name}" / f"s{seed}" / "final.pt"
-    shipped = REPO / "pretrained" / "seeds" / f"dobnet_n64-large-s{seed}-dagger-{name}.pt"
-    if run.is_file():
-        return run
-    if shipped.is_file():
-        return shipped
-    sys.exit(f"no checkpoint for {name} s{seed}: neither {run} nor {shipped} (train it with scripts/study.py finetune)")
+    """scripts/study.py's clone_checkpoint on `large` (its run of NAME, else the shipped seed of a clone recipe),
+    which must exist."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    from study import clone_checkpoint
+
+    ckpt = clone_checkpoint(name, seed, "large")
+    if not ckpt.is_file():
+        sys.exit(f"no checkpoint for {name} s{seed}: no {ckpt} nor a shipped seed (train it with scripts/study.py)")
+    return ckpt
 
 
 def measure(ckpt: Path, episodes: int, seed: int) -> dict:
