@@ -132,6 +132,7 @@ def test_lambda_decays_linearly_to_its_floor():
     assert anchor_coefficient(constant, 10**9) == 2.0
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_an_anchored_fine_tuning_logs_its_term_and_resumes_bit_for_bit(tmp_path):
     tiny = [*TINY, "env.max_steps=20"]  # checkpoints fall on episode boundaries: every 160 frames
     base = ["+method=dobnet_n64", *tiny, "train.total_frames=160"]

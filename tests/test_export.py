@@ -143,6 +143,7 @@ def test_deterministic_action_is_torchrl_deterministic_sample(make_cfg, extra):
         assert (got.abs() < u_max).all()
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_exported_program_has_a_dynamic_batch(make_cfg, tmp_path):
     from dobnet_trl.models.export import export_program
 

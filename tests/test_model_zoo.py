@@ -50,6 +50,7 @@ def test_the_page_is_current_and_lists_every_checkpoint():
     assert row.endswith("`python -m dobnet_trl.train +method=dobnet_n64 disturbance=large preset=ppo seed=2` |")
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_the_derived_command_reproduces_the_training_config(tmp_path):
     torch.set_num_threads(1)
     overrides = ["+method=a2c", "preset=a2c", "disturbance=small", "env.num_envs=4", "env.max_steps=20",

@@ -75,6 +75,7 @@ def test_compare_refuses_an_npz_of_other_realisations(tmp_path):
         run_comparison(_compare_cfg(tmp_path))
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_compare_refuses_results_of_another_checkpoint(tmp_path):
     from tests.test_evaluate_cli import _random_checkpoint
 
@@ -155,6 +156,7 @@ def test_evaluate_prints_a_short_summary_not_the_json(tmp_path, capsys):
     assert len(out.strip().splitlines()) <= 2 and "rise on large" in out and "{" not in out
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_compare_prints_the_table_not_the_jsons(tmp_path, capsys):
     run_comparison(_compare_cfg(tmp_path))
     out = capsys.readouterr().out

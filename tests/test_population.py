@@ -323,6 +323,7 @@ def _assert_same_learners(a: list[dict], b: list[dict]) -> None:
         assert x["recent_rewards"] == pytest.approx(y["recent_rewards"])
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 @pytest.mark.parametrize("recipe", [[], ["preset=paper_stable"]], ids=["ppo-adam", "a2c-rmsprop-lr-factors"])
 def test_population_resumed_from_its_checkpoints_matches_the_uninterrupted_run(make_cfg, tmp_path, recipe):
     """K learners stopped at a checkpoint and resumed (train.resume=[their K checkpoints], into a new folder)
@@ -340,6 +341,7 @@ def test_population_resumed_from_its_checkpoints_matches_the_uninterrupted_run(m
     assert state["cfg"]["seed"] == 11 and state["population"]["seeds"] == [3, 11]
 
 
+@pytest.mark.heavy  # ~5 s: the fast tier stays under its 4-minute bound
 def test_population_folder_resumes_in_place_and_an_extension_keeps_every_checkpoint(make_cfg, tmp_path, capsys):
     """train.resume=<population run folder> without train.learners: each learner continues from its latest
     checkpoint in its own learner_k/; extending a finished run turns each final.pt into checkpoint_<frames>.pt, so
