@@ -90,6 +90,7 @@ train:
     position_noise: 0.0         # the largest std [m]
     velocity_noise: 0.0         # the largest std [m/s]
     delay_steps: 0              # the largest delay [control periods]
+    nominal_fraction: 0.0       # per vehicle and episode: P(nominal vehicle), and apart P(exact sensors)
   # DOB-Net only: an auxiliary loss that makes the observer's embedding ("dhat_embedding") a disturbance
   # estimate, the paper's premise: coeff x MSE(linear(embedding_t), d_t / u_max), d_t the true disturbance of the
   # step the action acts in (the simulator's ("next", "disturbance")). Training only: the deployed actor reads no

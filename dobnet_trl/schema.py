@@ -75,6 +75,7 @@ class DomainRandomizationConfig:
     position_noise: float = 0.0
     velocity_noise: float = 0.0
     delay_steps: int = 0
+    nominal_fraction: float = 0.0
 
 
 @dataclass

@@ -89,6 +89,13 @@ CLONES: dict[str, dict[str, str]] = {
                         "train.domain_randomization.position_noise": "0.07",
                         "train.domain_randomization.velocity_noise": "0.05",
                         "train.domain_randomization.delay_steps": "3"},
+    # the same with half the episodes' sensors exact (train.domain_randomization.nominal_fraction): the all-noisy
+    # clone above lost 53 % on the nominal sea (0.181 against 0.118 m)
+    "r60p30_sensordr_nom50": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30",
+                              "train.domain_randomization.position_noise": "0.07",
+                              "train.domain_randomization.velocity_noise": "0.05",
+                              "train.domain_randomization.delay_steps": "3",
+                              "train.domain_randomization.nominal_fraction": "0.5"},
 }
 CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
 DEFAULT_CLONE = "r60p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)

@@ -113,11 +113,42 @@ def test_noise_has_its_drawn_std_per_vehicle():
     torch.testing.assert_close(error[:, 3:].pow(2).mean().sqrt(), torch.tensor(0.2 / 3 ** 0.5), rtol=0.08, atol=0)
 
 
+def test_a_nominal_fraction_keeps_that_share_of_vehicles_and_sensors_exact_and_zero_changes_no_draw():
+    env = _bare_env(4000)
+    env.set_vehicle_randomization([0.5, 2.0], [0.5, 1.5], [0.5, 1.0], seed=4, nominal_fraction=0.3)
+    env.reset()
+    exact = (env.vehicle_factors == 1.0).all(-1)
+    assert abs(exact.float().mean().item() - 0.3) < 0.03  # whole vehicles nominal, the rest drawn as before
+    drawn = env.vehicle_factors[~exact]
+    assert drawn[:, 0].min() >= 0.5 and drawn[:, 0].max() <= 2.0 and (drawn != 1.0).all()
+    from torchrl.envs import TransformedEnv
+
+    sensors = RandomizedSensors(0.05, 0.2, max_delay=3, seed=1, nominal_fraction=0.3)
+    td = TransformedEnv(_bare_env(4000), sensors).reset()
+    clean = (sensors.std == 0).all(-1) & (sensors.delay == 0)
+    assert abs(clean.float().mean().item() - 0.3) < 0.03
+    assert torch.equal(td["observation"][clean], td[TRUE_OBSERVATION][clean])
+    # p = 0 draws exactly what the option's absence draws (the mask comes after the ranges, only when p > 0)
+    plain, zero = (RandomizedSensors(0.05, 0.2, max_delay=3, seed=1, **kw) for kw in ({}, {"nominal_fraction": 0.0}))
+    for a, b in zip(plain._draw(50), zero._draw(50)):
+        assert torch.equal(a, b)
+    assert torch.equal(sensors._draw(0)[0], plain._draw(0)[0])  # empty draws: no error
+    # all nominal: apply_domain_randomization adds nothing, the env is the plain one
+    cfg = compose(["+method=a2c", "env.num_envs=2", "train.domain_randomization.position_noise=0.05",
+                   "train.domain_randomization.nominal_fraction=1.0"])
+    env = make_method_env(cfg, seed=0, randomize=False)
+    transforms = len(env.transform)
+    apply_domain_randomization(env, cfg.train.domain_randomization, 0)
+    assert len(env.transform) == transforms and env.base_env.vehicle_factors is None
+
+
 @pytest.mark.parametrize("key, value, match", [
     ("mass_scale", [1.3, 0.7], "0 < lo <= hi"),
     ("thrust_scale", 0.6, r"\[lo, hi\]"),
     ("position_noise", -0.1, ">= 0"),
     ("delay_steps", 1.5, "integer"),
+    ("nominal_fraction", 1.5, r"\[0, 1\]"),
+    ("nominal_fraction", -0.1, ">= 0"),
     ("inertia", 1.0, "unknown"),
 ])
 def test_bad_ranges_are_refused_naming_the_key(key, value, match):

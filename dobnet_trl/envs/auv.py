@@ -135,18 +135,21 @@ class AUVEnv(EnvBase):
         self._u_min = -self.simulated_params.u_max
 
     def set_vehicle_randomization(self, mass_scale: Sequence[float], drag_scale: Sequence[float],
-                                  thrust_scale: Sequence[float], seed: int) -> None:
+                                  thrust_scale: Sequence[float], seed: int, nominal_fraction: float = 0.0) -> None:
         """Domain randomisation (training only, `train.domain_randomization`): every episode each vehicle draws
         its own factors U(lo, hi) on the mass (and added mass), the drag (linear and quadratic) and the thrust
         limit it clips at, from a generator of its own (the initial states and disturbances stay the draws of an
-        env without it). `self.params`, the model the controllers read, stays nominal. Takes effect at the next
-        reset."""
+        env without it); with probability nominal_fraction a draw is the nominal vehicle (all factors 1).
+        `self.params`, the model the controllers read, stays nominal. Takes effect at the next reset."""
+        if not 0.0 <= float(nominal_fraction) <= 1.0:
+            raise ValueError(f"nominal_fraction must be in [0, 1], got {nominal_fraction!r}")
         ranges = torch.tensor([list(mass_scale), list(drag_scale), list(thrust_scale)], dtype=self.sim_dtype,
                               device=self.device)
         if ranges.shape != (3, 2) or not bool((ranges > 0).all()) or not bool((ranges[:, 0] <= ranges[:, 1]).all()):
             raise ValueError(f"vehicle randomisation ranges must be [lo, hi] with 0 < lo <= hi, got {ranges.tolist()}")
         self._vehicle_ranges = ranges
         self._vehicle_rng = torch.Generator(device=self.device).manual_seed(int(seed))
+        self._vehicle_nominal_fraction = float(nominal_fraction)
         self.vehicle_factors = torch.ones(self.num_envs, 3, dtype=self.sim_dtype, device=self.device)
 
     def _redraw_vehicles(self, rows: torch.Tensor | None) -> None:
@@ -155,6 +158,9 @@ class AUVEnv(EnvBase):
         k = self.num_envs if rows is None else rows.numel()
         lo, hi = self._vehicle_ranges[:, 0], self._vehicle_ranges[:, 1]
         drawn = lo + (hi - lo) * torch.rand(k, 3, generator=self._vehicle_rng, device=self.device, dtype=self.sim_dtype)
+        if self._vehicle_nominal_fraction > 0:  # drawn after the factors: with p = 0 the stream is unchanged
+            nominal = torch.rand(k, generator=self._vehicle_rng, device=self.device) < self._vehicle_nominal_fraction
+            drawn = drawn.masked_fill(nominal[:, None], 1.0)
         self.vehicle_factors = drawn if rows is None else self.vehicle_factors.index_copy(0, rows, drawn)
         mass, drag, thrust = self.vehicle_factors.unbind(-1)
         p, n = self.params, self.num_envs

@@ -14,6 +14,8 @@ The defaults (all scales 1, no noise, no delay) leave the evaluation bit-identic
 Domain randomisation (`train.domain_randomization`, training only) draws the same quantities per vehicle and
 episode instead: a factor U(lo, hi) on the mass, the drag and the thrust limit (`AUVEnv.set_vehicle_randomization`),
 a noise std U(0, max) for the position and one for the velocity, and a delay of 0..max steps (`RandomizedSensors`).
+`nominal_fraction` p keeps a share of the episodes exact: each vehicle, at each episode start, keeps the nominal
+vehicle with probability p (the vehicle draw) and, independently, exact sensors with probability p (the sensor draw).
 """
 
 from __future__ import annotations
@@ -133,12 +135,14 @@ def apply_perturbation(env, perturb: Mapping[str, Any] | None, env_cfg: Mapping[
 
 # ---------------------------------------------------------------------------------------- domain randomisation
 RANDOMIZATION_OFF = {"mass_scale": [1.0, 1.0], "drag_scale": [1.0, 1.0], "thrust_scale": [1.0, 1.0],
-                     "position_noise": 0.0, "velocity_noise": 0.0, "delay_steps": 0}
+                     "position_noise": 0.0, "velocity_noise": 0.0, "delay_steps": 0, "nominal_fraction": 0.0}
+RANGES = ("mass_scale", "drag_scale", "thrust_scale", "position_noise", "velocity_noise", "delay_steps")
 
 
 def check_randomization(randomization: Mapping[str, Any] | None) -> dict[str, Any]:
     """train.domain_randomization as numbers: every key known, scales [lo, hi] with 0 < lo <= hi, noise maxima
-    >= 0 (m, m/s), the largest delay an integer >= 0 (ValueError naming the key otherwise)."""
+    >= 0 (m, m/s), the largest delay an integer >= 0, nominal_fraction in [0, 1] (ValueError naming the key
+    otherwise). A key left out (e.g. a checkpoint from before it) takes its off value."""
     given = dict(randomization or {})
     unknown = sorted(set(given) - set(RANDOMIZATION_OFF))
     if unknown:
@@ -163,23 +167,30 @@ def check_randomization(randomization: Mapping[str, Any] | None) -> dict[str, An
             raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if key == "delay_steps" and number != int(number):
             raise ValueError(f"{name} must be an integer >= 0 (the largest delay drawn), got {value!r}")
+        if key == "nominal_fraction" and number > 1:
+            raise ValueError(f"{name} must be in [0, 1] (the share of nominal episodes), got {value!r}")
         out[key] = int(number) if key == "delay_steps" else number
     return out
 
 
 def is_randomized(randomization: Mapping[str, Any] | None) -> bool:
-    return check_randomization(randomization) != RANDOMIZATION_OFF
+    """Whether any range differs from the nominal (nominal_fraction alone, or 1, randomises nothing)."""
+    r = check_randomization(randomization)
+    return r["nominal_fraction"] < 1 and any(r[key] != RANDOMIZATION_OFF[key] for key in RANGES)
 
 
 class RandomizedSensors(Transform):
     """Training-time sensor randomisation: at each episode start every vehicle draws a position-noise std
     U(0, max_position_noise), a velocity-noise std U(0, max_velocity_noise) and a delay of 0..max_delay control
     periods; the observation it reads is its state that many periods old plus that Gaussian noise. The true
-    observation is kept as "true_observation". Rows reset alone (partial resets) redraw alone."""
+    observation is kept as "true_observation". Rows reset alone (partial resets) redraw alone. With
+    nominal_fraction p, each draw is exact sensors (no noise, no delay) with probability p."""
 
-    def __init__(self, max_position_noise: float, max_velocity_noise: float, max_delay: int, seed: int):
+    def __init__(self, max_position_noise: float, max_velocity_noise: float, max_delay: int, seed: int,
+                 nominal_fraction: float = 0.0):
         super().__init__(in_keys=["observation"], out_keys=["observation"])
         self.max_delay = int(max_delay)
+        self.nominal_fraction = float(nominal_fraction)
         self.max_std = torch.tensor([float(max_position_noise), float(max_velocity_noise)])
         self.generator = torch.Generator().manual_seed(int(seed))
         self._history: torch.Tensor | None = None  # [max_delay + 1, N, 6], newest last
@@ -189,6 +200,9 @@ class RandomizedSensors(Transform):
     def _draw(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         std = (torch.rand(k, 2, generator=self.generator) * self.max_std).repeat_interleave(3, dim=-1)
         delay = torch.randint(0, self.max_delay + 1, (k,), generator=self.generator)
+        if self.nominal_fraction > 0:  # drawn after the ranges: with p = 0 the stream is the one from before p
+            exact = torch.rand(k, generator=self.generator) < self.nominal_fraction
+            std, delay = std.masked_fill(exact[:, None], 0.0), delay.masked_fill(exact, 0)
         return std, delay
 
     def _emit(self, td: TensorDictBase, true: torch.Tensor) -> TensorDictBase:
@@ -227,12 +241,12 @@ class RandomizedSensors(Transform):
 def apply_domain_randomization(env, randomization: Mapping[str, Any] | None, seed: int) -> None:
     """Randomise a built training TransformedEnv in place (before its first reset); a no-op when off."""
     r = check_randomization(randomization)
-    if r == RANDOMIZATION_OFF:
+    if not is_randomized(r):
         return
     if (r["mass_scale"], r["drag_scale"], r["thrust_scale"]) != ([1.0, 1.0],) * 3:
         env.base_env.set_vehicle_randomization(r["mass_scale"], r["drag_scale"], r["thrust_scale"],
-                                               seed=int(seed) + 104_729)
+                                               seed=int(seed) + 104_729, nominal_fraction=r["nominal_fraction"])
     if r["position_noise"] or r["velocity_noise"] or r["delay_steps"]:
         # first in the chain, as perturb's: the previous action, the history frames and the policy see what it reads
         env.insert_transform(0, RandomizedSensors(r["position_noise"], r["velocity_noise"], r["delay_steps"],
-                                                  seed=int(seed) + 130_363))
+                                                  seed=int(seed) + 130_363, nominal_fraction=r["nominal_fraction"]))
