@@ -86,12 +86,10 @@ ARMS: dict[str, dict[str, str]] = {
                              "train.lr_schedule": "constant", "train.lr": "1e-3"},
     # gradient steps per frame: SB3's PPO (8 envs x 256 steps, 10 epochs x 8 minibatches) takes 80 Adam steps per
     # 2,048 frames (0.039 per frame); preset=ppo (64 envs x 20 steps, 4 x 4) 16 per 1,280 (0.0125), the 256-env parity
-    # arms 20 per 5,120 (0.0039): at equal frames SB3's policy moves 3-10x further. These arms take 80 per 1,280
+    # arms 20 per 5,120 (0.0039): at equal frames SB3's policy moves 3-10x further. This arm takes 80 per 1,280
     # (0.0625), with a checkpoint every 0.5 M frames for the curve at SB3's 2.46 M
     "ppo64_e10m8": {**STABLE, "env.num_envs": "64", "train.ppo_epochs": "10", "train.ppo_minibatches": "8",
                     "train.checkpoint_every_frames": "500000"},
-    "parity64_e10m8": {**PARITY, **RETURN_NORM, "env.num_envs": "64", "train.ppo_epochs": "10",
-                       "train.ppo_minibatches": "8", "train.checkpoint_every_frames": "500000"},
 }
 # RL fine-tuning of the shipped pure-RL seeds (pretrained/rl/, the default recipe's 50 M frames): the same A2C goes
 # on from seed k's actor ("{seed}" below) with a fresh critic, fitted alone for its first 2,000 updates. Still pure
