@@ -9,7 +9,8 @@ the same episodes).
     python scripts/rl_study.py evaluate --arms ftc_push_dr ftc_push_nodr  # the held-out curve of each checkpoint
     python scripts/dr_compare.py --frames 4000000                        # results/robustness/domain_randomization.*
 
-Existing outputs are refused unless --force.
+Existing outputs are refused unless --force; with --force, a model measured there before (the same checkpoint
+file, by its SHA-256, the same episodes and seed) keeps its rows instead of being measured again.
 """
 
 from __future__ import annotations
@@ -31,6 +32,21 @@ ARMS = {"ftc_push_nodr": "without", "ftc_push_dr": "with domain randomisation"}
 # the issue's test points: each alone (docs/guide/robustness.md)
 TEST_POINTS = [("nominal", None), ("mass_scale", 1.3), ("drag_scale", 0.7), ("thrust_scale", 0.6),
                ("position_noise", 0.05), ("delay_steps", 2)]
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def earlier_rows(previous: dict, name: str, seed: int, ckpt: Path, sha: str, episodes: int, eval_seed: int
+                 ) -> dict | None:
+    """The rows an earlier run of this script measured for the same checkpoint file on the same episodes."""
+    if previous.get("episodes") != episodes or previous.get("seed") != eval_seed:
+        return None
+    entry = previous.get("arms", {}).get(name, {}).get(str(seed))
+    return entry["rows"] if entry and entry.get("sha256") == sha else None
 
 
 def point_name(key: str, value: float | None) -> str:
@@ -140,6 +156,7 @@ def main() -> None:
     if not args.force and (json_out.exists() or md_out.exists()):
         sys.exit(f"{json_out} or {md_out} exists: pass --force to replace them")
     start = time.perf_counter()
+    previous = json.loads(json_out.read_text()) if json_out.is_file() else {}
     results: dict = {"frames": args.frames, "episodes": args.episodes, "seed": args.seed, "arms": {}}
     if args.distilled:
         import torch
@@ -149,10 +166,12 @@ def main() -> None:
             for seed in args.seeds:
                 ckpt = distilled_checkpoint(name, seed)
                 frames = int(torch.load(ckpt, map_location="cpu", weights_only=True)["frames"])
-                print(f"[dr] {name} s{seed}: {ckpt}", flush=True)
+                sha = file_sha256(ckpt)
+                rows = earlier_rows(previous, name, seed, ckpt, sha, args.episodes, args.seed)
+                print(f"[dr] {name} s{seed}: {ckpt}{' (measured before: its rows kept)' if rows else ''}", flush=True)
                 results["arms"].setdefault(name, {})[str(seed)] = {
-                    "checkpoint": str(ckpt.relative_to(REPO)), "frames": frames,
-                    "rows": measure(ckpt, args.episodes, args.seed)}
+                    "checkpoint": str(ckpt.relative_to(REPO)), "frames": frames, "sha256": sha,
+                    "rows": rows or measure(ckpt, args.episodes, args.seed)}
     for arm in ([] if args.distilled else ARMS):
         for seed in args.seeds:
             ckpt, frames = chosen_checkpoint(arm, seed, args.frames)

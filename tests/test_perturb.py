@@ -146,3 +146,9 @@ def test_the_distilled_domain_randomisation_table_measures_each_test_point_and_r
     with pytest.raises(SystemExit, match="--force"):
         module.main()
     assert (tmp_path / "domain_randomization_distilled.json").read_bytes() == before
+    # --force again: the same checkpoint file on the same episodes keeps its rows, measured nothing again
+    monkeypatch.setattr(module, "measure", lambda *a: pytest.fail("measured a checkpoint it had measured"))
+    monkeypatch.setattr(sys, "argv", argv + ["--force"])
+    module.main()
+    again = json.loads((tmp_path / "domain_randomization_distilled.json").read_text())
+    assert again["arms"]["r60p30"]["0"]["rows"] == rows and again["arms"]["r60p30"]["0"]["sha256"]
