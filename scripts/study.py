@@ -422,7 +422,10 @@ def seed_rows(folders: list[tuple[str, str, Path]]) -> list[str]:
         coll = [c["distance"]["steps_101_200"]["median"] for s in seeds if (c := load(f"s{s}-collected.json"))]
         push = [p["steady_error_push_0.5umax_x_m"] for s in seeds if (p := load(f"s{s}-push.json"))]
         costs = [r for s in seeds if (r := load(f"s{s}-train.json"))]
-        walls = [r.get("wall_s") or r.get("seconds") for r in costs]  # the whole run, else the warm start's
+        # the whole run, else the warm start's; a clone's RL stage (one update) is its closing line's "done", so
+        # its cost is the warm start's plus that
+        walls = [(r.get("seconds") or 0) + (r.get("wall_s") or 0) if (r.get("rl_frames") or 0) < 100_000
+                 else r.get("wall_s") or r.get("seconds") for r in costs]
         walls = [w for w in walls if w]
         span = lambda v, unit=1.0, f="{:.3f}": (f"{f.format(statistics.median(v) * unit)} "
                                                 f"({f.format(min(v) * unit)}-{f.format(max(v) * unit)})") if v else "-"
