@@ -517,3 +517,21 @@ def test_study_wall_clock_of_a_clone_without_rl_frames_is_unknown_not_a_division
     assert study.wall_clock(tmp_path) is None
     (tmp_path / "train.log").write_text("[2026-12-23 19:00:00,000] [train] done: 1,000 frames (500 frames/s), m\n")
     assert study.wall_clock(tmp_path) == 2.0
+
+
+def test_study_table_counts_a_clones_warm_start_in_its_wall_clock_and_a_fine_tunings_rl_stage(tmp_path):
+    import json
+
+    study = _study()
+    metrics = {"distance": {"steps_101_200": {"median": 0.1}}, "converged_radius": {"median": 0.3},
+               "median_ratio_to_oracle": 2.0, "return_mean": -48.0}
+    costs = {"clone": {"seconds": 6000.0, "rl_frames": 1280, "wall_s": 0.4},   # "done: 1,280 frames": one update
+             "finetune": {"seconds": 6000.0, "rl_frames": 1_000_960, "wall_s": 500.0}}  # the clone's seconds inherited
+    folders = []
+    for name, cost in costs.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "s0.json").write_text(json.dumps(metrics))
+        (tmp_path / name / "s0-train.json").write_text(json.dumps(cost))
+        folders.append(("large", name, tmp_path / name))
+    clone, finetune = study.seed_rows(folders)
+    assert clone.rstrip(" |").endswith("6000 s") and finetune.rstrip(" |").endswith("500 s")
