@@ -251,7 +251,7 @@ def figures(view: dict, out_root: Path) -> list[Path]:
     seeds, and the 3-D trajectories of the shipped seed (Fig. 6, 8): plotting.py's own functions."""
     import numpy as np
 
-    from dobnet_trl import plotting
+    from dobnet_trl.evaluation import plotting  # the figures (dobnet_trl.plotting is the command line)
     from dobnet_trl.config import compose
     from dobnet_trl.evaluation.runs import RunRecord
 
