@@ -34,14 +34,7 @@ TEST_POINTS = [("nominal", None), ("mass_scale", 1.3), ("drag_scale", 0.7), ("th
                ("position_noise", 0.05), ("delay_steps", 2)]
 
 
-def file_sha256(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def earlier_rows(previous: dict, name: str, seed: int, ckpt: Path, sha: str, episodes: int, eval_seed: int
-                 ) -> dict | None:
+def earlier_rows(previous: dict, name: str, seed: int, sha: str, episodes: int, eval_seed: int) -> dict | None:
     """The rows an earlier run of this script measured for the same checkpoint file on the same episodes."""
     if previous.get("episodes") != episodes or previous.get("seed") != eval_seed:
         return None
@@ -159,15 +152,19 @@ def main() -> None:
     previous = json.loads(json_out.read_text()) if json_out.is_file() else {}
     results: dict = {"frames": args.frames, "episodes": args.episodes, "seed": args.seed, "arms": {}}
     if args.distilled:
+        import hashlib
+        import io
+
         import torch
 
         results["distilled"] = True
         for name in args.distilled:
             for seed in args.seeds:
                 ckpt = distilled_checkpoint(name, seed)
-                frames = int(torch.load(ckpt, map_location="cpu", weights_only=True)["frames"])
-                sha = file_sha256(ckpt)
-                rows = earlier_rows(previous, name, seed, ckpt, sha, args.episodes, args.seed)
+                data = ckpt.read_bytes()  # read once: its hash and its frames
+                sha = hashlib.sha256(data).hexdigest()
+                frames = int(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)["frames"])
+                rows = earlier_rows(previous, name, seed, sha, args.episodes, args.seed)
                 print(f"[dr] {name} s{seed}: {ckpt}{' (measured before: its rows kept)' if rows else ''}", flush=True)
                 results["arms"].setdefault(name, {})[str(seed)] = {
                     "checkpoint": str(ckpt.relative_to(REPO)), "frames": frames, "sha256": sha,
