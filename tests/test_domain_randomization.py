@@ -133,6 +133,11 @@ def test_a_nominal_fraction_keeps_that_share_of_vehicles_and_sensors_exact_and_z
     for a, b in zip(plain._draw(50), zero._draw(50)):
         assert torch.equal(a, b)
     assert torch.equal(sensors._draw(0)[0], plain._draw(0)[0])  # empty draws: no error
+    for bad in (-0.1, 1.5):  # built directly (no config check before): refused all the same
+        with pytest.raises(ValueError, match=r"nominal_fraction must be in \[0, 1\]"):
+            RandomizedSensors(0.05, 0.2, max_delay=3, seed=1, nominal_fraction=bad)
+        with pytest.raises(ValueError, match=r"nominal_fraction must be in \[0, 1\]"):
+            _bare_env(2).set_vehicle_randomization([0.5, 2.0], [1, 1], [1, 1], seed=0, nominal_fraction=bad)
     # all nominal: apply_domain_randomization adds nothing, the env is the plain one
     cfg = compose(["+method=a2c", "env.num_envs=2", "train.domain_randomization.position_noise=0.05",
                    "train.domain_randomization.nominal_fraction=1.0"])

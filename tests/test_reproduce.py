@@ -132,6 +132,41 @@ def test_interrupted_seed_is_resumed_finished_seed_skipped(rp, sandbox):
     assert jobs["single"].sweep_dir == gdir.parent and jobs["single"].subdir == "${method.name}-${disturbance.name}/s${seed}"
 
 
+def test_an_interrupted_population_resumes_as_one_process(rp, sandbox):
+    """All learners of pop-s0_1_2 stopped at one frame count: one resume of the population folder (as the
+    population trained), not three processes; a learner at other frames sends the group back to one by one."""
+    args = rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "5000"])
+    from dobnet_trl.config import compose
+
+    gdir = rp.group_dir(args, "a2c", "large", int(compose(["+method=a2c"]).env.num_envs))
+    pop = gdir / "pop-s0_1_2"
+    for k in range(3):
+        (pop / f"learner_{k}").mkdir(parents=True)
+        (pop / f"learner_{k}" / "checkpoint_000000002000.pt").write_bytes(b"x")
+    group = rp.plan(args)[0]
+    assert [s.status for s in group.seeds] == ["partial"] * 3
+    assert len(group.tasks) == 1
+    task = group.tasks[0]
+    assert task.kind == "resume" and task.seeds == [0, 1, 2] and task.frames_left == 3000
+    assert f"train.resume={pop}" in task.cmd and not any(c.startswith("train.learners") for c in task.cmd)
+    (job,) = rp.launch_jobs([group])
+    assert job.overrides["train.resume"] == str(pop) and job.subdir == "${train.resume}"
+    assert job.sweep_dir == gdir.parent
+    # the estimate counts three learners' frames for the one process
+    speeds = {"a2c": [(16, 1000.0), (64, 1000.0)]}
+    assert rp.task_seconds(task, speeds, 1.0) == pytest.approx(3 * 3000 / 1000.0)
+    # one learner further on (a kill during the three writes): each resumes from its own latest, one by one
+    (pop / "learner_2" / "checkpoint_000000004000.pt").write_bytes(b"x")
+    tasks = rp.plan(args)[0].tasks
+    assert [(t.kind, t.seeds, t.frames_left) for t in tasks] == [("resume", [0], 3000), ("resume", [1], 3000),
+                                                                  ("resume", [2], 1000)]
+    # and --one-process-per-seed keeps them apart too
+    (pop / "learner_2" / "checkpoint_000000004000.pt").unlink()
+    apart = rp.plan(rp.parse_args(["--methods", "a2c", "--scenarios", "large", "--frames", "5000",
+                                   "--one-process-per-seed"]))[0]
+    assert [t.seeds for t in apart.tasks] == [[0], [1], [2]]
+
+
 @pytest.mark.parametrize("argv", [["--methods", "rise"], ["--scenarios", "collected"], ["--jobs", "0"],
                                   ["--seeds", "1", "1"], ["--recipe", "nope"], ["--frames", "-5"],
                                   ["--dry-run", "--report-only"], ["--no-train", "--dry-run"],
@@ -500,3 +535,108 @@ def test_a_partial_report_keeps_a_full_reproductions_claims_page(rp, tmp_path):
     page.write_text(text)
     assert not rp.claims_from_shipped_models(page)
     assert page.read_text() == text
+
+
+def test_evaluations_are_reused_and_a_record_without_its_arrays_is_kept(rp, sandbox, monkeypatch):
+    """evaluate_finals evaluates each final and classical method once; a JSON whose .npz is gone (the arrays are
+    not in git) gets its arrays back and keeps its bytes, unless the numbers moved beyond float32 noise."""
+    import numpy as np
+
+    from dobnet_trl.evaluation import evaluate as ev_module
+
+    ckpt = sandbox / "final.pt"
+    ckpt.write_bytes(b"checkpoint")
+    sha = hashlib_sha(ckpt)
+    value = {"d": 0.1234567}
+    calls, shas = [], {}
+
+    def fake_run_evaluation(cfg, quiet=False):
+        out = Path(cfg.out)
+        from dobnet_trl.evaluation.compare import realisation_sha256
+
+        if cfg.disturbance.name not in shas:  # as evaluate records it (computed once: it generates 100 episodes)
+            shas[cfg.disturbance.name] = realisation_sha256(cfg)
+        record = {"method": cfg.method.name, "disturbance": cfg.disturbance.name, "episodes": 100, "seed": 1000,
+                  "realisation_sha256": shas[cfg.disturbance.name],
+                  "distance": {"steps_101_200": {"median": value["d"]}}}
+        if cfg.get("checkpoint"):
+            record["checkpoint_sha256"] = sha
+        out.write_text(json.dumps(record))
+        np.savez(out.with_suffix(".npz"), position=np.zeros((1, 2, 3)))
+        calls.append(out.name)
+        return record
+
+    monkeypatch.setattr(ev_module, "run_evaluation", fake_run_evaluation)
+    from dobnet_trl.reproduce import evaluation as reproduce_evaluation
+
+    monkeypatch.setattr(reproduce_evaluation, "CLASSICAL", ["rise"])  # one classical method: each compose costs
+    out_root = sandbox / "results" / "reproduce" / "t"
+    finals = {("a2c", "small"): {0: {"checkpoint": str(ckpt)}}}
+    rp.evaluate_finals(finals, out_root)
+    assert sorted(calls) == ["a2c-s0.json", "rise.json"]
+    record = out_root / "evals" / "small" / "a2c-s0.json"
+    before = record.read_bytes()
+    calls.clear()
+    rp.evaluate_finals(finals, out_root)
+    assert calls == []  # everything reused
+    record.with_suffix(".npz").unlink()
+    value["d"] = 0.1234567 + 1e-9  # float32 noise of a re-run
+    rp.evaluate_finals(finals, out_root)
+    assert len(calls) == 1 and record.read_bytes() == before and record.with_suffix(".npz").is_file()
+    assert sorted(p.name for p in record.parent.iterdir()) == sorted(
+        ["a2c-s0.json", "a2c-s0.npz", "classical"])  # no side file left
+    record.with_suffix(".npz").unlink()
+    value["d"] = 0.2  # a real change: the new record replaces the old
+    rp.evaluate_finals(finals, out_root)
+    assert json.loads(record.read_text())["distance"]["steps_101_200"]["median"] == 0.2
+    assert sorted(p.name for p in record.parent.iterdir()) == sorted(["a2c-s0.json", "a2c-s0.npz", "classical"])
+
+
+def hashlib_sha(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_the_report_figures_use_the_figure_module():
+    # reproduce's figures once imported dobnet_trl.plotting (the command line since the package split) and crashed
+    # at the end of a whole reproduction: the names figures() reads must be the figure module's
+    import inspect
+
+    from dobnet_trl.evaluation import plotting
+
+    source = inspect.getsource(R_report().figures)
+    used = set(re.findall(r"plotting\.(\w+)", source)) - {"py"}  # "plotting.py" in its docstring
+    assert used >= {"LABELS", "run_curves", "distance_boxplot", "trajectories_3d"}
+    assert all(hasattr(plotting, name) for name in used), sorted(n for n in used if not hasattr(plotting, n))
+
+
+def R_report():
+    from dobnet_trl.reproduce import report
+
+    return report
+
+
+@pytest.mark.heavy  # renders four figures (~5 s)
+def test_the_report_draws_curves_boxplots_and_trajectories(sandbox):
+    import numpy as np
+
+    report = R_report()
+    out_root = sandbox / "results" / "reproduce" / "t"
+    (out_root / "curves").mkdir(parents=True)
+    for seed in (0, 1):
+        np.savetxt(out_root / "curves" / f"a2c-small-s{seed}.csv", np.c_[np.arange(1, 6) * 1000.0,
+                                                                           -np.arange(50.0, 25.0, -5) - seed],
+                   delimiter=",")
+    (out_root / "training.json").write_text(json.dumps({"small": {"a2c": {"chosen_seed": 1}}}))
+    rng = np.random.default_rng(0)
+    evals = out_root / "evals" / "small"
+    (evals / "classical").mkdir(parents=True)
+    for name in ("a2c-s0", "a2c-s1", "classical/rise"):
+        position = 0.1 * rng.standard_normal((4, 200, 3))
+        np.savez(evals / f"{name}.npz", position=position, action=np.zeros((4, 200, 3)),
+                 disturbance=np.zeros((4, 200, 3)), initial_position=position[:, 0], reward=np.zeros((4, 200)))
+    made = report.figures({"metrics": {"small": {"a2c": {}, "rise": {}}}}, out_root)
+    names = sorted(p.name for p in made)
+    assert names == ["small_distance_boxplot.png", "small_trajectories_3d.png", "training_reward.png"]
+    assert all((out_root / n).stat().st_size > 1000 for n in names)

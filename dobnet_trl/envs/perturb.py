@@ -189,6 +189,8 @@ class RandomizedSensors(Transform):
     def __init__(self, max_position_noise: float, max_velocity_noise: float, max_delay: int, seed: int,
                  nominal_fraction: float = 0.0):
         super().__init__(in_keys=["observation"], out_keys=["observation"])
+        if not 0.0 <= float(nominal_fraction) <= 1.0:  # the config is checked before; a direct user is not
+            raise ValueError(f"nominal_fraction must be in [0, 1], got {nominal_fraction!r}")
         self.max_delay = int(max_delay)
         self.nominal_fraction = float(nominal_fraction)
         self.max_std = torch.tensor([float(max_position_noise), float(max_velocity_noise)])

@@ -36,18 +36,33 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
                                     "realisation_sha256": shas[ev]}
         if ckpt is not None:
             expected["checkpoint_sha256"] = hashlib.sha256(Path(ckpt).read_bytes()).hexdigest()
-        if out.is_file() and out.with_suffix(".npz").is_file() and not stale_reasons(json.loads(out.read_text()),
-                                                                                     expected):
+        fresh = out.is_file() and not stale_reasons(json.loads(out.read_text()), expected)
+        if fresh and out.with_suffix(".npz").is_file():
             continue
+        # A fresh record without its arrays (they are not in git: a fresh clone, or evaluated in another checkout)
+        # is evaluated again for the figures' arrays into a side file; the record is kept unless the numbers moved
+        # by more than float32 noise (then the new one replaces it, said so).
+        target = out.with_name(f".{out.stem}.rerun.json") if fresh else out
         oracle = REPO / "results" / ev / "trajopt.json"
-        overrides = [f"+method={method}", f"disturbance={ev}", *EVALUATION, f"out={out}", "overwrite=true"]
+        overrides = [f"+method={method}", f"disturbance={ev}", *EVALUATION, f"out={target}", "overwrite=true"]
         overrides += [f"oracle={oracle}"] if method != "trajopt" else []
         overrides += [f"checkpoint={ckpt}"] if ckpt else []
         out.parent.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(1000)  # as compare does before each method
         metrics = run_evaluation(compose(overrides, config_name="evaluate"), quiet=True)
+        d_new = metrics["distance"]["steps_101_200"]["median"]
+        note = ""
+        if fresh:
+            d_old = json.loads(out.read_text())["distance"]["steps_101_200"]["median"]
+            target.with_suffix(".npz").replace(out.with_suffix(".npz"))
+            if abs(d_new - d_old) <= 1e-6 + 1e-5 * abs(d_old):
+                target.unlink()
+                note = " (its record kept: the arrays only were missing)"
+            else:
+                target.replace(out)
+                note = f" (the record had {d_old:.6f} m: replaced)"
         print(f"[reproduce] evaluated {method}{'' if seed is None else f' s{seed}'} on {ev}: median d 101-200 "
-              f"{metrics['distance']['steps_101_200']['median']:.3f} m -> {rel(out)}", flush=True)
+              f"{d_new:.3f} m -> {rel(out)}{note}", flush=True)
 
 
 # The constant-push test (dobnet_trl.evaluate.constant_push_error): 0.5 x u_max on x, 16 episodes, seed 1000

@@ -1,6 +1,6 @@
 """The plan: every (method, scenario) of an invocation, its seeds' states (read from file names and markers only,
-no torch) and the training tasks that complete them: a finished seed is skipped, an interrupted one resumed alone
-(train.resume), the missing ones of a group train as one population process (train.learners=K) where the recipe
+no torch) and the training tasks that complete them: a finished seed is skipped, an interrupted one resumed
+(train.resume; an interrupted population's learners as that one process), the missing ones of a group train as one population process (train.learners=K) where the recipe
 allows it, else one process per seed. launch_jobs turns the tasks into hydra multirun jobs (launch.py)."""
 
 from __future__ import annotations
@@ -65,6 +65,26 @@ def locate(group: Path, seed: int, frames: int) -> SeedState:
     return best
 
 
+def resumable_populations(partial: list[SeedState]) -> list[tuple[Path, list[int], int]]:
+    """The population folders whose every learner is one of these partial seeds, at one frame count: each resumes
+    as one process (train.resume=<pop folder>, docs/guide/population.md), K learners for the price of one
+    process's overhead, as it first trained. (pop folder, its seeds, frames reached). A population with a learner
+    that finished, was not asked for, or stands at other frames (a kill during the K writes: the resume would take
+    the latest common checkpoint and lose the rest) resumes learner by learner instead."""
+    by_pop: dict[Path, list[SeedState]] = {}
+    for st in partial:
+        if st.folder is not None and re.fullmatch(r"learner_\d+", st.folder.name):
+            by_pop.setdefault(st.folder.parent, []).append(st)
+    found = []
+    for pop, members in by_pop.items():
+        seeds = [int(s) for s in pop.name[len("pop-s"):].split("_")] if pop.name.startswith("pop-s") else []
+        expected = [pop / f"learner_{k}" for k in range(len(seeds))]
+        if (len(members) > 1 and sorted(st.folder for st in members) == sorted(expected)
+                and len({st.frames for st in members}) == 1 and not (pop / f"learner_{len(seeds)}").exists()):
+            found.append((pop, seeds, members[0].frames))
+    return found
+
+
 def common_overrides(args: argparse.Namespace) -> list[str]:
     """The overrides every training task of the invocation shares: the recipe, csv logging, the frames."""
     envs = [f"env.num_envs={args.envs}"] if args.envs else []
@@ -110,8 +130,13 @@ def plan(args: argparse.Namespace) -> list[Group]:
                 return Task(kind, method, scenario, seeds, folder, frames_left, num_envs, keys,
                             train_command(keys, folder, args))
 
-            for st in states:
-                if st.status == "partial":  # resumed alone: a population cannot resume (docs/guide/population.md)
+            partial = [st for st in states if st.status == "partial"]
+            whole = [] if getattr(args, "one_process_per_seed", False) else resumable_populations(partial)
+            for pop, seeds, frames_done in whole:  # one process continues all K learners in place
+                tasks.append(task("resume", seeds, pop, args.frames - frames_done, {"train.resume": str(pop)}))
+            in_whole = {s for _, seeds, _ in whole for s in seeds}
+            for st in partial:
+                if st.seed not in in_whole:  # resumed alone, as an ordinary run continues
                     # the seed (and every other key) is the checkpoint's: the resume gives its folder only
                     tasks.append(task("resume", [st.seed], st.folder, args.frames - st.frames,
                                       {"train.resume": str(st.folder)}))
