@@ -5,6 +5,7 @@ simulator information appears only where the deployed actor never reads it: the 
 preview and the auxiliary disturbance loss's target (train.aux_disturbance_coeff).
 
     python scripts/rl_study.py run --arms stable precaux_nr --seeds 0 1 --frames 8000000 --jobs 2
+    python scripts/rl_study.py run --arms stable_obs_push --seeds 0 1 --frames 50000000 --population
     python scripts/rl_study.py evaluate      # every checkpoint on held-out episodes, the chosen ones on seed 1000
     python scripts/rl_study.py table         # results/study/rl/table.md
 
@@ -12,7 +13,7 @@ Checkpoints are chosen on held-out episodes (seed 2000, 50 episodes: never the c
 chosen and the final checkpoint are then measured as the comparison measures every method (100 episodes, seed
 1000), on the measured records (`collected`) and under a constant 0.5 u_max push. The runs are hydra multiruns of
 dobnet_trl.train (joblib, `--jobs` at a time; `--launcher submitit_slurm` on a cluster). Runs go to
-runs/rl-study/<arm>/s<seed>/ (not in git; --output-root DIR: under DIR); evaluations to
+runs/rl-study/<arm>/s<seed>/ (or pop-s<seeds>/learner_k/; not in git; --output-root DIR: under DIR); evaluations to
 results/study/rl/evals/<arm>-s<seed>.json.
 """
 
@@ -122,10 +123,37 @@ ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scal
                        "train.domain_randomization.position_noise": "0.07",
                        "train.domain_randomization.velocity_noise": "0.05",
                        "train.domain_randomization.delay_steps": "3"}
+# paper_stable from scratch with the fine-tuning's precision aids (ftc_push: distance term 3, constant pushes
+# U(-0.5, 0.5) u_max) and fixed input scales near the observations' std under `large` (positions 0.25-0.32 m,
+# velocities 0.16-0.24 m/s, measured on RISE's and paper_stable's episodes): SB3's PPO normalises its inputs, ours
+# read metres, so a 5 cm error moves the first layer 3-5x less than a normalised input would
+ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
+                           "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 
 
 def run_dir(arm: str, seed: int) -> Path:
     return RUNS / arm / f"s{seed}"
+
+
+def population_dir(arm: str, seeds: list[int]) -> Path:
+    """An arm's seeds trained as one population process (--population): learner k in learner_k/."""
+    return RUNS / arm / ("pop-s" + "_".join(map(str, seeds)))
+
+
+def seed_folders() -> list[tuple[Path, str, int]]:
+    """Every run folder with its arm and seed: runs/rl-study/<arm>/s<seed>/ and a population's learner_k/ (the k-th
+    seed of its pop-s<seeds> name); screens under _screens/<arm>/."""
+    found = []
+    for root in (RUNS, RUNS / "_screens"):
+        for folder in sorted(root.glob("*/s*")):
+            if folder.is_dir() and folder.name[1:].isdigit():
+                found.append((folder, folder.parent.name, int(folder.name[1:])))
+        for pop in sorted(root.glob("*/pop-s*")):
+            seeds = pop.name[len("pop-s"):].split("_")
+            for k, seed in enumerate(seeds):
+                if (pop / f"learner_{k}").is_dir() and seed.isdigit():
+                    found.append((pop / f"learner_{k}", pop.parent.name, int(seed)))
+    return found
 
 
 def arm_overrides(arm: str, seed: int, frames: int) -> dict[str, str]:
@@ -134,13 +162,22 @@ def arm_overrides(arm: str, seed: int, frames: int) -> dict[str, str]:
             "seed": str(seed)}
 
 
-def launch_jobs(arms: list[str], seeds: list[int], frames: int) -> list:
+def launch_jobs(arms: list[str], seeds: list[int], frames: int, population: bool = False) -> list:
     """The unfinished runs as hydra multirun jobs (dobnet_trl/reproduce/launch.py): runs/rl-study/<arm>/ the sweep
-    folder, s<seed> the subdir; an interrupted run resumes in its folder."""
+    folder, s<seed> (or, with `population`, pop-s<seeds>) the subdir; an interrupted run resumes in its folder."""
     from dobnet_trl.reproduce.launch import folder_job
 
     jobs = []
     for arm in arms:
+        if population and len(seeds) > 1:  # K learners in one process: each an ordinary run's equal, cheaper
+            folder = population_dir(arm, seeds)
+            if all((folder / f"learner_{k}" / "final.pt").is_file() for k in range(len(seeds))):
+                print(f"[rl-study] {arm} {folder.name}: finished, skipped", flush=True)
+                continue
+            keys = {**arm_overrides(arm, seeds[0], frames), "train.learners": str(len(seeds)),
+                    "train.learners_seeds": "[" + ",".join(map(str, seeds)) + "]"}
+            jobs.append(folder_job(keys, folder, f"{arm} {folder.name}"))
+            continue
         for seed in seeds:
             if (run_dir(arm, seed) / "final.pt").is_file():
                 print(f"[rl-study] {arm} s{seed}: finished, skipped", flush=True)
@@ -155,7 +192,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     unknown = [a for a in args.arms if a not in ARMS]
     if unknown:
         sys.exit(f"unknown arm(s) {unknown}; arms: {', '.join(ARMS)}")
-    if failures := run_options(launch_jobs(args.arms, args.seeds, args.frames), args, "rl-study"):
+    if failures := run_options(launch_jobs(args.arms, args.seeds, args.frames, args.population), args, "rl-study"):
         sys.exit("[rl-study] " + "; ".join(failures))
 
 
@@ -170,6 +207,8 @@ def _started(folder: Path) -> float | None:
     from datetime import datetime, timezone
 
     log = folder / "train.log"
+    if not log.is_file():  # a population's learner_k/: the process's log is its parent's
+        log = folder.parent / "train.log"
     if not log.is_file():
         return None
     try:
@@ -217,13 +256,13 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from dobnet_trl import files
 
     (RESULTS / "evals").mkdir(parents=True, exist_ok=True)
-    for folder in sorted(RUNS.glob("*/s*")) + sorted(RUNS.glob("_screens/*/s*")):
-        if not folder.is_dir() or (args.arms and folder.parent.name not in args.arms):
+    for folder, arm, seed in seed_folders():
+        if args.arms and arm not in args.arms:
             continue
-        out = RESULTS / "evals" / f"{folder.parent.name}-{folder.name}.json"
+        out = RESULTS / "evals" / f"{arm}-s{seed}.json"
         record = json.loads(out.read_text()) if out.is_file() else {}
-        record["arm"], record["seed"] = folder.parent.name, int(folder.name[1:])
-        record["overrides"] = ARMS.get(folder.parent.name)
+        record["arm"], record["seed"] = arm, seed
+        record["overrides"] = ARMS.get(arm)
         wall = folder / "train.log"
         if wall.is_file():
             record["train_log_bytes"] = wall.stat().st_size
@@ -308,6 +347,9 @@ def main() -> None:
     run.add_argument("--arms", nargs="+", required=True)
     run.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     run.add_argument("--frames", type=int, default=5_000_000)
+    run.add_argument("--population", action="store_true",
+                     help="each arm's seeds as one population process (train.learners=K: runs/rl-study/<arm>/"
+                          "pop-s<seeds>/learner_k/), K learners for about one process's cost per frame")
     add_options(run, jobs_default=2)
     ev = sub.add_parser("evaluate", help="evaluate every run folder's checkpoints")
     ev.add_argument("--arms", nargs="*")

@@ -133,6 +133,33 @@ def test_study_scripts_build_their_multiruns(tmp_path, monkeypatch):
     assert launch.Job(stability, tmp_path / "pop", tmp_path, "pop").subdir == "pop"
 
 
+def test_rl_study_trains_an_arms_seeds_as_one_population_and_finds_its_learners(tmp_path, monkeypatch):
+    rl = _script("rl_study")
+    monkeypatch.setattr(rl, "RUNS", tmp_path / "rl")
+    (job,) = rl.launch_jobs(["stable"], [0, 1], 1000, population=True)
+    pop = tmp_path / "rl" / "stable" / "pop-s0_1"
+    assert job.folder == pop and job.subdir == "pop-s0_1" and job.sweep_dir == pop.parent
+    assert job.overrides["train.learners"] == "2" and job.overrides["train.learners_seeds"] == "[0,1]"
+    assert job.overrides["seed"] == "0" and "train.resume" not in job.overrides
+    # interrupted: the population resumes in place, its K and seeds the checkpoints'
+    for k in range(2):
+        (pop / f"learner_{k}").mkdir(parents=True)
+        (pop / f"learner_{k}" / "checkpoint_000000000640.pt").write_bytes(b"x")
+    (job,) = rl.launch_jobs(["stable"], [0, 1], 1000, population=True)
+    assert job.overrides["train.resume"] == str(pop) and job.subdir == "${train.resume}"
+    assert not {"seed", "train.learners", "train.learners_seeds"} & set(job.overrides)
+    # the evaluation finds each learner as its seed (and the ordinary runs beside)
+    (tmp_path / "rl" / "parity" / "s3").mkdir(parents=True)
+    found = [(f.relative_to(tmp_path / "rl"), arm, seed) for f, arm, seed in rl.seed_folders()]
+    assert found == [(Path("parity/s3"), "parity", 3), (Path("stable/pop-s0_1/learner_0"), "stable", 0),
+                     (Path("stable/pop-s0_1/learner_1"), "stable", 1)]
+    (pop / "train.log").write_text("[2026-12-23 10:00:00,000] start\n")
+    assert rl._started(pop / "learner_1") is not None  # the process's log, one folder up
+    for k in range(2):
+        (pop / f"learner_{k}" / "final.pt").write_bytes(b"x")
+    assert rl.launch_jobs(["stable"], [0, 1], 1000, population=True) == []  # finished: skipped
+
+
 # ------------------------------------------------------------------------------------------------ heavy: real runs
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
 

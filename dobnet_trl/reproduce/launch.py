@@ -140,9 +140,13 @@ def run(jobs: list[Job], common: list[str], launcher: str = "joblib", parallel: 
 def folder_job(keys: dict[str, str], folder: Path, label: str) -> Job:
     """A run that must land in `folder` (its parent the sweep folder; its name the subdir, `s${seed}` where it is
     that), resumed in place where it holds checkpoints (an interrupted run, or a finished one extended to a larger
-    budget: train.resume=<folder>, the seed then the checkpoint's)."""
-    if any(folder.glob("checkpoint_*.pt")) or (folder / "final.pt").is_file():
-        keys = {**{k: v for k, v in keys.items() if k != "seed"}, "train.resume": str(folder)}
+    budget: train.resume=<folder>, the seed then the checkpoint's). A population's folder (train.learners=K) holds
+    its checkpoints in learner_k/: it resumes as the population, train.resume=<folder> (its K and seeds then the
+    checkpoints')."""
+    population = [folder / "learner_0"] if "train.learners" in keys else []
+    if any(any(f.glob("checkpoint_*.pt")) or (f / "final.pt").is_file() for f in [folder, *population]):
+        dropped = ("seed", "train.learners", "train.learners_seeds")
+        keys = {**{k: v for k, v in keys.items() if k not in dropped}, "train.resume": str(folder)}
         return Job(keys, folder, folder.parent, "${train.resume}", label + " (resumed)")
     return Job(keys, folder, folder.parent, "s${seed}" if folder.name == f"s{keys.get('seed')}" else folder.name,
                label)
