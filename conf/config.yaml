@@ -75,6 +75,13 @@ train:
   # as much for 0.2 -> 0.1 m as for 1.1 -> 1.0 m, which is what the reported distance measures. Logged returns
   # and every evaluation keep the paper's reward. 0: the paper's reward.
   distance_reward: 0.0
+  # Training-only precision term: the critic's targets also use r - precision_reward x (1 - exp(-|q_{t+1} -
+  # q_target| / precision_scale)): about linear within precision_scale (m) of the target and flat beyond, so it
+  # pays for the share of steps held close (the reported metric is a median distance), not for the far peaks the
+  # quadratic cost already pays for. A cost, never a bonus: with env.terminate_distance an episode cut short
+  # forgoes no reward for it. 0: off.
+  precision_reward: 0.0
+  precision_scale: 0.1
   # Training-only constant push: the training episodes' disturbances carry a constant offset per episode and axis,
   # U(-b, b) x u_max (disturbance.bias, set for the training env only; evaluations keep their scenario). A policy
   # that never met a steady push keeps a steady offset under one (the paper's sinusoids average to zero).

@@ -108,6 +108,8 @@ class TrainConfig:
     ppo_clip: float = 0.2
     desired_kl: Optional[float] = None
     distance_reward: float = 0.0
+    precision_reward: float = 0.0
+    precision_scale: float = 0.1
     disturbance_bias: float = 0.0
     domain_randomization: DomainRandomizationConfig = field(default_factory=DomainRandomizationConfig)
     aux_disturbance_coeff: float = 0.0

@@ -127,6 +127,10 @@ ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scal
 # U(-0.5, 0.5) u_max) and fixed input scales near the observations' std under `large` (positions 0.25-0.32 m,
 # velocities 0.16-0.24 m/s, measured on RISE's and paper_stable's episodes): SB3's PPO normalises its inputs, ours
 # read metres, so a 5 cm error moves the first layer 3-5x less than a normalised input would
+# ftc_push with the precision term (train.precision_reward: 1 - exp(-|e| / 0.1 m)) in place of the linear distance
+# term: near the target its slope (20 per m at 0, 12 at 5 cm) is 4-7x the linear term's 3, beyond 0.3 m it is flat
+ARMS["ftc_push_exp"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "0.0", "train.precision_reward": "2.0",
+                        "train.precision_scale": "0.1", "train.disturbance_bias": "0.5", "train.lr": "3.5e-4"}
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 

@@ -3,10 +3,12 @@ embedding, and the KL-adaptive PPO learning rate (conf/config.yaml, docs/guide/t
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from dobnet_trl.checkpoints import TrainingError, load_checkpoint, make_method_env, make_models
 from dobnet_trl.config import compose
@@ -41,6 +43,25 @@ def test_distance_reward_subtracts_the_distance_to_the_target_then_scales():
     distance = data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
     shape_rewards(cfg, data)
     torch.testing.assert_close(data["next", "reward"], (reward - 0.5 * distance) * 0.1)
+
+
+def test_precision_reward_costs_one_minus_exp_of_the_distance_over_its_scale():
+    cfg = compose(["+method=a2c", *TINY, "train.distance_reward=0.5", "train.precision_reward=2.0",
+                   "train.precision_scale=0.05"])
+    _, _, _, data = _rollout(cfg)
+    reward = data["next", "reward"].clone()
+    distance = data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+    shape_rewards(cfg, data)
+    torch.testing.assert_close(data["next", "reward"],
+                               reward - 0.5 * distance - 2.0 * (1 - torch.exp(-distance / 0.05)))
+    # the term's shape: 0 on the target, c (1 - 1/e) at one scale, bounded by c far away; never a bonus
+    cfg = compose(["+method=a2c", *TINY, "train.precision_reward=1.0", "train.precision_scale=0.1"])
+    observation = torch.zeros(1, 3, 6)
+    observation[0, 1, 0], observation[0, 2, 0] = 0.1, 50.0
+    td = TensorDict({"next": {"reward": torch.zeros(1, 3, 1), "observation": observation}}, batch_size=[1, 3])
+    shape_rewards(cfg, td)
+    torch.testing.assert_close(td["next", "reward"].flatten(),
+                               torch.tensor([0.0, -(1 - math.exp(-1.0)), -1.0]))
 
 
 def test_without_a_distance_reward_the_rewards_are_the_envs():
@@ -153,6 +174,8 @@ def test_training_with_every_option_logs_and_resumes_bit_for_bit(tmp_path):
     (["+method=dobnet_n64", "train.desired_kl=0.01", "train.lr_schedule=linear"], "train.lr_schedule=constant"),
     (["+method=dobnet_n64", "train.desired_kl=0"], "must be null"),
     (["+method=dobnet_n64", "train.distance_reward=-1"], "must be >= 0"),
+    (["+method=dobnet_n64", "train.precision_reward=-1"], "train.precision_reward must be >= 0"),
+    (["+method=dobnet_n64", "train.precision_scale=0"], "train.precision_scale must be > 0"),
     (["+method=dobnet_n64", "train.aux_disturbance_coeff=1.0", "train.learners=2"], "does not support"),
 ])
 def test_bad_rl_options_are_refused_with_their_name(tmp_path, overrides, message):

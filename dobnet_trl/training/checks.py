@@ -139,9 +139,12 @@ def _check_rates(t: DictConfig) -> None:
         raise TrainingError(f"train.gae_lambda must be in [0, 1] (1: the paper's k-step returns), got {lmbda}")
     for lr in dict.fromkeys(number("lr", raw) for raw in learner_learning_rates(t)):
         _check_lr(lr)
-    for key in ("distance_reward", "aux_disturbance_coeff", "disturbance_bias"):
+    for key in ("distance_reward", "precision_reward", "aux_disturbance_coeff", "disturbance_bias"):
         if number(key, t.get(key, 0.0) or 0.0) < 0:
             raise TrainingError(f"train.{key} must be >= 0 (0: off), got {t.get(key)}")
+    if not number("precision_scale", t.get("precision_scale", 0.1)) > 0:
+        raise TrainingError(f"train.precision_scale must be > 0 (m: the precision term's width), got "
+                            f"{t.get('precision_scale')}")
     if not number("disturbance_bias", t.get("disturbance_bias", 0.0) or 0.0) <= 1:
         raise TrainingError(f"train.disturbance_bias must be in [0, 1] (a fraction of u_max), got {t.disturbance_bias}")
     if t.get("desired_kl") is not None:

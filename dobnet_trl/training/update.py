@@ -85,14 +85,21 @@ def zero_hidden_at_episode_starts(data: TensorDictBase, keys: list[str]) -> Tens
 def shape_rewards(cfg: DictConfig, data: TensorDictBase, normalizer: torch.nn.Module | None = None
                   ) -> TensorDictBase:
     """The rewards the critic's targets use: train.distance_reward adds -c |q_{t+1} - q_target| (m, the
-    observation's first three entries), train.normalize_return divides by the running std of the discounted
+    observation's first three entries), train.precision_reward -c (1 - exp(-|q_{t+1} - q_target| / s)) with s =
+    train.precision_scale, train.normalize_return divides by the running std of the discounted
     return (`normalizer`, updated with this batch first), then train.reward_scale scales. Training only: the
     env's reward, the logged episode returns and every evaluation stay the paper's. data: [envs, time]."""
     t = cfg.train
     reward = data["next", "reward"]
     distance_weight = float(t.get("distance_reward", 0.0) or 0.0)
-    if distance_weight:
-        reward = reward - distance_weight * data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+    precision_weight = float(t.get("precision_reward", 0.0) or 0.0)
+    if distance_weight or precision_weight:
+        distance = data["next", "observation"][..., :3].norm(dim=-1, keepdim=True)
+        if distance_weight:
+            reward = reward - distance_weight * distance
+        if precision_weight:
+            scale = float(t.get("precision_scale", 0.1))
+            reward = reward - precision_weight * (1.0 - torch.exp(-distance / scale))
     if normalizer is not None:
         reward = normalizer(reward, data["next", "done"])
     reward_scale = float(t.reward_scale)
