@@ -537,6 +537,7 @@ def test_a_partial_report_keeps_a_full_reproductions_claims_page(rp, tmp_path):
     assert page.read_text() == text
 
 
+@pytest.mark.heavy  # ~3 s of composes and realisation hashes
 def test_evaluations_are_reused_and_a_record_without_its_arrays_is_kept(rp, sandbox, monkeypatch):
     """evaluate_finals evaluates each final and classical method once; a JSON whose .npz is gone (the arrays are
     not in git) gets its arrays back and keeps its bytes, unless the numbers moved beyond float32 noise."""
