@@ -130,6 +130,10 @@ train:
   warm_start_critic_updates: 200   # first RL updates after a warm start: critic only (the actor keeps the clone)
   warm_start_from: null         # or a checkpoint: RL starts from its actor instead of a DAgger warm start
   warm_start_critic: false      # with warm_start_from an RL run's checkpoint: start from its critic too (fine-tuning)
+  # with warm_start_from: the actor's log std (thrust-limit units) from the start on, in place of the source's.
+  # An A2C run's std stays wide (paper_stable's seeds end at log std -0.5 on x, y and 0 on z: 0.6-1.0 u_max, its
+  # actor rate limits how fast the std moves); a fine-tuning for precision can start narrower. null: the source's.
+  warm_start_from_log_std: null
   # the actor's learning rate = train.lr x this (the critic's: train.lr). 0.05: the stabiliser the paper's 16-agent
   # A2C needs here (at 1 it collapsed, at 0.1 one seed swung 2x: docs/experiments/training-recipe-study.md). After a warm start
   # (preset=distill, warm_mpc) 0.1: at 1.0 PPO lost the clone (0.21 -> 0.70 m in 1.5 M frames on `large`)

@@ -130,6 +130,7 @@ class TrainConfig:
     warm_start_log_std: float = -2.0
     warm_start_critic_updates: int = 200
     warm_start_from: Optional[str] = None
+    warm_start_from_log_std: Optional[float] = None
     warm_start_critic: bool = False
     actor_lr_scale: float = 0.05
     checkpoint_every_frames: Optional[int] = 2_000_000

@@ -131,6 +131,9 @@ ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scal
 # term: near the target its slope (20 per m at 0, 12 at 5 cm) is 4-7x the linear term's 3, beyond 0.3 m it is flat
 ARMS["ftc_push_exp"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "0.0", "train.precision_reward": "2.0",
                         "train.precision_scale": "0.1", "train.disturbance_bias": "0.5", "train.lr": "3.5e-4"}
+# ftc_push from a narrower policy: the shipped seeds end at log std -0.5 / -0.5 / 0 (0.6-1.0 u_max of noise on
+# every training action: the mean is learned for rollouts that noisy); -1.5 is 0.22 u_max
+ARMS["ftc_push_lowstd"] = {**ARMS["ftc_push"], "train.warm_start_from_log_std": "-1.5"}
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 

@@ -459,6 +459,37 @@ def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
 
 
 
+@pytest.mark.parametrize("learners", [1, 2])
+def test_warm_start_from_log_std_replaces_the_sources_exploration_noise(make_cfg, tmp_path, learners):
+    """train.warm_start_from_log_std: the loaded actor's log std set, every other weight the source's (a
+    critic-only first update keeps the actor as started), one learner or a population."""
+    source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
+    torch.manual_seed(42)
+    actor, critic = make_models(source_cfg, T.make_env(source_cfg))
+    source = tmp_path / "source.pt"
+    torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
+                "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
+    cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "env.max_steps=20", f"train.total_frames={N * 20}",
+                   "train.progress_bar=false", "logger=none", f"train.learners={learners}",
+                   f"train.warm_start_from={source}", "train.warm_start_from_log_std=-1.5",
+                   "train.warm_start_critic_updates=1", f"train.run_dir={tmp_path / 'run'}")
+    T.train(cfg)
+    folder = tmp_path / "run" / ("learner_1" if learners > 1 else "")
+    state = T.load_checkpoint(folder)
+    for name, value in actor.state_dict().items():
+        if name.endswith("state_independent_scale"):
+            assert torch.equal(state["actor"][name], torch.full_like(value, -1.5)), name
+        else:
+            assert torch.equal(state["actor"][name], value), name
+
+
+def test_warm_start_from_log_std_needs_an_actor_to_load(make_cfg, tmp_path):
+    cfg = make_cfg("+method=dobnet_n64", "train.warm_start_from_log_std=-1.5", f"train.run_dir={tmp_path / 'r'}")
+    with pytest.raises(TrainingError, match="train.warm_start_from_log_std=-1.5.*none is named"):
+        T.train(cfg)
+    assert not (tmp_path / "r").exists()
+
+
 def _welch_t(a: list[float], b: list[float]) -> float:
     from statistics import mean, variance
 

@@ -44,6 +44,13 @@ def validate_config(cfg: DictConfig) -> None:
     if source and not Path(str(source)).exists():
         raise TrainingError(f"train.warm_start_from={source}: no such file or folder (name a checkpoint .pt or a "
                             "run folder)")
+    start_std = cfg.train.get("warm_start_from_log_std")
+    if start_std is not None:
+        if not source and not cfg.train.get("resume"):
+            raise TrainingError(f"train.warm_start_from_log_std={start_std}: sets the log std of the actor that "
+                                "train.warm_start_from loads, and none is named (a fresh actor: method.init_log_std)")
+        if not math.isfinite(float(start_std)):
+            raise TrainingError(f"train.warm_start_from_log_std must be a finite log std, got {start_std}")
     if int(cfg.train.frames_per_env) < 1:
         raise TrainingError(f"train.frames_per_env must be >= 1, got {cfg.train.frames_per_env}")
     # 0 RL frames is a run of the warm start alone: its clone is the final.pt (resume it with more frames for RL)

@@ -19,7 +19,7 @@ from dobnet_trl.training.anchor import ImitationAnchor, make_anchor
 from dobnet_trl.training.builders import make_collector, make_loss, make_optimizer
 from dobnet_trl.training.console import say
 from dobnet_trl.training.update import NonFiniteError, clip_gradients
-from dobnet_trl.training.warm_start import ScalarLog, WarmStartResult, warm_start, warm_start_source
+from dobnet_trl.training.warm_start import ScalarLog, WarmStartResult, set_log_std, warm_start, warm_start_source
 
 
 class Learner:
@@ -108,6 +108,8 @@ class Learner:
         t = self.cfg.train
         actor_state, warm = warm_start_source(source, self.cfg.method.name)
         self.actor.load_state_dict(actor_state)
+        if t.get("warm_start_from_log_std") is not None:  # the source's exploration noise replaced
+            set_log_std(self.actor, float(t.warm_start_from_log_std))
         if t.get("warm_start_critic", False):
             # RL fine-tuning of an RL run: its critic fits this actor's values already; a fresh one (the default,
             # right for a clone, which has no critic worth keeping) needs many updates before its advantages help

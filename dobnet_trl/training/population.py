@@ -28,7 +28,8 @@ from dobnet_trl.training.stacked import (PopulationNet, PopulationPolicy, learne
                                          parameter_pairs, unstack)
 from dobnet_trl.training.update import (NonFiniteError, clip_learner_gradients, clip_per_learner, learner_means,
                                         rl_update, scaled_step)
-from dobnet_trl.training.warm_start import ScalarLog, WarmStartResult, cloning_errors, dagger, warm_start_source
+from dobnet_trl.training.warm_start import (ScalarLog, WarmStartResult, cloning_errors, dagger, set_log_std,
+                                            warm_start_source)
 
 
 def make_population_loss(cfg, actor: ProbabilisticActor, critic: PopulationNet):
@@ -303,6 +304,8 @@ class Population:
         actor_state, warm = warm_start_source(source, self.cfg.method.name)
         for k in range(self.num_learners):
             self.load_learner(k, actor_state=actor_state)
+        if self.cfg.train.get("warm_start_from_log_std") is not None:  # the source's exploration noise replaced
+            set_log_std(self.actor, float(self.cfg.train.warm_start_from_log_std))
         self.warms = [warm] * self.num_learners  # the one actor every learner started from
         say(f"warm start of all {self.num_learners} learners from {source} ({warm['from_frames']:,} RL frames)")
 

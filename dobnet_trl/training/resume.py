@@ -152,9 +152,10 @@ def resume_config(cfg: DictConfig, state: dict, path: Path | str = "the checkpoi
 
 # Training options newer than some checkpoints: a checkpoint without the key trained without the option, so its
 # resume goes on without it (should a default ever switch one on, it would otherwise change the run silently).
-ABSENT_MEANS = {"train.distance_reward": 0.0, "train.precision_reward": 0.0, "train.disturbance_bias": 0.0, "train.aux_disturbance_coeff": 0.0,
+ABSENT_MEANS = {"train.distance_reward": 0.0, "train.disturbance_bias": 0.0, "train.aux_disturbance_coeff": 0.0,
                 "train.normalize_return": False, "train.desired_kl": None, "train.warm_start_critic": False,
-                "train.anchor_coeff": 0.0, "train.anchor_teacher": None}
+                "train.anchor_coeff": 0.0, "train.anchor_teacher": None,
+                "train.precision_reward": 0.0, "train.warm_start_from_log_std": None}
 
 
 def population_resume_paths(resume) -> list[Path] | None:
