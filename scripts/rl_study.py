@@ -134,6 +134,17 @@ ARMS["ftc_push_exp"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "0.0", "tra
 # ftc_push from a narrower policy: the shipped seeds end at log std -0.5 / -0.5 / 0 (0.6-1.0 u_max of noise on
 # every training action: the mean is learned for rollouts that noisy); -1.5 is 0.22 u_max
 ARMS["ftc_push_lowstd"] = {**ARMS["ftc_push"], "train.warm_start_from_log_std": "-1.5"}
+# Diagnostic, not DOB-Net: our PPO on the memoryless MLP (+method=a2c) with every setting of scripts/sb3_baseline.py's
+# PPO (8 envs x 256 steps, 10 epochs x 8 minibatches of 256 frames, Adam 3e-4 constant, GAE 0.95, no entropy bonus,
+# log std -0.5, one joint gradient clip 0.5, return normalisation, no privileged critic) and fixed input scales near
+# the observations' std (SB3: running statistics). If it learns as SB3 does (0.213 m at 2.46 M frames), the gap
+# to SB3 is the recurrent policy's, not the pipeline's.
+ARMS["mlp_sb3"] = {**COMMON, "+method": "a2c", "env.num_envs": "8", "train.frames_per_env": "256",
+                   "train.ppo_epochs": "10", "train.ppo_minibatches": "8", "train.lr_schedule": "constant",
+                   "train.gae_lambda": "0.95", "train.entropy_coeff": "0", "method.init_log_std": "-0.5",
+                   "train.clip_grad": "joint", "train.max_grad_norm": "0.5", "train.normalize_return": "true",
+                   "train.value_scale": "1.0", "train.critic_preview_steps": "[]",
+                   "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]", "train.checkpoint_every_frames": "500000"}
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 
@@ -206,7 +217,15 @@ def cmd_run(args: argparse.Namespace) -> None:
 def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
     from dobnet_trl.evaluation.evaluate import headline_metrics
 
-    return headline_metrics("dobnet_n64", scenario, episodes, seed, ckpt, [f"disturbance.path={path}"] if path else [])
+    return headline_metrics(_method(ckpt), scenario, episodes, seed, ckpt,
+                            [f"disturbance.path={path}"] if path else [])
+
+
+def _method(ckpt: Path) -> str:
+    """The method a checkpoint holds (an arm may train another network than DOB-Net, e.g. the MLP diagnostic)."""
+    import torch
+
+    return str(torch.load(ckpt, map_location="cpu", weights_only=True)["method"])
 
 
 def _started(folder: Path) -> float | None:
@@ -254,7 +273,7 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
             ckpt = folder / name
             row = _metrics(ckpt, "large", COMPARE_SEED, COMPARE_EPISODES)
             row["collected_d_101_200"] = _metrics(ckpt, "collected", COMPARE_SEED, COMPARE_EPISODES)["d_101_200"]
-            row["push_error_m"] = constant_push_error("dobnet_n64", ckpt)
+            row["push_error_m"] = constant_push_error(_method(ckpt), ckpt)
             compare[name] = row
     return record
 
