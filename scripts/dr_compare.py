@@ -152,35 +152,32 @@ def main() -> None:
     previous = json.loads(json_out.read_text()) if json_out.is_file() else {}
     results: dict = {"frames": args.frames, "episodes": args.episodes, "seed": args.seed, "arms": {}}
     if args.distilled:
-        import hashlib
-        import io
-
-        import torch
-
         results["distilled"] = True
-        for name in args.distilled:
-            for seed in args.seeds:
-                ckpt = distilled_checkpoint(name, seed)
-                data = ckpt.read_bytes()  # read once: its hash and its frames
-                sha = hashlib.sha256(data).hexdigest()
-                frames = int(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)["frames"])
-                rows = earlier_rows(previous, name, seed, sha, args.episodes, args.seed)
-                print(f"[dr] {name} s{seed}: {ckpt}{' (measured before: its rows kept)' if rows else ''}", flush=True)
-                results["arms"].setdefault(name, {})[str(seed)] = {
-                    "checkpoint": str(ckpt.relative_to(REPO)), "frames": frames, "sha256": sha,
-                    "rows": rows or measure(ckpt, args.episodes, args.seed)}
-    for arm in ([] if args.distilled else ARMS):
-        for seed in args.seeds:
-            ckpt, frames = chosen_checkpoint(arm, seed, args.frames)
-            print(f"[dr] {arm} s{seed}: {ckpt.name} ({frames:,} frames)", flush=True)
-            results["arms"].setdefault(arm, {})[str(seed)] = {
-                "checkpoint": ckpt.name, "frames": frames, "rows": measure(ckpt, args.episodes, args.seed)}
+        runs = [(name, seed, distilled_checkpoint(name, seed)) for name in args.distilled for seed in args.seeds]
+    else:  # the RL arms: each seed's checkpoint chosen on held-out episodes within the budget
+        runs = [(arm, seed, chosen_checkpoint(arm, seed, args.frames)[0]) for arm in ARMS for seed in args.seeds]
+    import hashlib
+    import io
+
+    import torch
+
+    for name, seed, ckpt in runs:
+        data = ckpt.read_bytes()  # read once: its hash and its frames
+        sha = hashlib.sha256(data).hexdigest()
+        frames = int(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)["frames"])
+        rows = earlier_rows(previous, name, seed, sha, args.episodes, args.seed)
+        print(f"[dr] {name} s{seed}: {ckpt} ({frames:,} frames){' (measured before: its rows kept)' if rows else ''}",
+              flush=True)
+        shown = str(ckpt.relative_to(REPO)) if ckpt.is_relative_to(REPO) else str(ckpt)
+        results["arms"].setdefault(name, {})[str(seed)] = {
+            "checkpoint": shown, "frames": frames, "sha256": sha,
+            "rows": rows or measure(ckpt, args.episodes, args.seed)}
     results["wall_s"] = time.perf_counter() - start
     from dobnet_trl import files
 
     args.out.mkdir(parents=True, exist_ok=True)
     files.write_atomic(json_out, files.json_writer(results))
-    md_out.write_text(table(results))
+    files.write_atomic(md_out, files.text_writer(table(results)))
     print(md_out.read_text())
 
 
