@@ -145,6 +145,10 @@ ARMS["mlp_sb3"] = {**COMMON, "+method": "a2c", "env.num_envs": "8", "train.frame
                    "train.clip_grad": "joint", "train.max_grad_norm": "0.5", "train.normalize_return": "true",
                    "train.value_scale": "1.0", "train.critic_preview_steps": "[]",
                    "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]", "train.checkpoint_every_frames": "500000"}
+# mlp_sb3's recipe on DOB-Net n=64: the same 2,048 frames per update and 10 x 8 minibatches, as 64 envs x 32 steps
+# (truncated back-propagation through 32 steps from the collected hidden state; 8 x 256-step sequences would
+# cost the GRU 8x the per-timestep passes)
+ARMS["gru_sb3"] = {**ARMS["mlp_sb3"], "+method": "dobnet_n64", "env.num_envs": "64", "train.frames_per_env": "32"}
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 
