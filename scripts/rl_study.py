@@ -149,6 +149,9 @@ ARMS["mlp_sb3"] = {**COMMON, "+method": "a2c", "env.num_envs": "8", "train.frame
 # (truncated back-propagation through 32 steps from the collected hidden state; 8 x 256-step sequences would
 # cost the GRU 8x the per-timestep passes)
 ARMS["gru_sb3"] = {**ARMS["mlp_sb3"], "+method": "dobnet_n64", "env.num_envs": "64", "train.frames_per_env": "32"}
+# mlp_sb3's recipe on the history-window MLP (HWA2C-xu: the last states and actions as inputs, memory without a
+# recurrent pass, as fast per frame as the MLP)
+ARMS["hwa2c_xu_sb3"] = {**ARMS["mlp_sb3"], "+method": "hwa2c_xu"}
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 
