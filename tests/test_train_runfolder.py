@@ -134,6 +134,7 @@ def test_train_log_holds_the_runs_log(tmp_path):
     assert not [h for h in console.RUN_LOG.handlers if getattr(h, "baseFilename", "").startswith(str(tmp_path))]
 
 
+@pytest.mark.heavy  # ~3-4 s idle: the fast tier's margin under CI's 4 min
 def test_wandb_records_the_interruption_and_prints_the_sync_command(tmp_path, monkeypatch, capsys):
     import wandb
 

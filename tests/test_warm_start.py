@@ -247,6 +247,7 @@ def test_preset_distill_is_the_studys_default_clone():
     assert default.env.num_envs == clone.env.num_envs == study.NUM_ENVS == 64
 
 
+@pytest.mark.heavy  # ~3-4 s idle: the fast tier's margin under CI's 4 min
 def test_study_finetune_runs_preset_distills_gentle_ppo_with_the_anchor_asked_for(tmp_path):
     """study.py finetune: preset=distill's RL stage (not the pure-RL default's A2C) after the clone, and the
     anchor keys with their folder name (_anchorL: the frozen clone; _tanchorL: a teacher labels)."""
@@ -389,6 +390,7 @@ def test_paper_stable_is_the_papers_setting_plus_the_stabiliser_only():
     assert (paper.train.optimizer, paper.train.lr, paper.train.entropy_coeff) == ("rmsprop", 7e-4, 0.01)
 
 
+@pytest.mark.heavy  # ~3-4 s idle: the fast tier's margin under CI's 4 min
 def test_clones_of_two_seeds_go_on_with_rl_as_one_population(tmp_path, capsys):
     """K finished clones (0 RL frames) resume as one population (train.resume=[K clones]): no second warm start,
     each learner starts from its own clone and keeps its warm-start record, and the critic-only first updates
@@ -470,6 +472,7 @@ def test_a_population_warm_start_stopped_in_its_polish_continues_to_the_same_clo
     assert [_same_history(a.history, b.history) for a, b in zip(rest, whole)] == [True, True]
 
 
+@pytest.mark.heavy  # ~3-4 s idle: the fast tier's margin under CI's 4 min
 def test_a_stop_inside_a_rollout_answers_within_a_step_and_the_continuation_is_the_same_clone(tmp_path):
     """A stop in the middle of round 2's episodes: the rollout stops at its next step, the state at the round's
     start is saved, and the continuation redoes round 2, ending with the uninterrupted clone bit for bit."""
