@@ -96,6 +96,13 @@ CLONES: dict[str, dict[str, str]] = {
                               "train.domain_randomization.velocity_noise": "0.05",
                               "train.domain_randomization.delay_steps": "3",
                               "train.domain_randomization.nominal_fraction": "0.5"},
+    # p = 0.7: p = 0.5 still lost 26 % on the nominal sea (0.149 against 0.118 m) while leading RISE under noise and
+    # delay by 0.06-0.11 m: more exact episodes trade some of that lead for the nominal
+    "r60p30_sensordr_nom70": {"train.warm_start_rounds": "60", "train.warm_start_polish_epochs": "30",
+                              "train.domain_randomization.position_noise": "0.07",
+                              "train.domain_randomization.velocity_noise": "0.05",
+                              "train.domain_randomization.delay_steps": "3",
+                              "train.domain_randomization.nominal_fraction": "0.7"},
 }
 CLONE_RUNS, CLONE_RESULTS = REPO / "runs" / "dagger", REPO / "results" / "dagger"
 DEFAULT_CLONE = "r60p30"  # the clone conf/config.yaml trains (tests/test_warm_start.py ties the two)
