@@ -329,7 +329,10 @@ def cmd_table(args: argparse.Namespace) -> None:
              "0.175 m / R 0.400 m / return -47.5 / collected 0.006 m / push 0.05 cm; DOBC 0.199 m / 0.425 m / "
              "-52.2 / 0.007 m / 0.00 cm; SB3 PPO (MLP, 2.46 M frames) 0.213 m. The `ft*` arms fine-tune the "
              "shipped seeds (paper_stable, 50 M frames; seed k from seed k's model: s0 there measured 0.200 m / "
-             "R 0.346 m / -48.7 / collected 0.049 m / push 8.68 cm): their frames are on top of its 50 M.", "",
+             "R 0.346 m / -48.7 / collected 0.049 m / push 8.68 cm): their frames are on top of its 50 M. "
+             "`mlp_sb3` and `hwa2c_xu_sb3` are diagnostics on other networks (the memoryless MLP and the "
+             "history-window MLP, `+method` in their keys) with scripts/sb3_baseline.py's PPO settings; `gru_sb3` "
+             "is the same recipe on DOB-Net.", "",
              "| arm | seeds | frames | chosen at | d 101-200 [m] | converged R [m] | return | collected [m] | "
              "push error [cm] | final ckpt: d 101-200 [m] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for arm, rs in arms.items():
