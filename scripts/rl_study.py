@@ -149,6 +149,12 @@ ARMS["mlp_sb3"] = {**COMMON, "+method": "a2c", "env.num_envs": "8", "train.frame
 # (truncated back-propagation through 32 steps from the collected hidden state; 8 x 256-step sequences would
 # cost the GRU 8x the per-timestep passes)
 ARMS["gru_sb3"] = {**ARMS["mlp_sb3"], "+method": "dobnet_n64", "env.num_envs": "64", "train.frames_per_env": "32"}
+# gru_sb3 levels off at a constant rate (held-out 0.38-0.39 m from 1 M to 1.5 M frames): annealed to 0 over the
+# budget, as every A2C arm's; and with the training push and distance term of ftc_push (the only aids measured to
+# pay, there) and the critic's disturbance preview (privileged, training only)
+ARMS["gru_sb3_lin"] = {**ARMS["gru_sb3"], "train.lr_schedule": "linear"}
+ARMS["gru_sb3_lin_push"] = {**ARMS["gru_sb3_lin"], "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
+ARMS["gru_sb3_lin_preview"] = {**ARMS["gru_sb3_lin"], "train.critic_preview_steps": "[0,5,10,20,40]"}
 # mlp_sb3's recipe on the history-window MLP (HWA2C-xu: the last states and actions as inputs, memory without a
 # recurrent pass, as fast per frame as the MLP)
 ARMS["hwa2c_xu_sb3"] = {**ARMS["mlp_sb3"], "+method": "hwa2c_xu"}
