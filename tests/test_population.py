@@ -435,15 +435,21 @@ def test_one_listed_rate_is_every_learners(make_cfg, tmp_path):
     assert state["cfg"]["train"]["lr"] == 2e-3 and state["optimizer"]["param_groups"][0]["lr"] == 2e-3
 
 
-def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
-    """train.warm_start_from with train.learners: every learner starts from the checkpoint's actor; with a
-    critic-only first update (warm_start_critic_updates) its actor is still exactly that actor afterwards."""
+def _source_checkpoint(make_cfg, tmp_path: Path):
+    """A fresh DOB-Net n=64 actor and critic saved as a 1,000-frame checkpoint to start from: (actor, path)."""
     source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
     torch.manual_seed(42)
     actor, critic = make_models(source_cfg, T.make_env(source_cfg))
     source = tmp_path / "source.pt"
     torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
                 "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
+    return actor, source
+
+
+def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
+    """train.warm_start_from with train.learners: every learner starts from the checkpoint's actor; with a
+    critic-only first update (warm_start_critic_updates) its actor is still exactly that actor afterwards."""
+    actor, source = _source_checkpoint(make_cfg, tmp_path)
     cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "env.max_steps=20", f"train.total_frames={N * 20}",
                    "train.progress_bar=false", "logger=none", "train.learners=2", f"train.warm_start_from={source}",
                    "train.warm_start_critic_updates=1", f"train.run_dir={tmp_path / 'run'}")
@@ -463,12 +469,7 @@ def test_train_learners_warm_start_from_one_actor(make_cfg, tmp_path):
 def test_warm_start_from_log_std_replaces_the_sources_exploration_noise(make_cfg, tmp_path, learners):
     """train.warm_start_from_log_std: the loaded actor's log std set, every other weight the source's (a
     critic-only first update keeps the actor as started), one learner or a population."""
-    source_cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "logger=none")
-    torch.manual_seed(42)
-    actor, critic = make_models(source_cfg, T.make_env(source_cfg))
-    source = tmp_path / "source.pt"
-    torch.save({"cfg": OmegaConf.to_container(source_cfg, resolve=True), "method": "dobnet_n64", "frames": 1000,
-                "actor": actor.state_dict(), "critic": critic.state_dict()}, source)
+    actor, source = _source_checkpoint(make_cfg, tmp_path)
     cfg = make_cfg("+method=dobnet_n64", f"env.num_envs={N}", "env.max_steps=20", f"train.total_frames={N * 20}",
                    "train.progress_bar=false", "logger=none", f"train.learners={learners}",
                    f"train.warm_start_from={source}", "train.warm_start_from_log_std=-1.5",
