@@ -123,14 +123,10 @@ ARMS["ftc_push_dr"] = {**ARMS["ftc_push"], "train.domain_randomization.mass_scal
                        "train.domain_randomization.position_noise": "0.07",
                        "train.domain_randomization.velocity_noise": "0.05",
                        "train.domain_randomization.delay_steps": "3"}
-# paper_stable from scratch with the fine-tuning's precision aids (ftc_push: distance term 3, constant pushes
-# U(-0.5, 0.5) u_max) and fixed input scales near the observations' std under `large` (positions 0.25-0.32 m,
-# velocities 0.16-0.24 m/s, measured on RISE's and paper_stable's episodes): SB3's PPO normalises its inputs, ours
-# read metres, so a 5 cm error moves the first layer 3-5x less than a normalised input would
 # ftc_push with the precision term (train.precision_reward: 1 - exp(-|e| / 0.1 m)) in place of the linear distance
 # term: near the target its slope (20 per m at 0, 12 at 5 cm) is 4-7x the linear term's 3, beyond 0.3 m it is flat
-ARMS["ftc_push_exp"] = {**FINE_TUNE_CRITIC, "train.distance_reward": "0.0", "train.precision_reward": "2.0",
-                        "train.precision_scale": "0.1", "train.disturbance_bias": "0.5", "train.lr": "3.5e-4"}
+ARMS["ftc_push_exp"] = {**ARMS["ftc_push"], "train.distance_reward": "0.0", "train.precision_reward": "2.0",
+                        "train.precision_scale": "0.1"}
 # ftc_push from a narrower policy: the shipped seeds end at log std -0.5 / -0.5 / 0 (0.6-1.0 u_max of noise on
 # every training action: the mean is learned for rollouts that noisy); -1.5 is 0.22 u_max
 ARMS["ftc_push_lowstd"] = {**ARMS["ftc_push"], "train.warm_start_from_log_std": "-1.5"}
@@ -158,6 +154,10 @@ ARMS["gru_sb3_lin_preview"] = {**ARMS["gru_sb3_lin"], "train.critic_preview_step
 # mlp_sb3's recipe on the history-window MLP (HWA2C-xu: the last states and actions as inputs, memory without a
 # recurrent pass, as fast per frame as the MLP)
 ARMS["hwa2c_xu_sb3"] = {**ARMS["mlp_sb3"], "+method": "hwa2c_xu"}
+# paper_stable from scratch with the fine-tuning's precision aids (ftc_push: distance term 3, constant pushes
+# U(-0.5, 0.5) u_max) and fixed input scales near the observations' std under `large` (positions 0.25-0.32 m,
+# velocities 0.16-0.24 m/s, measured on RISE's and paper_stable's episodes): SB3's PPO normalises its inputs, ours
+# read metres, so a 5 cm error moves the first layer 3-5x less than a normalised input would
 ARMS["stable_obs_push"] = {**ARMS["paper_stable"], "train.obs_scale": "[0.3,0.3,0.3,0.2,0.2,0.2]",
                            "train.distance_reward": "3.0", "train.disturbance_bias": "0.5"}
 
@@ -174,16 +174,16 @@ def population_dir(arm: str, seeds: list[int]) -> Path:
 def seed_folders() -> list[tuple[Path, str, int]]:
     """Every run folder with its arm and seed: runs/rl-study/<arm>/s<seed>/ and a population's learner_k/ (the k-th
     seed of its pop-s<seeds> name); screens under _screens/<arm>/."""
+    from dobnet_trl.reproduce.plan import population_dirs
+
     found = []
     for root in (RUNS, RUNS / "_screens"):
         for folder in sorted(root.glob("*/s*")):
             if folder.is_dir() and folder.name[1:].isdigit():
                 found.append((folder, folder.parent.name, int(folder.name[1:])))
-        for pop in sorted(root.glob("*/pop-s*")):
-            seeds = pop.name[len("pop-s"):].split("_")
-            for k, seed in enumerate(seeds):
-                if (pop / f"learner_{k}").is_dir() and seed.isdigit():
-                    found.append((pop / f"learner_{k}", pop.parent.name, int(seed)))
+        for arm in sorted(p for p in root.glob("*") if p.is_dir()):
+            found += [(pop / f"learner_{k}", arm.name, seed) for pop, seeds in population_dirs(arm)
+                      for k, seed in enumerate(seeds) if (pop / f"learner_{k}").is_dir()]
     return found
 
 
@@ -227,18 +227,10 @@ def cmd_run(args: argparse.Namespace) -> None:
         sys.exit("[rl-study] " + "; ".join(failures))
 
 
-def _metrics(ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
+def _metrics(method: str, ckpt: Path, scenario: str, seed: int, episodes: int, path: str | None = None) -> dict:
     from dobnet_trl.evaluation.evaluate import headline_metrics
 
-    return headline_metrics(_method(ckpt), scenario, episodes, seed, ckpt,
-                            [f"disturbance.path={path}"] if path else [])
-
-
-def _method(ckpt: Path) -> str:
-    """The method a checkpoint holds (an arm may train another network than DOB-Net, e.g. the MLP diagnostic)."""
-    import torch
-
-    return str(torch.load(ckpt, map_location="cpu", weights_only=True)["method"])
+    return headline_metrics(method, scenario, episodes, seed, ckpt, [f"disturbance.path={path}"] if path else [])
 
 
 def _started(folder: Path) -> float | None:
@@ -266,6 +258,9 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
     from dobnet_trl.evaluation.evaluate import constant_push_error
 
     torch.set_num_threads(1)
+    # the arm's network (an arm may train another one than DOB-Net, e.g. the MLP diagnostic; every arm that is no
+    # longer in ARMS trained DOB-Net)
+    method = (record.get("overrides") or {}).get("+method", "dobnet_n64")
     held = record.setdefault("held_out", {})
     start = _started(folder)
     for ckpt in sorted(folder.glob("checkpoint_*.pt")) + sorted(folder.glob("final.pt")):
@@ -273,7 +268,7 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
             state = torch.load(ckpt, map_location="cpu", weights_only=True)
             held[ckpt.name] = {"frames": int(state["frames"]), "train_reward": state.get("reward_mean"),
                                "wall_s": ckpt.stat().st_mtime - start if start is not None else None,
-                               **_metrics(ckpt, "large", SELECT_SEED, SELECT_EPISODES)}
+                               **_metrics(method, ckpt, "large", SELECT_SEED, SELECT_EPISODES)}
             print(f"[rl-study] {folder.parent.name}/{folder.name} {ckpt.name}: held-out "
                   f"{held[ckpt.name]['d_101_200']:.3f} m", flush=True)
     if not (folder / "final.pt").is_file():
@@ -284,9 +279,10 @@ def evaluate_folder(folder: Path, record: dict) -> dict:
     for name in dict.fromkeys([chosen, "final.pt"]):
         if name not in compare:
             ckpt = folder / name
-            row = _metrics(ckpt, "large", COMPARE_SEED, COMPARE_EPISODES)
-            row["collected_d_101_200"] = _metrics(ckpt, "collected", COMPARE_SEED, COMPARE_EPISODES)["d_101_200"]
-            row["push_error_m"] = constant_push_error(_method(ckpt), ckpt)
+            row = _metrics(method, ckpt, "large", COMPARE_SEED, COMPARE_EPISODES)
+            row["collected_d_101_200"] = _metrics(method, ckpt, "collected", COMPARE_SEED, COMPARE_EPISODES)[
+                "d_101_200"]
+            row["push_error_m"] = constant_push_error(method, ckpt)
             compare[name] = row
     return record
 

@@ -36,7 +36,8 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
                                     "realisation_sha256": shas[ev]}
         if ckpt is not None:
             expected["checkpoint_sha256"] = hashlib.sha256(Path(ckpt).read_bytes()).hexdigest()
-        fresh = out.is_file() and not stale_reasons(json.loads(out.read_text()), expected)
+        stored = json.loads(out.read_text()) if out.is_file() else None
+        fresh = stored is not None and not stale_reasons(stored, expected)
         if fresh and out.with_suffix(".npz").is_file():
             continue
         # A fresh record without its arrays (they are not in git: a fresh clone, or evaluated in another checkout)
@@ -53,7 +54,7 @@ def evaluate_finals(finals: dict[tuple[str, str], dict[int, dict]], out_root: Pa
         d_new = metrics["distance"]["steps_101_200"]["median"]
         note = ""
         if fresh:
-            d_old = json.loads(out.read_text())["distance"]["steps_101_200"]["median"]
+            d_old = stored["distance"]["steps_101_200"]["median"]
             target.with_suffix(".npz").replace(out.with_suffix(".npz"))
             if abs(d_new - d_old) <= 1e-6 + 1e-5 * abs(d_old):
                 target.unlink()

@@ -75,9 +75,10 @@ def resumable_populations(partial: list[SeedState]) -> list[tuple[Path, list[int
     for st in partial:
         if st.folder is not None and re.fullmatch(r"learner_\d+", st.folder.name):
             by_pop.setdefault(st.folder.parent, []).append(st)
+    named = {pop: seeds for group in {pop.parent for pop in by_pop} for pop, seeds in population_dirs(group)}
     found = []
     for pop, members in by_pop.items():
-        seeds = [int(s) for s in pop.name[len("pop-s"):].split("_")] if pop.name.startswith("pop-s") else []
+        seeds = named.get(pop, [])
         expected = [pop / f"learner_{k}" for k in range(len(seeds))]
         if (len(members) > 1 and sorted(st.folder for st in members) == sorted(expected)
                 and len({st.frames for st in members}) == 1 and not (pop / f"learner_{len(seeds)}").exists()):
